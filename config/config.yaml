@@ -1,0 +1,51 @@
+# Workflow configuration. Validated against schemas/config.schema.yaml (defaults live there).
+# Override on the command line, e.g.  snakemake all --config raw=/data/lab/speaker01
+
+# Folder with a session.yaml, or a folder whose sub-folders each hold one (one per speaker).
+raw: raw/demo
+derived: derived
+reports: reports
+
+# The virtual speaker: when enabled, the rule simulate_demo writes its corpus into demo.folder.
+demo:
+  enabled: true
+  folder: raw/demo
+  speaker: demo
+  seed: 20031
+  noise_mm: 0.08
+  quantisation_mm: 0.25
+  head_motion: true
+  dropouts: true
+  video: true
+  faults: false
+
+headmotion:
+  reference_lowpass_hz: 5.0
+  articulator_lowpass_hz: 20.0
+  filter_order: 4
+  rigidity_tolerance_mm: 1.0
+  max_gap_s: 0.05
+  reference_angle: session_mean   # or bite_plate (uses the session's bite-plate trial)
+
+lipwidth:
+  enabled: true
+  method: auto                    # auto | mesh | colour
+  smoothing: savgol               # none | median | savgol
+  smoothing_window: 5
+  offset_check: true
+
+segments:
+  auto_when_unlabelled: true
+
+targets:
+  syllable: 3
+  velocity_smoothing_s: 0.02
+
+fit:
+  starts: 8
+  random_search_seconds: 30
+  seed: 7
+
+synthesis:
+  hold_fraction: 0.6
+  frame_rate_hz: 100

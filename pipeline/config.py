@@ -1,0 +1,71 @@
+"""Configuration and session files: loading (YAML safe load only), schema validation, defaults."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+from pipeline.errors import ConfigError
+
+SCHEMA_DIR = Path(__file__).resolve().parents[1] / "schemas"
+
+
+def _load_yaml(path):
+    import yaml
+
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return yaml.safe_load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: file not found") from None
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{path}: not valid YAML: {e}") from None
+
+
+def schema(name: str) -> dict:
+    return _load_yaml(SCHEMA_DIR / f"{name}.schema.yaml")
+
+
+def _defaulting_validator(schema_doc):
+    """A Draft 2020-12 validator that also fills in ``default`` values (as Snakemake does)."""
+    from jsonschema import Draft202012Validator, validators
+
+    base = Draft202012Validator
+
+    def set_defaults(validator, properties, instance, sch):
+        if isinstance(instance, dict):
+            for prop, sub in properties.items():
+                if "default" in sub and prop not in instance:
+                    instance[prop] = json.loads(json.dumps(sub["default"]))
+        yield from base.VALIDATORS["properties"](validator, properties, instance, sch)
+
+    cls = validators.extend(base, {"properties": set_defaults})
+    return cls(schema_doc)
+
+
+def validate(doc: dict, name: str, source: str = "<config>") -> dict:
+    """Validate ``doc`` against ``schemas/<name>.schema.yaml`` in place, filling defaults."""
+    if not isinstance(doc, dict):
+        raise ConfigError(f"{source}: expected a mapping at the top level, found {type(doc).__name__}")
+    v = _defaulting_validator(schema(name))
+    errors = sorted(v.iter_errors(doc), key=lambda e: list(e.absolute_path))
+    if errors:
+        msgs = [f"{'/'.join(map(str, e.absolute_path)) or '<top>'}: {e.message}" for e in errors]
+        raise ConfigError(f"{source}: invalid {name} file:\n  " + "\n  ".join(msgs))
+    # a second pass fills defaults inside defaults that the first pass created
+    for _ in v.iter_errors(doc):
+        pass
+    return doc
+
+
+def load_config(path="config/config.yaml", overrides: dict | None = None) -> dict:
+    doc = _load_yaml(path) or {}
+    if overrides:
+        doc.update(overrides)
+    return validate(doc, "config", str(path))
+
+
+def config_hash(doc) -> str:
+    """SHA-256 of the canonical JSON of a config (section); recorded in outputs."""
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()

@@ -1,0 +1,153 @@
+"""Session files and the sweep sheet.
+
+A raw folder holds one ``session.yaml`` (schema: ``schemas/session.schema.yaml``) per speaker.
+The sweep sheet lists, per sweep, a path-safe id (the workflow's wildcard), the kind, the
+pattern and the raw files that make it up. Paths in a session file are relative to its folder
+and may not leave it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from pipeline.config import _load_yaml, validate
+from pipeline.errors import ConfigError
+
+SAFE_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+SESSION_FILE = "session.yaml"
+
+
+def safe_sweep_id(raw_id: str) -> str:
+    """A path- and shell-safe id for a sweep. Safe ids pass unchanged; others get their unsafe
+    characters replaced and a short hash of the original appended, so distinct ids stay distinct."""
+    if SAFE_ID.match(raw_id) and raw_id not in (".", ".."):
+        return raw_id
+    slug = re.sub(r"[^A-Za-z0-9_.-]+", "_", raw_id).strip("._-")[:40] or "sweep"
+    return f"{slug}~{hashlib.sha256(raw_id.encode()).hexdigest()[:8]}".replace("~", "_h")
+
+
+def resolve_inside(folder: Path, rel: str, what: str, source) -> Path:
+    """``folder/rel``, refusing absolute paths and any path that leaves ``folder``."""
+    p = Path(rel)
+    if p.is_absolute() or rel.startswith(("/", "\\")) or re.match(r"^[A-Za-z]:", rel):
+        raise ConfigError(f"{source}: {what} {rel!r}: expected a path relative to the session "
+                          f"folder, found an absolute path")
+    full = (folder / p).resolve()
+    if not full.is_relative_to(folder.resolve()):
+        raise ConfigError(f"{source}: {what} {rel!r}: expected a path inside {folder}, "
+                          f"found one that leaves it")
+    return folder / p
+
+
+@dataclass
+class Session:
+    path: Path
+    doc: dict
+
+    @property
+    def folder(self) -> Path:
+        return self.path.parent
+
+    @property
+    def speaker(self) -> str:
+        return self.doc["speaker"]
+
+    @property
+    def format(self) -> str:
+        return self.doc["format"]
+
+    def sweep_entry(self, sweep_id: str) -> dict:
+        """The session's entry for a (safe) sweep id."""
+        for s in self.doc["sweeps"]:
+            if safe_sweep_id(s["id"]) == sweep_id:
+                return s
+        raise ConfigError(f"{self.path}: no sweep with id {sweep_id!r}")
+
+
+def load_session(path) -> Session:
+    path = Path(path)
+    doc = _load_yaml(path)
+    validate(doc, "session", str(path))
+    seen = {}
+    for i, s in enumerate(doc["sweeps"]):
+        sid = safe_sweep_id(s["id"])
+        if sid in seen:
+            raise ConfigError(f"{path}: sweeps[{i}] id {s['id']!r}: expected a unique sweep id, "
+                              f"it repeats sweeps[{seen[sid]}]")
+        seen[sid] = i
+        if doc["format"] == "ag100":
+            if "number" not in s:
+                raise ConfigError(f"{path}: sweeps[{i}] ({s['id']!r}): expected 'number' "
+                                  f"(the AG100 sweep number NN)")
+            if not (s.get("study") or doc.get("format_options", {}).get("study")):
+                raise ConfigError(f"{path}: sweeps[{i}]: expected 'study' here or in "
+                                  f"format_options (the AG100 file prefix)")
+        elif "file" not in s:
+            raise ConfigError(f"{path}: sweeps[{i}] ({s['id']!r}): expected 'file'")
+        for key in ("file", "labels", "video"):
+            if key in s:
+                resolve_inside(path.parent, s[key], f"sweeps[{i}].{key}", path)
+        if "study" in s:
+            resolve_inside(path.parent, s["study"], f"sweeps[{i}].study", path)
+    return Session(path, doc)
+
+
+def ag100_files(session: Session, entry: dict) -> dict[str, Path]:
+    """The AG100 files of one sweep: coords 0NN/1NN, tilt TNN/UNN, protocol PRT (METHOD.md 6).
+
+    Returned whether they exist or not; readers decide which are required.
+    """
+    study = entry.get("study") or session.doc.get("format_options", {}).get("study")
+    nn = f"{int(entry['number']):02d}"
+    base = resolve_inside(session.folder, study, "study", session.path)
+    return {
+        "coords_1_5": base.with_name(f"{base.name}.0{nn}"),
+        "coords_6_10": base.with_name(f"{base.name}.1{nn}"),
+        "tilt_1_5": base.with_name(f"{base.name}.T{nn}"),
+        "tilt_6_10": base.with_name(f"{base.name}.U{nn}"),
+        "protocol": base.with_name(f"{base.name}.PRT"),
+    }
+
+
+def sweep_inputs(session: Session, entry: dict, existing_only: bool = True) -> list[Path]:
+    """Raw files a sweep's ingest reads (for the workflow's input lists)."""
+    if session.format == "ag100":
+        files = list(ag100_files(session, entry).values())
+    else:
+        files = [resolve_inside(session.folder, entry["file"], "file", session.path)]
+        if session.format == "ssff":
+            # SSFF sweeps are one file per coil: <stem>.<track>; the reader takes the stem
+            stem = files[0]
+            files = sorted(stem.parent.glob(stem.name + ".*")) or files
+    if existing_only:
+        files = [f for f in files if f.exists()]
+    return files
+
+
+def sweep_sheet(session: Session) -> list[dict]:
+    """One row per sweep: id (safe), raw_id, kind, pattern, labels, video (paths or None)."""
+    rows = []
+    for s in session.doc["sweeps"]:
+        rows.append({
+            "speaker": session.speaker,
+            "sweep": safe_sweep_id(s["id"]),
+            "raw_id": s["id"],
+            "kind": s.get("kind", "pattern"),
+            "pattern": s.get("pattern", ""),
+            "labels": str(resolve_inside(session.folder, s["labels"], "labels", session.path))
+            if s.get("labels") else None,
+            "video": str(resolve_inside(session.folder, s["video"], "video", session.path))
+            if s.get("video") else None,
+        })
+    return rows
+
+
+def find_sessions(raw) -> list[Path]:
+    """``raw/session.yaml``, or ``raw/*/session.yaml`` (one per speaker), sorted."""
+    raw = Path(raw)
+    if (raw / SESSION_FILE).exists():
+        return [raw / SESSION_FILE]
+    return sorted(raw.glob(f"*/{SESSION_FILE}"))

@@ -1,0 +1,337 @@
+"""The canonical sweep: one recording of one speaker, whatever device it came from.
+
+Every reader in ``pipeline.io`` returns a :class:`Sweep`; every later stage reads one. The HDF5
+layout written by :func:`write_sweep` is the only on-disk form (documented in
+``docs/HDF5_LAYOUT.md``).
+
+Coordinates are midsagittal, in mm: ``x`` anterior (towards the lips, positive forwards),
+``y`` superior (positive upwards). Before head correction the origin is the device's; after it,
+the upper-incisor reference.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.atomic import atomic_path
+from pipeline.errors import InputError
+
+#: Coil roles in the seed's order (figure 4), then others a format may carry.
+ROLES = (
+    "nose",
+    "upper_incisor",
+    "upper_lip",
+    "lower_lip",
+    "jaw",
+    "tongue_tip",
+    "tongue_blade",
+    "tongue_dorsum",
+)
+EXTRA_ROLES = ("velum", "lower_incisor", "lip_corner", "ear_left", "ear_right", "chin",
+               "tongue_lateral", "jaw_lateral", "other")
+ALL_ROLES = ROLES + EXTRA_ROLES
+REFERENCE_ROLES = ("nose", "upper_incisor")
+
+FORMAT_NAME = "massy-sweep"
+FORMAT_VERSION = 1
+
+
+@dataclass
+class Sweep:
+    """One sweep of coil data.
+
+    pos_mm: (n_samples, n_coils, 2) float64, x anterior / y superior in mm; NaN where missing.
+    coil_names: the source's channel names, one per coil.
+    roles: one role per coil (see ``ALL_ROLES``); unmapped channels get ``"other"``.
+    fs_hz: sample rate in Hz; t0_s: time of sample 0 in s on the session's time base.
+    valid: (n_samples, n_coils) bool; False where a sample must not be used.
+    provenance: ``{"reader": str, "sources": [{"path", "sha256"}], "options": {...}, ...}``.
+    annotations: tiers of labels from the source, ``{tier: [(start_s, end_s, label), ...]}``.
+    extra: other per-sample arrays (e.g. ``tilt``, ``rms``, ``z_mm``), first axis samples.
+    """
+
+    pos_mm: np.ndarray
+    coil_names: list[str]
+    roles: list[str]
+    fs_hz: float
+    t0_s: float = 0.0
+    valid: np.ndarray | None = None
+    name: str = ""
+    speaker: str = ""
+    provenance: dict = field(default_factory=dict)
+    annotations: dict = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)
+    attrs: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.pos_mm = np.asarray(self.pos_mm, dtype=np.float64)
+        if self.pos_mm.ndim != 3 or self.pos_mm.shape[2] != 2:
+            raise ValueError(f"pos_mm must be (samples, coils, 2), got {self.pos_mm.shape}")
+        n, c, _ = self.pos_mm.shape
+        if len(self.coil_names) != c or len(self.roles) != c:
+            raise ValueError(f"{c} coils but {len(self.coil_names)} names, {len(self.roles)} roles")
+        for r in self.roles:
+            if r not in ALL_ROLES:
+                raise ValueError(f"unknown coil role {r!r}; expected one of {ALL_ROLES}")
+        if not (np.isfinite(self.fs_hz) and self.fs_hz > 0):
+            raise ValueError(f"fs_hz must be positive, got {self.fs_hz}")
+        if self.valid is None:
+            self.valid = np.isfinite(self.pos_mm).all(axis=2)
+        else:
+            self.valid = np.asarray(self.valid, dtype=bool)
+            if self.valid.shape != (n, c):
+                raise ValueError(f"valid must be {(n, c)}, got {self.valid.shape}")
+        self.coil_names = [str(x) for x in self.coil_names]
+        self.roles = [str(x) for x in self.roles]
+
+    @property
+    def n_samples(self) -> int:
+        return self.pos_mm.shape[0]
+
+    @property
+    def n_coils(self) -> int:
+        return self.pos_mm.shape[1]
+
+    @property
+    def duration_s(self) -> float:
+        return self.n_samples / self.fs_hz
+
+    @property
+    def t_s(self) -> np.ndarray:
+        """Sample times in s."""
+        return self.t0_s + np.arange(self.n_samples) / self.fs_hz
+
+    def has_role(self, role: str) -> bool:
+        return role in self.roles
+
+    def index(self, role: str) -> int:
+        """Coil index of ``role`` (the first coil with that role)."""
+        try:
+            return self.roles.index(role)
+        except ValueError:
+            raise KeyError(f"sweep {self.name!r} has no coil with role {role!r} "
+                           f"(roles: {self.roles})") from None
+
+    def coil(self, role: str) -> np.ndarray:
+        """(n_samples, 2) positions in mm of the coil with ``role``."""
+        return self.pos_mm[:, self.index(role), :]
+
+    def copy(self, **changes) -> "Sweep":
+        kw = dict(pos_mm=self.pos_mm.copy(), coil_names=list(self.coil_names),
+                  roles=list(self.roles), fs_hz=self.fs_hz, t0_s=self.t0_s,
+                  valid=self.valid.copy(), name=self.name, speaker=self.speaker,
+                  provenance=json.loads(json.dumps(self.provenance)),
+                  annotations={k: list(v) for k, v in self.annotations.items()},
+                  extra={k: np.array(v) for k, v in self.extra.items()},
+                  attrs=dict(self.attrs))
+        kw.update(changes)
+        return Sweep(**kw)
+
+
+# ---------------------------------------------------------------------------------------------
+# HDF5
+
+
+def _str_array(values):
+    import h5py
+
+    return np.array([str(v) for v in values], dtype=h5py.string_dtype("utf-8"))
+
+
+def _write_status(f, status: str, stage: str, reason: str, info: dict | None):
+    """Root attributes every per-sweep HDF5 output carries (sweeps and stage outputs alike)."""
+    f.attrs["format"] = FORMAT_NAME
+    f.attrs["format_version"] = FORMAT_VERSION
+    f.attrs["status"] = status
+    f.attrs["stage"] = stage
+    f.attrs["reason"] = reason
+    f.attrs["info_json"] = json.dumps(info or {}, sort_keys=True, default=str)
+
+
+def write_sweep(path, sweep: Sweep, stage: str, info: dict | None = None, qc: dict | None = None):
+    """Write ``sweep`` to ``path`` atomically (layout in docs/HDF5_LAYOUT.md).
+
+    ``info``: JSON-able facts about how this stage made it (code version, config hash, ...).
+    ``qc``: JSON-able QC figures of the stage; arrays among them go to ``/qc`` datasets.
+    """
+    import h5py
+
+    with atomic_path(path, suffix=".tmp.h5") as tmp:
+        with h5py.File(tmp, "w", track_order=True) as f:
+            _write_status(f, "ok", stage, "", info)
+            f.attrs["name"] = sweep.name
+            f.attrs["speaker"] = sweep.speaker
+            f.attrs["fs_hz"] = float(sweep.fs_hz)
+            f.attrs["t0_s"] = float(sweep.t0_s)
+            f.attrs["provenance_json"] = json.dumps(sweep.provenance, sort_keys=True, default=str)
+            f.attrs["attrs_json"] = json.dumps(sweep.attrs, sort_keys=True, default=str)
+            d = f.create_dataset("pos_mm", data=sweep.pos_mm, compression="gzip",
+                                 compression_opts=4, shuffle=True)
+            d.attrs["units"] = "mm"
+            d.attrs["dims"] = "sample, coil, axis (x anterior, y superior)"
+            v = f.create_dataset("valid", data=sweep.valid.astype(np.uint8), compression="gzip")
+            v.attrs["dims"] = "sample, coil"
+            v.attrs["meaning"] = "1 = sample usable"
+            f.create_dataset("coil_names", data=_str_array(sweep.coil_names))
+            f.create_dataset("roles", data=_str_array(sweep.roles))
+            ann = f.create_group("annotations", track_order=True)
+            for tier, segs in sweep.annotations.items():
+                g = ann.create_group(str(tier))
+                segs = list(segs)
+                g.create_dataset("start_s", data=np.array([s[0] for s in segs], dtype=float))
+                g.create_dataset("end_s", data=np.array([s[1] for s in segs], dtype=float))
+                g.create_dataset("label", data=_str_array([s[2] for s in segs]))
+            ex = f.create_group("extra", track_order=True)
+            for k, arr in sweep.extra.items():
+                ex.create_dataset(str(k), data=np.asarray(arr), compression="gzip")
+            if qc:
+                q = f.create_group("qc", track_order=True)
+                scalars = {}
+                for k, val in qc.items():
+                    if isinstance(val, np.ndarray) and val.ndim > 0:
+                        q.create_dataset(k, data=val, compression="gzip")
+                    else:
+                        scalars[k] = val
+                q.attrs["qc_json"] = json.dumps(scalars, sort_keys=True, default=str)
+
+
+def write_rejected(path, stage: str, reason: str, name: str = "", speaker: str = "",
+                   info: dict | None = None, status: str = "rejected"):
+    """Write a rejection record in place of a per-sweep output: status 'rejected', no data.
+
+    ``status="missing"`` marks an optional output that is absent (e.g. no video for LipW).
+    """
+    import h5py
+
+    with atomic_path(path, suffix=".tmp.h5") as tmp:
+        with h5py.File(tmp, "w") as f:
+            _write_status(f, status, stage, reason, info)
+            f.attrs["name"] = name
+            f.attrs["speaker"] = speaker
+
+
+def write_stage_h5(path, stage: str, datasets: dict, attrs: dict | None = None,
+                   name: str = "", speaker: str = "", info: dict | None = None,
+                   units: dict | None = None):
+    """Write a per-sweep stage output (not a sweep): arrays in ``datasets`` (str lists become
+    string datasets), JSON-able ``attrs`` in ``attrs_json``, ``units[name]`` as dataset attrs."""
+    import h5py
+
+    with atomic_path(path, suffix=".tmp.h5") as tmp:
+        with h5py.File(tmp, "w", track_order=True) as f:
+            _write_status(f, "ok", stage, "", info)
+            f.attrs["name"] = name
+            f.attrs["speaker"] = speaker
+            f.attrs["attrs_json"] = json.dumps(attrs or {}, sort_keys=True, default=str)
+            for k, val in datasets.items():
+                if isinstance(val, (list, tuple)) and (not val or isinstance(val[0], str)):
+                    d = f.create_dataset(k, data=_str_array(val))
+                else:
+                    d = f.create_dataset(k, data=np.asarray(val))
+                if units and k in units:
+                    d.attrs["units"] = units[k]
+
+
+def read_stage_h5(path) -> tuple[dict | None, dict]:
+    """Read a :func:`write_stage_h5` file: ``(data, status)``; data None unless status 'ok'.
+
+    ``data`` maps dataset names to arrays (string datasets to lists of str) plus ``"attrs"``.
+    """
+    import h5py
+
+    try:
+        f = h5py.File(path, "r")
+    except OSError as e:
+        raise InputError(path, "file", "an HDF5 stage file", str(e)) from None
+    with f:
+        status = _status_from(f, path)
+        if status["status"] != "ok":
+            return None, status
+        data = {"attrs": json.loads(f.attrs.get("attrs_json", "{}"))}
+        for k, d in f.items():
+            if isinstance(d, h5py.Dataset):
+                v = d[()]
+                if d.dtype.kind in "OS":
+                    v = [x.decode() if isinstance(x, bytes) else str(x) for x in np.atleast_1d(v)]
+                data[k] = v
+    return data, status
+
+
+def read_status(path) -> dict:
+    """``{"status", "stage", "reason", "name", "speaker", "info"}`` of a sweep file."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            return _status_from(f, path)
+    except OSError as e:
+        raise InputError(path, "file", "an HDF5 sweep file", str(e)) from None
+
+
+def _status_from(f, path) -> dict:
+    if f.attrs.get("format") != FORMAT_NAME:
+        raise InputError(path, "attribute 'format'", repr(FORMAT_NAME), repr(f.attrs.get("format")))
+    return {
+        "status": str(f.attrs["status"]),
+        "stage": str(f.attrs["stage"]),
+        "reason": str(f.attrs["reason"]),
+        "name": str(f.attrs.get("name", "")),
+        "speaker": str(f.attrs.get("speaker", "")),
+        "info": json.loads(f.attrs.get("info_json", "{}")),
+    }
+
+
+def read_sweep(path) -> tuple[Sweep | None, dict]:
+    """Read a sweep file. Returns ``(sweep, status)``; ``sweep`` is None when rejected.
+
+    ``status["qc"]`` holds the stage's QC scalars and arrays when present.
+    """
+    import h5py
+
+    try:
+        f = h5py.File(path, "r")
+    except OSError as e:
+        raise InputError(path, "file", "an HDF5 sweep file", str(e)) from None
+    with f:
+        status = _status_from(f, path)
+        if status["status"] != "ok":
+            return None, status
+        annotations = {}
+        for tier, g in f["annotations"].items():
+            labels = [x.decode() if isinstance(x, bytes) else str(x) for x in g["label"][()]]
+            annotations[tier] = list(zip(g["start_s"][()].tolist(), g["end_s"][()].tolist(), labels))
+        extra = {k: d[()] for k, d in f["extra"].items()}
+        qc = {}
+        if "qc" in f:
+            qc = json.loads(f["qc"].attrs.get("qc_json", "{}"))
+            qc.update({k: d[()] for k, d in f["qc"].items()})
+        status["qc"] = qc
+        dec = lambda a: [x.decode() if isinstance(x, bytes) else str(x) for x in a]  # noqa: E731
+        sweep = Sweep(
+            pos_mm=f["pos_mm"][()],
+            coil_names=dec(f["coil_names"][()]),
+            roles=dec(f["roles"][()]),
+            fs_hz=float(f.attrs["fs_hz"]),
+            t0_s=float(f.attrs["t0_s"]),
+            valid=f["valid"][()].astype(bool),
+            name=str(f.attrs["name"]),
+            speaker=str(f.attrs["speaker"]),
+            provenance=json.loads(f.attrs["provenance_json"]),
+            annotations=annotations,
+            extra=extra,
+            attrs=json.loads(f.attrs.get("attrs_json", "{}")),
+        )
+    return sweep, status
+
+
+def source_record(path, root=None) -> dict:
+    """Provenance entry for one source file: path (relative to ``root`` when given) and SHA-256."""
+    from pipeline.atomic import sha256_file
+
+    p = Path(path)
+    shown = str(p.relative_to(root)) if root is not None and p.is_relative_to(root) else str(p)
+    return {"path": shown, "sha256": sha256_file(p), "bytes": p.stat().st_size}

@@ -1,0 +1,122 @@
+# Everything computed at parse time: config validation, speakers, sweep sheets, input functions.
+
+import json
+from pathlib import Path
+
+from snakemake.utils import validate
+
+from pipeline.session import find_sessions, load_session, sweep_inputs, sweep_sheet
+from pipeline.inventory import PARAMETERS, PATTERN_IDS
+
+validate(config, workflow.source_path("../schemas/config.schema.yaml"))
+
+DERIVED = config["derived"]
+REPORTS = config["reports"]
+DEMO = config["demo"]
+DEMO_MODE = bool(DEMO["enabled"]) and Path(config["raw"]) == Path(DEMO["folder"])
+PY = "python -m pipeline"
+
+
+def _demo_sessions():
+    from pipeline.simulate import demo_sessions
+
+    return demo_sessions(DEMO)  # {speaker: session doc}; the files appear when simulated
+
+
+def _load_sessions():
+    """speaker -> (session.yaml path, Session, sheet rows)."""
+    from pipeline.session import Session
+
+    out = {}
+    if DEMO_MODE:
+        for spk, (rel, doc) in _demo_sessions().items():
+            path = Path(DEMO["folder"]) / rel
+            s = Session(path, doc)
+            out[spk] = (path, s, sweep_sheet(s))
+    else:
+        for path in find_sessions(config["raw"]):
+            s = load_session(path)
+            if s.speaker in out:
+                raise ValueError(f"{path}: speaker {s.speaker!r} also in {out[s.speaker][0]}")
+            out[s.speaker] = (path, s, sweep_sheet(s))
+    if not out:
+        raise ValueError(f"{config['raw']}: no session.yaml found (nor in its sub-folders)")
+    return out
+
+
+SESSIONS = _load_sessions()
+SPEAKERS = sorted(SESSIONS)
+SWEEPS = {spk: [r["sweep"] for r in rows] for spk, (_, _, rows) in SESSIONS.items()}
+ROWS = {(spk, r["sweep"]): r for spk, (_, _, rows) in SESSIONS.items() for r in rows}
+
+
+def _alternation(values):
+    return "|".join(sorted({v.replace(".", r"\.") for v in values})) or "^$"
+
+
+wildcard_constraints:
+    speaker=_alternation(SPEAKERS),
+    sweep=_alternation([s for v in SWEEPS.values() for s in v]),
+    param=_alternation(PARAMETERS),
+    pattern=_alternation(PATTERN_IDS),
+
+
+def opts(section):
+    """A config section as JSON, passed to steps as --options (changes re-run the rule)."""
+    return json.dumps(config.get(section, {}), sort_keys=True)
+
+
+def session_file(wc):
+    return str(SESSIONS[wc.speaker][0])
+
+
+def raw_inputs(wc):
+    """The sweep's raw files that exist (missing ones are the reader's to report) + session."""
+    path, sess, _ = SESSIONS[wc.speaker]
+    entry = sess.sweep_entry(wc.sweep)
+    files = [str(path)] + [str(p) for p in sweep_inputs(sess, entry, existing_only=True)]
+    row = ROWS[(wc.speaker, wc.sweep)]
+    return files
+
+
+def labels_input(wc):
+    p = ROWS[(wc.speaker, wc.sweep)]["labels"]
+    return [p] if p and Path(p).exists() else []
+
+
+def video_input(wc):
+    p = ROWS[(wc.speaker, wc.sweep)]["video"]
+    return [p] if p and Path(p).exists() else []
+
+
+def per_sweep(template, speaker, kinds=None):
+    rows = SESSIONS[speaker][2]
+    return [template.format(speaker=speaker, sweep=r["sweep"]) for r in rows
+            if kinds is None or r["kind"] in kinds]
+
+
+def patterns_of(speaker):
+    """Pattern ids recorded for a speaker (those with at least one pattern sweep)."""
+    return sorted({r["pattern"] for r in SESSIONS[speaker][2]
+                   if r["kind"] == "pattern" and r["pattern"] in PATTERN_IDS})
+
+
+def sweeps_of_pattern(speaker, pattern):
+    return [r["sweep"] for r in SESSIONS[speaker][2]
+            if r["kind"] == "pattern" and r["pattern"] == pattern]
+
+
+def final_outputs():
+    out = []
+    for spk in SPEAKERS:
+        out += [
+            f"{DERIVED}/{spk}/pattern_db.h5",
+            f"{DERIVED}/{spk}/pattern_db.csv",
+            f"{DERIVED}/{spk}/models/dominance.h5",
+            f"{DERIVED}/{spk}/models/dominance.json",
+            f"{DERIVED}/{spk}/models/dominance_seed.h5",
+            f"{DERIVED}/{spk}/evaluation.csv",
+        ]
+        out += [f"{REPORTS}/qa/{spk}/{p}.png" for p in patterns_of(spk)]
+    out.append(f"{REPORTS}/index.html")
+    return out

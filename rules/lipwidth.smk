@@ -1,0 +1,63 @@
+# Lip width from the speaker video (seed 4.1): the landmark model, then per sweep.
+
+MODEL_FILE = "resources/face_landmark.tflite"
+
+
+rule fetch_face_model:
+    output:
+        MODEL_FILE,
+    log:
+        "logs/fetch_face_model.log",
+    threads: 1
+    resources:
+        mem_mb=500,
+        runtime=10,
+    shell:
+        "{PY} fetch-model --out {output:q} > {log:q} 2>&1"
+
+
+rule lipwidth:
+    input:
+        video=video_input,
+        sweep=f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.h5",
+        model=MODEL_FILE,
+    output:
+        f"{DERIVED}/{{speaker}}/lipwidth/{{sweep}}.h5",
+    params:
+        session=session_file,
+        options=lambda wc: opts("lipwidth"),
+    log:
+        "logs/{speaker}/lipwidth/{sweep}.log",
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=10,
+    shell:
+        "{PY} lipwidth --session {params.session:q} --sweep {wildcards.sweep:q}"
+        " --sweep-file {input.sweep:q} --model {input.model:q} --out {output:q}"
+        " --options {params.options:q} > {log:q} 2>&1"
+
+
+rule lipwidth_qa:
+    input:
+        video=video_input,
+        lipwidth=f"{DERIVED}/{{speaker}}/lipwidth/{{sweep}}.h5",
+        targets=f"{DERIVED}/{{speaker}}/targets/{{sweep}}.h5",
+    output:
+        report(
+            f"{REPORTS}/qa/{{speaker}}/lipwidth/{{sweep}}.png",
+            category="Lip width",
+            subcategory="{speaker}",
+        ),
+    params:
+        session=session_file,
+    log:
+        "logs/{speaker}/lipwidth_qa/{sweep}.log",
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=5,
+    shell:
+        "{PY} lipwidth-qa --session {params.session:q} --sweep {wildcards.sweep:q}"
+        " --lipwidth {input.lipwidth:q} --targets {input.targets:q} --out {output:q}"
+        " > {log:q} 2>&1"

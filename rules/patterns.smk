@@ -1,0 +1,37 @@
+# Aggregates per speaker: corpus normalisation (seed 2.1) and the pattern database (seed 2.3).
+
+
+rule normalise:
+    input:
+        parameters=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/parameters/{{sweep}}.h5", wc.speaker),
+        targets=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/targets/{{sweep}}.h5", wc.speaker),
+    output:
+        f"{DERIVED}/{{speaker}}/normalisation.json",
+    log:
+        "logs/{speaker}/normalise.log",
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    shell:
+        "{PY} normalise --parameters {input.parameters:q} --targets {input.targets:q}"
+        " --out {output:q} > {log:q} 2>&1"
+
+
+rule pattern_db:
+    input:
+        targets=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/targets/{{sweep}}.h5", wc.speaker),
+        normalisation=f"{DERIVED}/{{speaker}}/normalisation.json",
+    output:
+        h5=f"{DERIVED}/{{speaker}}/pattern_db.h5",
+        csv=f"{DERIVED}/{{speaker}}/pattern_db.csv",
+    log:
+        "logs/{speaker}/pattern_db.log",
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    shell:
+        "{PY} pattern-db --speaker {wildcards.speaker:q} --targets {input.targets:q}"
+        " --normalisation {input.normalisation:q} --out {output.h5:q} --csv {output.csv:q}"
+        " > {log:q} 2>&1"

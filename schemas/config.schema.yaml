@@ -1,0 +1,81 @@
+$schema: "https://json-schema.org/draft/2020-12/schema"
+description: Workflow configuration (config/config.yaml); defaults here are the documented ones.
+type: object
+additionalProperties: false
+properties:
+  raw:
+    type: string
+    description: folder with session.yaml, or a folder of speaker folders each with one
+    default: raw/demo
+  derived: {type: string, default: derived}
+  reports: {type: string, default: reports}
+  demo:
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      enabled: {type: boolean, default: true}
+      folder: {type: string, default: raw/demo}
+      speaker: {type: string, pattern: "^[A-Za-z0-9][A-Za-z0-9_.-]*$", default: demo}
+      speakers: {type: integer, minimum: 1, default: 1, description: number of virtual speakers (demo_1 ...)}
+      seed: {type: integer, default: 20031}
+      noise_mm: {type: number, minimum: 0, default: 0.08}
+      quantisation_mm: {type: number, minimum: 0, default: 0.25}
+      head_motion: {type: boolean, default: true}
+      dropouts: {type: boolean, default: true}
+      video: {type: boolean, default: true}
+      faults: {type: boolean, default: false}
+      patterns:
+        description: restrict the corpus to these pattern ids (small fixtures); empty = all 135
+        type: array
+        items: {type: string}
+        default: []
+  headmotion:
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      reference_lowpass_hz: {type: number, exclusiveMinimum: 0, default: 5.0}
+      articulator_lowpass_hz: {type: number, exclusiveMinimum: 0, default: 20.0}
+      filter_order: {type: integer, minimum: 1, maximum: 8, default: 4}
+      rigidity_tolerance_mm: {type: number, exclusiveMinimum: 0, default: 1.0}
+      max_gap_s: {type: number, minimum: 0, default: 0.05}
+      reference_angle: {enum: [session_mean, bite_plate], default: session_mean}
+  lipwidth:
+    type: object
+    additionalProperties: true
+    default: {}
+    properties:
+      enabled: {type: boolean, default: true}
+      method: {enum: [auto, mesh, colour], default: auto}
+      smoothing: {enum: [none, median, savgol], default: savgol}
+      smoothing_window: {type: integer, minimum: 1, default: 5}
+      offset_check: {type: boolean, default: true}
+  segments:
+    type: object
+    additionalProperties: true
+    default: {}
+    properties:
+      auto_when_unlabelled: {type: boolean, default: true}
+  targets:
+    type: object
+    additionalProperties: true
+    default: {}
+    properties:
+      syllable: {type: integer, minimum: 1, maximum: 4, default: 3}
+      velocity_smoothing_s: {type: number, minimum: 0, default: 0.02}
+  fit:
+    type: object
+    additionalProperties: true
+    default: {}
+    properties:
+      starts: {type: integer, minimum: 1, default: 8}
+      random_search_seconds: {type: number, minimum: 0, default: 30}
+      seed: {type: integer, default: 7}
+  synthesis:
+    type: object
+    additionalProperties: true
+    default: {}
+    properties:
+      hold_fraction: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.6}
+      frame_rate_hz: {type: number, exclusiveMinimum: 0, default: 100}
