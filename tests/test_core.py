@@ -1,0 +1,130 @@
+"""The canonical sweep, its HDF5 layout, the inventory, session files and configuration."""
+
+import json
+
+import numpy as np
+import pytest
+
+from pipeline.config import config_hash, load_config, validate
+from pipeline.errors import ConfigError, InputError
+from pipeline.inventory import (CONSONANT_IDS, PATTERN_IDS, VISEME_IDS, VOWEL_IDS,
+                                pattern_phones, phone_to_visemes, split_pattern)
+from pipeline.session import load_session, resolve_inside, safe_sweep_id, sweep_sheet
+from pipeline.sweep import (ROLES, Sweep, read_stage_h5, read_status, read_sweep, write_rejected,
+                            write_stage_h5, write_sweep)
+
+
+def _sweep(n=50):
+    rng = np.random.default_rng(0)
+    pos = rng.normal(size=(n, 8, 2))
+    pos[3, 2] = np.nan
+    return Sweep(pos, [f"ch{i}" for i in range(8)], list(ROLES), 200.0, t0_s=1.5, name="s1",
+                 speaker="spk", provenance={"reader": "test", "sources": []},
+                 annotations={"phones": [(0.0, 0.1, "a"), (0.1, 0.2, "ʃ")]},
+                 extra={"tilt": np.ones((n, 8))}, attrs={"comment": "x"})
+
+
+def test_sweep_roundtrip(tmp_path):
+    s = _sweep()
+    assert not s.valid[3, 2] and s.valid[3, 1]
+    write_sweep(tmp_path / "a.h5", s, "ingest", info={"k": 1}, qc={"n": 3, "dev": np.arange(4.0)})
+    r, st = read_sweep(tmp_path / "a.h5")
+    assert st["status"] == "ok" and st["info"] == {"k": 1} and st["qc"]["n"] == 3
+    np.testing.assert_array_equal(st["qc"]["dev"], np.arange(4.0))
+    np.testing.assert_array_equal(r.pos_mm, s.pos_mm)
+    np.testing.assert_array_equal(r.valid, s.valid)
+    assert r.roles == s.roles and r.coil_names == s.coil_names
+    assert r.fs_hz == 200.0 and r.t0_s == 1.5 and r.annotations == s.annotations
+    assert r.attrs == {"comment": "x"}
+    assert np.allclose(r.t_s[:2], [1.5, 1.505])
+    assert r.coil("jaw").shape == (50, 2)
+
+
+def test_sweep_rejects_bad_shapes():
+    with pytest.raises(ValueError):
+        Sweep(np.zeros((5, 3)), ["a"] * 3, ["jaw"] * 3, 200)
+    with pytest.raises(ValueError):
+        Sweep(np.zeros((5, 1, 2)), ["a"], ["elbow"], 200)
+    with pytest.raises(ValueError):
+        Sweep(np.zeros((5, 1, 2)), ["a"], ["jaw"], 0)
+
+
+def test_rejection_and_stage_records(tmp_path):
+    write_rejected(tmp_path / "r.h5", "ingest", "bad file", name="s", speaker="p")
+    assert read_status(tmp_path / "r.h5")["reason"] == "bad file"
+    sw, st = read_sweep(tmp_path / "r.h5")
+    assert sw is None and st["status"] == "rejected"
+    write_stage_h5(tmp_path / "t.h5", "targets", {"role": ["C", "V"], "x": np.arange(2.0)},
+                   attrs={"pattern": "p-a"}, units={"x": "mm"})
+    d, st = read_stage_h5(tmp_path / "t.h5")
+    assert d["role"] == ["C", "V"] and d["attrs"]["pattern"] == "p-a" and st["stage"] == "targets"
+    (tmp_path / "junk.h5").write_bytes(b"not hdf5")
+    with pytest.raises(InputError, match="junk.h5"):
+        read_status(tmp_path / "junk.h5")
+
+
+def test_inventory():
+    assert len(CONSONANT_IDS) == 9 and len(VOWEL_IDS) == 15 and len(VISEME_IDS) == 24
+    assert len(PATTERN_IDS) == 135 and len({p.lower() for p in PATTERN_IDS}) == 135
+    assert split_pattern("sh-oeh") == ("sh", "oeh")
+    assert pattern_phones("p-a") == ["p", "a"] * 4
+    cases = {"a:": ["a"], "aː": ["a"], "E:": ["eh"], "ɛ": ["eh"], "2:": ["oe"], "ø": ["oe"],
+             "aI": ["a", "ih"], "OY": ["oh", "yh"], "ts": ["t", "s"], "pf": ["p", "f"],
+             "tS": ["t", "sh"], "h": [], "?": [], "ʔ": [], "_": ["pause"], "a_loud": ["a"],
+             "ç": ["ch"], "C": ["ch"], "ʁ": ["x"], "r": ["x"], "ŋ": ["k"], "N": ["k"],
+             "n=": ["t"], "ɐ": ["er"], "6": ["er"], "ə": ["schwa"], "m": ["p"], "v": ["f"]}
+    for phone, want in cases.items():
+        assert phone_to_visemes(phone) == want, phone
+    with pytest.raises(InputError, match="'qq'"):
+        phone_to_visemes("qq", source="x.pho", where="line 3")
+
+
+def test_config_defaults_and_errors(tmp_path):
+    cfg = load_config()
+    assert cfg["headmotion"]["rigidity_tolerance_mm"] == 1.0
+    assert cfg["demo"]["speakers"] == 1
+    with pytest.raises(ConfigError, match="headmotion"):
+        validate({"headmotion": {"filter_order": 0}}, "config")
+    with pytest.raises(ConfigError, match="nonsense"):
+        validate({"nonsense": 1}, "config")
+    assert config_hash({"a": 1, "b": 2}) == config_hash({"b": 2, "a": 1})
+
+
+def _session(tmp_path, sweeps, fmt="est"):
+    import yaml
+
+    doc = {"speaker": "s1", "format": fmt, "channels": {"1": "nose"}, "sweeps": sweeps}
+    p = tmp_path / "session.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    return p
+
+
+def test_session_paths_cannot_leave_folder(tmp_path):
+    s = load_session(_session(tmp_path, [{"id": "a b/../c", "file": "x.ema"}]))
+    rows = sweep_sheet(s)
+    assert rows[0]["sweep"] != "a b/../c" and "/" not in rows[0]["sweep"]
+    assert safe_sweep_id("ok_1.2") == "ok_1.2"
+    assert safe_sweep_id("a/b") != safe_sweep_id("a_b")
+    for bad in ("../x.ema", "/etc/passwd", "sub/../../x"):
+        with pytest.raises(ConfigError, match="session.yaml"):
+            load_session(_session(tmp_path, [{"id": "a", "file": bad}]))
+    with pytest.raises(ConfigError, match="unique"):
+        load_session(_session(tmp_path, [{"id": "a", "file": "x"}, {"id": "a", "file": "y"}]))
+    with pytest.raises(ConfigError, match="number"):
+        load_session(_session(tmp_path, [{"id": "a"}], fmt="ag100"))
+    assert resolve_inside(tmp_path, "a/b.txt", "file", "s").name == "b.txt"
+
+
+def test_yaml_is_loaded_safely(tmp_path):
+    p = tmp_path / "session.yaml"
+    p.write_text("!!python/object/apply:os.system ['echo pwned']\n")
+    with pytest.raises(ConfigError):
+        load_session(p)
+
+
+def test_cli_lists_steps(capsys):
+    from pipeline.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    assert "headcorrect" in capsys.readouterr().out
