@@ -1,0 +1,1 @@
+"""Readers: one module per recording format, each returning the canonical ``Sweep``."""

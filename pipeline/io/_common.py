@@ -1,0 +1,112 @@
+"""What every reader shares: channel-to-role maps, axis choice, provenance, size caps."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.errors import InputError
+from pipeline.sweep import ALL_ROLES, source_record
+
+#: Upper bound for counts read from a header before the file size is known to back them.
+MAX_CHANNELS = 1024
+
+
+def role_map(channel_map: dict | None, where) -> dict[str, str]:
+    """Normalise a session's ``channels:`` map to {str(key): role}; unknown roles are refused."""
+    out = {}
+    for key, role in (channel_map or {}).items():
+        role = str(role)
+        if role not in ALL_ROLES:
+            raise InputError(where, f"channels[{key!r}]", f"a coil role among {ALL_ROLES}",
+                             repr(role))
+        out[str(key).strip()] = role
+    return out
+
+
+def roles_for(names: list[str], numbers: list[int], channel_map: dict | None, where) -> list[str]:
+    """Role of each source channel: looked up by its name, then by its 1-based number."""
+    m = role_map(channel_map, where)
+    roles = []
+    for name, num in zip(names, numbers):
+        roles.append(m.get(str(name), m.get(str(num), "other")))
+    return roles
+
+
+def sources(paths, root=None) -> list[dict]:
+    return [source_record(p, root) for p in paths if Path(p).is_file()]
+
+
+def provenance(reader: str, paths, options: dict, root=None, **more) -> dict:
+    rec = {"reader": reader, "sources": sources(paths, root), "options": dict(options or {})}
+    rec.update(more)
+    return rec
+
+
+def require_file(path, what: str) -> Path:
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(p, "file", f"the {what} file", "no such file")
+    return p
+
+
+def opt_choice(options: dict, key: str, default, allowed, where):
+    val = (options or {}).get(key, default)
+    if val not in allowed:
+        raise InputError(where, f"format option {key!r}", f"one of {list(allowed)}", repr(val))
+    return val
+
+
+def opt_float(options: dict, key: str, default, where, positive: bool = False) -> float:
+    val = (options or {}).get(key, default)
+    try:
+        f = float(val)
+    except (TypeError, ValueError):
+        raise InputError(where, f"format option {key!r}", "a number", repr(val)) from None
+    if not np.isfinite(f) or (positive and f <= 0):
+        raise InputError(where, f"format option {key!r}",
+                         "a positive finite number" if positive else "a finite number", repr(val))
+    return f
+
+
+_AXIS = re.compile(r"^([+-]?)([xyz])$")
+
+
+def parse_axes(axes: dict | None, default: dict, where) -> tuple[tuple[int, int], tuple[int, int]]:
+    """``{x: "+y", y: "+z"}`` -> ((source index, sign) of anterior, (index, sign) of superior)."""
+    axes = {**default, **(axes or {})}
+    out = []
+    for k in ("x", "y"):
+        m = _AXIS.match(str(axes[k]).strip())
+        if not m:
+            raise InputError(where, f"axes.{k}", "a signed source axis like '+y' or '-z'",
+                             repr(axes[k]))
+        out.append(("xyz".index(m.group(2)), -1 if m.group(1) == "-" else 1))
+    if out[0][0] == out[1][0]:
+        raise InputError(where, "axes", "two different source axes for x and y", repr(axes))
+    return out[0], out[1]
+
+
+def project_3d(xyz_mm: np.ndarray, axes: dict | None, default: dict, where) -> np.ndarray:
+    """(n, coils, 3) device coordinates -> (n, coils, 2) midsagittal x anterior, y superior."""
+    (ix, sx), (iy, sy) = parse_axes(axes, default, where)
+    return np.stack([sx * xyz_mm[..., ix], sy * xyz_mm[..., iy]], axis=-1)
+
+
+def remaining_axis(axes: dict | None, default: dict, where) -> int:
+    """Index of the source axis that is neither anterior nor superior (the lateral one)."""
+    (ix, _), (iy, _) = parse_axes(axes, default, where)
+    return ({0, 1, 2} - {ix, iy}).pop()
+
+
+def check_count(value, name: str, where, lo: int = 0, hi: int | None = None) -> int:
+    """A header count as int within [lo, hi]; otherwise an InputError naming the key."""
+    try:
+        n = int(str(value).strip())
+    except (TypeError, ValueError):
+        raise InputError(where, f"header {name}", "an integer", repr(value)) from None
+    if n < lo or (hi is not None and n > hi):
+        raise InputError(where, f"header {name}", f"an integer in [{lo}, {hi}]", str(n))
+    return n
