@@ -1,0 +1,112 @@
+"""Workflow speed on the 135-sweep demo corpus (issue 6, item 4).
+
+    python benchmarks/bench_workflow.py [--keep DIR] [--speakers 10]
+
+Copies the tracked project into a temporary folder, generates the demo corpus once, then times
+(1) a full rebuild from empty derived/ and reports/, (2) a no-op rerun, (3) the rerun after one
+raw sweep changes (and checks that only that sweep's jobs plus the aggregates ran), and (4) the
+DAG build (dry run) for 1 and N virtual speakers x 135 sweeps, to show that cost grows linearly.
+Goals on 2 cores: <= 90 s, <= 3 s, <= 15 s, and <= 5 s for the 10-speaker DAG.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def sh(cmd, cwd, check=True):
+    t = time.perf_counter()
+    p = subprocess.run(cmd, cwd=cwd, shell=True, capture_output=True, text=True)
+    dt = time.perf_counter() - t
+    if check and p.returncode != 0:
+        sys.stderr.write(p.stdout[-4000:] + p.stderr[-4000:])
+        raise SystemExit(f"failed ({p.returncode}): {cmd}")
+    return dt, p.stdout + p.stderr
+
+
+def copy_project(dst: Path):
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT,
+                           capture_output=True, text=True, check=True).stdout.split()
+    for f in files:
+        src = ROOT / f
+        if src.is_file():
+            (dst / f).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dst / f)
+    if (ROOT / "resources").is_dir():  # the face model, fetched once
+        shutil.copytree(ROOT / "resources", dst / "resources", dirs_exist_ok=True)
+
+
+def jobs_run(log: str) -> dict:
+    counts = {}
+    for m in re.finditer(r"^rule (\w+):", log, flags=re.M):
+        counts[m.group(1)] = counts.get(m.group(1), 0) + 1
+    return counts
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--keep", type=Path, help="work in this folder and keep it")
+    ap.add_argument("--speakers", type=int, default=10)
+    args = ap.parse_args()
+    work = args.keep or Path(tempfile.mkdtemp(prefix="massy-bench-"))
+    work.mkdir(parents=True, exist_ok=True)
+    copy_project(work)
+    snake = f"{sys.executable} -m snakemake --cores {os.cpu_count() or 2} -p"
+    cores = os.cpu_count()
+    print(f"machine: {cores} cores; work folder {work}")
+
+    # the corpus is raw input, not part of the rebuild
+    dt_sim, _ = sh(f"{snake} --until simulate_demo fetch_face_model", work)
+    print(f"demo corpus generation: {dt_sim:.1f} s (not counted)")
+
+    for d in ("derived", "reports", "logs"):
+        shutil.rmtree(work / d, ignore_errors=True)
+    dt_full, log_full = sh(f"{snake} all", work)
+    n_full = sum(jobs_run(log_full).values())
+    dt_noop, log_noop = sh(f"{snake} all", work)
+
+    # change one raw sweep: rewrite one AG100 coordinate file with one sample altered
+    raw = sorted((work / "raw" / "demo").rglob("*.0[0-9][0-9]"))
+    target = raw[len(raw) // 2]
+    data = bytearray(target.read_bytes())
+    data[0] ^= 1
+    target.write_bytes(bytes(data))
+    dt_one, log_one = sh(f"{snake} all", work)
+    ran = jobs_run(log_one)
+
+    dag = {}
+    for n in (1, args.speakers):
+        cfg = f"--config demo='{{speakers: {n}}}'" if n > 1 else ""
+        dag[n], _ = sh(f"{snake} -n all {cfg} --quiet rules", work)
+
+    goals = {"full": 90.0, "noop": 3.0, "one": 15.0, "dag": 5.0}
+    print(f"full rebuild        : {dt_full:7.1f} s  ({n_full} jobs)   goal {goals['full']:.0f} s"
+          f"  ratio {dt_full / goals['full']:.2f}")
+    print(f"no-op rerun         : {dt_noop:7.1f} s                goal {goals['noop']:.0f} s"
+          f"  ratio {dt_noop / goals['noop']:.2f}")
+    print(f"one sweep changed   : {dt_one:7.1f} s  ({sum(ran.values())} jobs: {ran})"
+          f"   goal {goals['one']:.0f} s  ratio {dt_one / goals['one']:.2f}")
+    print(f"DAG, 1 speaker      : {dag[1]:7.1f} s")
+    print(f"DAG, {args.speakers} speakers    : {dag[args.speakers]:7.1f} s   goal "
+          f"{goals['dag']:.0f} s  ratio {dag[args.speakers] / goals['dag']:.2f}; "
+          f"per speaker {dag[args.speakers] / args.speakers:.2f} s vs {dag[1]:.2f} s for one")
+    per_sweep_rules = {"ingest", "headcorrect", "lipwidth", "segment", "parameters", "targets",
+                       "lipwidth_qa", "qa_pattern"}
+    extra = {r: c for r, c in ran.items() if r in per_sweep_rules and c > 1}
+    print("only the changed sweep's jobs re-ran:", "yes" if not extra else f"NO {extra}")
+    if not args.keep:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
