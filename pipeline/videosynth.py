@@ -1,0 +1,189 @@
+"""Frontal video of the virtual speaker: a real face whose mouth follows LipW, LJawH and LipH.
+
+The face is the public-domain NASA portrait that ships with scikit-image
+(``skimage.data.astronaut()``), cropped and scaled to GRID's 360x288. Its own mouth is painted
+out once; every frame a mouth is drawn in its place with the lip corners exactly where the
+ground truth puts them, so the corner distance in px is known by construction (sub-pixel
+drawing, then a light blur and camera noise so that the tracker meets soft edges, not a cartoon).
+
+LipW is normalised -1..1 (+1 narrowest, -1 widest, 0 neutral), LJawH 0..1, LipH -1..1
+(+1 maximum closure, -1 maximum opening), as in the seed's section 2.1.
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import numpy as np
+
+FRAME_W_PX, FRAME_H_PX = 360, 288
+FPS = 25.0
+#: crop of the 512x512 astronaut photo (x0, y0, width, height) scaled to the frame
+_CROP = (112, 23, 225, 180)
+#: neutral mouth, frame px: centre and corner distance
+MOUTH_CX_PX, MOUTH_CY_PX = 178.0, 187.0
+NEUTRAL_WIDTH_PX = 66.0
+#: width factor at LipW = +1 (narrowest) and -1 (widest)
+NARROW_FACTOR, SPREAD_FACTOR = 0.75, 1.15
+#: lip heights at neutral, px
+UPPER_LIP_PX, LOWER_LIP_PX = 8.0, 10.0
+#: ROI drawn per frame (x0, y0, x1, y1), px; holds the widest, most open mouth and the jaw drop
+_ROI = (96, 150, 262, 282)
+
+_LIP_BGR = np.array([92, 92, 170], np.float32)
+_DARK_BGR = np.array([38, 30, 52], np.float32)
+_TEETH_BGR = np.array([190, 200, 210], np.float32)
+
+
+def width_factor(lipw) -> np.ndarray:
+    """Corner-distance factor for normalised LipW (piecewise linear, 1 at neutral)."""
+    lipw = np.clip(np.asarray(lipw, dtype=float), -1.0, 1.0)
+    return np.where(lipw >= 0, 1.0 - (1.0 - NARROW_FACTOR) * lipw,
+                    1.0 + (SPREAD_FACTOR - 1.0) * (-lipw))
+
+
+def ground_truth_width_px(lipw) -> np.ndarray:
+    """Corner distance in px that :func:`write_demo_video` draws for LipW."""
+    return NEUTRAL_WIDTH_PX * width_factor(lipw)
+
+
+def aperture_px(ljawh, liph) -> np.ndarray:
+    """Inner-lip distance in px: zero at full closure (LipH=+1), wider with jaw and lip opening."""
+    ljawh = np.clip(np.asarray(ljawh, dtype=float), 0.0, 1.0)
+    liph = np.clip(np.asarray(liph, dtype=float), -1.0, 1.0)
+    return np.clip((2.0 + 14.0 * ljawh) * (1.0 - liph), 0.0, 34.0)
+
+
+@functools.lru_cache(maxsize=1)
+def base_face() -> np.ndarray:
+    """The face frame (BGR uint8, 288x360) with its own mouth painted out."""
+    import cv2
+    from skimage import data
+
+    rgb = data.astronaut()
+    x0, y0, w, h = _CROP
+    face = cv2.resize(rgb[y0:y0 + h, x0:x0 + w], (FRAME_W_PX, FRAME_H_PX),
+                      interpolation=cv2.INTER_AREA)
+    face = cv2.cvtColor(face, cv2.COLOR_RGB2BGR)
+    mask = np.zeros(face.shape[:2], np.uint8)
+    cv2.ellipse(mask, (int(MOUTH_CX_PX), int(MOUTH_CY_PX) + 1), (44, 19), 0, 0, 360, 255, -1)
+    face = cv2.inpaint(face, mask, 5, cv2.INPAINT_TELEA)
+    # inpainting leaves a flat patch; a blur of the patch alone keeps it from looking pasted
+    soft = cv2.GaussianBlur(face, (0, 0), 3.0)
+    m = cv2.GaussianBlur(mask.astype(np.float32) / 255.0, (0, 0), 3.0)[..., None]
+    return (face * (1 - m) + soft * m).astype(np.uint8)
+
+
+def _lens(cx, cy, half_w, h_top, h_bot, n=48, power=0.6):
+    """Closed polygon (n,2) of a lens between two corners: top bulge h_top, bottom h_bot (px)."""
+    u = np.linspace(-1.0, 1.0, n)
+    prof = (1.0 - u ** 2) ** power
+    top = np.stack([cx + u * half_w, cy - h_top * prof], 1)
+    bot = np.stack([cx - u * half_w, cy + h_bot * prof[::-1]], 1)[1:-1]
+    return np.concatenate([top, bot])
+
+
+def _fill(img, poly, colour, alpha=1.0, shift=4):
+    """Anti-aliased sub-pixel fill of ``poly`` (px) blended into ``img`` (float32)."""
+    import cv2
+
+    mask = np.zeros(img.shape[:2], np.uint8)
+    pts = np.round(poly * (1 << shift)).astype(np.int32)
+    cv2.fillPoly(mask, [pts], 255, lineType=cv2.LINE_AA, shift=shift)
+    a = (mask.astype(np.float32) * (alpha / 255.0))[..., None]
+    img *= 1.0 - a
+    img += a * colour
+
+
+def render_mouth(roi_bgr: np.ndarray, width_px: float, open_px: float, jaw_px: float,
+                 origin_px=(0.0, 0.0)) -> np.ndarray:
+    """Draw a mouth into a float32 ROI; corners at (MOUTH_CX +- width/2, MOUTH_CY) in frame px."""
+    cx = MOUTH_CX_PX - origin_px[0]
+    cy = MOUTH_CY_PX - origin_px[1]
+    half = width_px / 2.0
+    # rounding pushes the lips out and makes them look fuller
+    fuller = np.sqrt(NEUTRAL_WIDTH_PX / max(width_px, 1.0))
+    hu, hl = UPPER_LIP_PX * fuller, LOWER_LIP_PX * fuller
+    a = open_px / 2.0
+    _fill(roi_bgr, _lens(cx, cy, half, hu + a * 0.6, hl + a * 1.1, power=0.55), _LIP_BGR)
+    # the line between the lips: dark even when closed, running into both corners
+    inner_top = max(a * 0.6, 0.7)
+    inner_bot = max(a * 1.1, 0.7)
+    _fill(roi_bgr, _lens(cx, cy, half, inner_top, inner_bot, power=0.45), _DARK_BGR)
+    if open_px > 6:
+        _fill(roi_bgr, _lens(cx, cy - a * 0.6 + 1.5, half * 0.62, 0.0, min(4.0, a * 0.35),
+                             power=0.5), _TEETH_BGR, alpha=0.85)
+    return roi_bgr
+
+
+def _jaw_shift(roi: np.ndarray, jaw_px: float, origin_y: float) -> np.ndarray:
+    """Shift the lower face down by up to ``jaw_px`` (0 at the mouth line, full at the chin)."""
+    import cv2
+
+    if jaw_px < 0.05:
+        return roi
+    h, w = roi.shape[:2]
+    y = np.arange(h, dtype=np.float32) + origin_y
+    ramp = np.clip((y - MOUTH_CY_PX) / 25.0, 0.0, 1.0)
+    fade = np.clip((origin_y + h - 1 - y) / 20.0, 0.0, 1.0)  # back to 0 at the ROI's edge
+    x = np.arange(w, dtype=np.float32)
+    side = np.clip(np.minimum(x, w - 1 - x) / 25.0, 0.0, 1.0)  # and at its sides
+    map_y = (y[:, None] - origin_y - jaw_px * (ramp * fade)[:, None] * side[None, :])
+    map_y = map_y.astype(np.float32)
+    map_x = np.repeat(x[None, :], h, axis=0)
+    return cv2.remap(roi, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+def render_frame(width_px: float, open_px: float, jaw_px: float, noise=None) -> np.ndarray:
+    """One BGR uint8 frame with the mouth of the given corner distance and opening (px)."""
+    import cv2
+
+    frame = base_face().copy()
+    x0, y0, x1, y1 = _ROI
+    roi = _jaw_shift(frame[y0:y1, x0:x1], jaw_px, float(y0)).astype(np.float32)
+    render_mouth(roi, width_px, open_px, jaw_px, origin_px=(float(x0), float(y0)))
+    roi = cv2.GaussianBlur(roi, (0, 0), 0.7)
+    if noise is not None:
+        roi += noise[y0:y1, x0:x1]
+    frame[y0:y1, x0:x1] = np.clip(roi, 0, 255).astype(np.uint8)
+    return frame
+
+
+def write_demo_video(out_path, frame_t_s, lipw, ljawh, liph, seed: int = 0) -> np.ndarray:
+    """Write a 25 fps frontal MJPG video (360x288) of the virtual speaker; return the
+    ground-truth lip-corner distance in px per frame.
+
+    ``frame_t_s``: frame times (s), one per frame (only their number is used: the video's
+    frame rate is 25 fps); ``lipw``, ``ljawh``, ``liph``: normalised parameters at those times.
+    """
+    import cv2
+
+    from pipeline.atomic import atomic_path
+
+    frame_t_s = np.asarray(frame_t_s, dtype=float)
+    n = frame_t_s.size
+    lipw, ljawh, liph = (np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in
+                         (lipw, ljawh, liph))
+    width = ground_truth_width_px(np.nan_to_num(lipw))
+    opening = aperture_px(np.nan_to_num(ljawh), np.nan_to_num(liph))
+    jaw = 12.0 * np.clip(np.nan_to_num(ljawh), 0, 1)
+    rng = np.random.default_rng(seed)
+    x0, y0, x1, y1 = _ROI
+    # a few noise fields cycled: fresh noise every frame would cost more than the drawing
+    noises = [np.zeros((FRAME_H_PX, FRAME_W_PX, 3), np.float32) for _ in range(6)]
+    for z in noises:
+        z[y0:y1, x0:x1] = rng.normal(0.0, 2.0, (y1 - y0, x1 - x0, 3))
+    order = rng.integers(0, len(noises), n)
+    out_path = Path(out_path)
+    with atomic_path(out_path, suffix=".tmp" + (out_path.suffix or ".avi")) as tmp:
+        vw = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"MJPG"), FPS,
+                             (FRAME_W_PX, FRAME_H_PX))
+        if not vw.isOpened():
+            raise RuntimeError(f"OpenCV cannot write MJPG video to {tmp}")
+        try:
+            for i in range(n):
+                vw.write(render_frame(width[i], opening[i], jaw[i], noises[order[i]]))
+        finally:
+            vw.release()
+    return width
