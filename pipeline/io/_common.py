@@ -26,13 +26,60 @@ def role_map(channel_map: dict | None, where) -> dict[str, str]:
     return out
 
 
-def roles_for(names: list[str], numbers: list[int], channel_map: dict | None, where) -> list[str]:
-    """Role of each source channel: looked up by its name, then by its 1-based number."""
+#: Usual coil names of public corpora (MOCHA, Haskins mview, EMU, AG501 tools) -> role, used
+#: for channels the session's map does not name (format option ``name_roles: false`` turns it
+#: off). Keys lower case.
+NAME_ROLES = {
+    "bn": "nose", "nose": "nose",
+    "ui": "upper_incisor", "upper_incisor": "upper_incisor",
+    "li": "jaw", "jaw": "jaw", "jw": "jaw",
+    "ul": "upper_lip", "upper_lip": "upper_lip", "ulip": "upper_lip",
+    "ll": "lower_lip", "lower_lip": "lower_lip", "llip": "lower_lip",
+    "tt": "tongue_tip", "t_tip": "tongue_tip", "ttip": "tongue_tip", "tongue_tip": "tongue_tip",
+    "tb": "tongue_blade", "t_mid": "tongue_blade", "tongue_blade": "tongue_blade",
+    "td": "tongue_dorsum", "tr": "tongue_dorsum", "t_back": "tongue_dorsum",
+    "tongue_dorsum": "tongue_dorsum",
+    "v": "velum", "velum": "velum",
+    "ml": "lip_corner", "lip_corner": "lip_corner",
+    "jawl": "jaw_lateral", "lear": "ear_left", "rear": "ear_right", "chin": "chin",
+}
+
+
+def roles_for(names: list[str], numbers: list[int], channel_map: dict | None, where,
+              aliases: bool = True) -> list[str]:
+    """Role of each source channel: the session's map by name, then by 1-based number, then
+    (``aliases``) the usual role of its name in ``NAME_ROLES``; else ``"other"``."""
     m = role_map(channel_map, where)
     roles = []
     for name, num in zip(names, numbers):
-        roles.append(m.get(str(name), m.get(str(num), "other")))
+        role = m.get(str(name), m.get(str(num)))
+        if role is None and aliases:
+            role = NAME_ROLES.get(str(name).strip().lower())
+        roles.append(role or "other")
     return roles
+
+
+#: Nominal device rates that a rate estimated from jittery time stamps snaps to (within 2 %).
+NOMINAL_RATES_HZ = (10, 20, 25, 50, 60, 100, 120, 200, 250, 400, 500, 1000, 1250, 2000)
+
+
+def rate_from_times(t_s: np.ndarray, where, default: float | None = None) -> float:
+    """Sample rate in Hz from frame times: (n - 1) / span, snapped to a nominal device rate when
+    within 2 % (NDI and EST time stamps jitter)."""
+    t = np.asarray(t_s, dtype=np.float64)
+    t = t[np.isfinite(t)]
+    if len(t) < 2:
+        if default is None:
+            raise InputError(where, "time column", "at least two frame times (or the "
+                             "sample_rate_hz option)", f"{len(t)}")
+        return float(default)
+    span = float(t[-1] - t[0])
+    if not span > 0 or np.any(np.diff(t) <= 0):
+        raise InputError(where, "time column", "strictly increasing frame times",
+                         "times that do not increase")
+    fs = (len(t) - 1) / span
+    near = min(NOMINAL_RATES_HZ, key=lambda r: abs(r - fs))
+    return float(near) if abs(near - fs) <= 0.02 * near else fs
 
 
 def sources(paths, root=None) -> list[dict]:
