@@ -1,0 +1,90 @@
+"""``normalise``: the corpus normalisation of one speaker (aggregate over all sweeps)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pipeline.steps._common import log, setup_logging
+
+STAGE = "normalise"
+
+
+def add_arguments(p):
+    p.add_argument("--parameters", required=True, nargs="+", type=Path,
+                   help="every sweep's parameters .h5")
+    p.add_argument("--targets", required=True, nargs="+", type=Path,
+                   help="every sweep's targets .h5")
+    p.add_argument("--out", required=True, type=Path, help="normalisation.json")
+
+
+def neutral_values(params: list[tuple[str, dict]], edge_s: float) -> dict:
+    """param -> (median raw rest value, [sweeps]): rest trials when there are any, else the
+    first and last ``edge_s`` of every sweep; LipW falls back to the lip-width stage's
+    per-sweep neutral widths."""
+    import numpy as np
+
+    from pipeline.inventory import PARAMETERS
+    from pipeline.normalise import rest_values
+
+    rest = [(s, d) for s, d in params if d["attrs"].get("kind") in ("rest",)]
+    use, whole = (rest, True) if rest else (params, False)
+    out = {}
+    for p in PARAMETERS:
+        vals, sw = [], []
+        for sid, d in use:
+            if p not in d:
+                continue
+            v = rest_values(d["t_s"], d[p], edge_s, whole)
+            if len(v):
+                vals.append(v)
+                sw.append(sid)
+        if not vals and p == "LipW":
+            nv = [(s, d["attrs"].get("lipw_neutral_px", np.nan)) for s, d in params]
+            nv = [(s, float(v)) for s, v in nv if v is not None and np.isfinite(float(v))]
+            if nv:
+                out[p] = (float(np.median([v for _, v in nv])), [s for s, _ in nv])
+                continue
+        out[p] = (float(np.median(np.concatenate(vals))), sw) if vals else (np.nan, [])
+    return out
+
+
+def run(args) -> int:
+    setup_logging()
+    from pipeline import __version__
+    from pipeline.atomic import sha256_file, write_json
+    from pipeline.normalise import REST_EDGE_S, build_normalisation
+    from pipeline.sweep import read_stage_h5
+
+    params, targets, estimates, skipped = [], [], {}, {}
+    calibration = None
+    for path in args.parameters:
+        data, st = read_stage_h5(path)
+        sid = st["name"] or Path(path).stem
+        if data is None:
+            skipped[sid] = f"parameters {st['status']}: {st['reason']}"
+            continue
+        params.append((sid, data))
+        estimates[sid] = data["attrs"].get("estimates", {})
+        calibration = calibration or data["attrs"].get("calibration")
+    for path in args.targets:
+        data, st = read_stage_h5(path)
+        sid = st["name"] or Path(path).stem
+        if data is None:
+            skipped.setdefault(sid, f"targets {st['status']}: {st['reason']}")
+            continue
+        if len(data.get("role", [])):
+            targets.append((sid, data))
+    neutrals = neutral_values(params, REST_EDGE_S)
+    doc = build_normalisation(targets, neutrals, estimates, calibration)
+    doc["skipped"] = skipped
+    doc["neutral_source"] = ("rest trials" if any(d["attrs"].get("kind") == "rest"
+                                                  for _, d in params)
+                             else f"first/last {REST_EDGE_S} s of every sweep")
+    doc["inputs"] = {str(p): sha256_file(p) for p in list(args.parameters) + list(args.targets)}
+    doc["code_version"] = __version__
+    for p, m in doc["parameters"].items():
+        if not m["usable"]:
+            log.warning("normalisation of %s unusable: %s", p, m.get("reason"))
+    write_json(args.out, doc)
+    log.info("normalisation from %d sweeps with targets (%d skipped)", len(targets), len(skipped))
+    return 0
