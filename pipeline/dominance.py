@@ -81,3 +81,47 @@ def dominance_targets(chains, I, D, abort: int | None = None) -> np.ndarray:
         T[bad] = mean[bad]
     T[pad] = np.nan
     return T[0] if chains_in.ndim == 1 else T
+
+
+def chain_targets(chain, I, D, abort: int | None = None, tol: float = 1e-12) -> np.ndarray:
+    """Equation 2 for one long chain, without the (L, L) weight matrix of :func:`weights`.
+
+    chain: (L,) int viseme indices (no padding). I, D: (n_visemes,) or (n_params, n_visemes)
+    to do several parameters at once. Contributions are summed outwards distance by distance
+    and stop once every running product of (1 - D) is below ``tol`` (the rest of the chain can
+    then change no target by more than ``tol`` times the span of the ideals), so the cost is
+    L times the reach of the weakest dominances. Returns (L,) or (n_params, L).
+    """
+    chain = np.asarray(chain, dtype=int)
+    I = np.asarray(I, dtype=float)
+    D = np.asarray(D, dtype=float)
+    one = I.ndim == 1
+    I2, D2 = np.atleast_2d(I), np.atleast_2d(D)
+    L = chain.size
+    d = D2[:, chain]
+    ideal = I2[:, chain]
+    if L == 0:
+        return np.zeros((I2.shape[0], 0))[0] if one else np.zeros((I2.shape[0], 0))
+    q = 1.0 - d
+    num = d * ideal
+    den = d.copy()
+    share = 0.5 * q
+    run_r = np.ones_like(d)
+    run_l = np.ones_like(d)
+    kmax = L - 1 if abort is None else min(int(abort), L - 1)
+    for k in range(1, kmax + 1):
+        a = L - k  # positions with a neighbour k to the right: [0, a); to the left: [k, L)
+        if k > 1:
+            run_r[:, :a] *= q[:, k - 1:L - 1]
+            run_l[:, k:] *= q[:, 1:a + 1]
+        w = share[:, :a] * run_r[:, :a] * d[:, k:]
+        num[:, :a] += w * ideal[:, k:]
+        den[:, :a] += w
+        w = share[:, k:] * run_l[:, k:] * d[:, :a]
+        num[:, k:] += w * ideal[:, :a]
+        den[:, k:] += w
+        if max(run_r[:, :a].max(), run_l[:, k:].max()) < tol:
+            break
+    with np.errstate(invalid="ignore", divide="ignore"):
+        T = np.where(den > 0, num / np.where(den > 0, den, 1.0), ideal)
+    return T[0] if one else T

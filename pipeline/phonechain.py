@@ -1,0 +1,118 @@
+"""Phone chains to viseme chains (seed 2.2, 2.3; METHOD.md section 2).
+
+A phone chain is a list of ``(phone, duration_s)`` in SAMPA or IPA. Each phone maps to visemes
+through :func:`pipeline.inventory.phone_to_visemes`:
+
+- one viseme: it takes the phone's whole interval;
+- two visemes (diphthongs, affricates): each takes one half of the phone;
+- none (/h/, /?/): the phone gets no segment; its interval lies between the neighbouring
+  visemes' segments, so it becomes part of the transition between their holds;
+- pauses: the pseudo-viseme ``"pause"`` (the neutral position).
+
+Readers for MBROLA ``.pho`` and ``phone duration_ms`` lists are here too (they are how a phone
+chain reaches the synthesis step).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.errors import InputError
+from pipeline.inventory import PAUSE, phone_to_visemes
+
+
+@dataclass
+class VisemeChain:
+    """Visemes with their time intervals; ``phone_index`` points into the phone chain."""
+
+    visemes: list  # viseme ids ("pause" for pauses)
+    start_s: np.ndarray
+    end_s: np.ndarray
+    phone_index: np.ndarray  # (n,) int
+    duration_s: float  # of the whole phone chain, transparent phones included
+
+    def __len__(self) -> int:
+        return len(self.visemes)
+
+
+def viseme_chain(phones, source: str = "<phone chain>", lines=None) -> VisemeChain:
+    """Viseme chain of ``phones``: a sequence of ``(phone, duration_s)``.
+
+    ``lines``: optional line numbers of the phones in ``source`` (for error messages).
+    Raises InputError for unknown phones and for durations that are not positive numbers.
+    """
+    vis, st, en, idx = [], [], [], []
+    t = 0.0
+    for i, (phone, dur) in enumerate(phones):
+        where = f"line {lines[i]}" if lines is not None else f"phone {i + 1}"
+        try:
+            dur = float(dur)
+        except (TypeError, ValueError):
+            raise InputError(source, where, "a duration in s", repr(dur)) from None
+        if not np.isfinite(dur) or dur <= 0:
+            raise InputError(source, where, f"a positive duration for phone {phone!r}",
+                             repr(dur))
+        parts = phone_to_visemes(str(phone), source, f"{where}: phone {phone!r}")
+        n = len(parts)
+        for k, v in enumerate(parts):
+            vis.append(v)
+            st.append(t + dur * k / n)
+            en.append(t + dur * (k + 1) / n)
+            idx.append(i)
+        t += dur
+    return VisemeChain(vis, np.array(st, float), np.array(en, float), np.array(idx, int), t)
+
+
+def _number(tok: str, source, where, what):
+    try:
+        return float(tok)
+    except ValueError:
+        raise InputError(source, where, what, repr(tok)) from None
+
+
+def parse_phone_text(text: str, source: str = "<input>"):
+    """Parse MBROLA ``.pho`` or ``phone duration_ms`` lines.
+
+    Lines: ``phone duration_ms [pos% pitch_hz ...]``; pitch pairs are ignored; ``;`` starts a
+    comment; blank lines are skipped. Returns ``(phones, lines)``: a list of
+    ``(phone, duration_s)`` and the 1-based line number of each. Raises InputError naming the
+    line for a missing or non-numeric duration and for an empty chain.
+    """
+    phones, lines = [], []
+    for no, line in enumerate(text.splitlines(), start=1):
+        body = line.split(";", 1)[0].strip()
+        if not body:
+            continue
+        tok = body.split()
+        where = f"line {no}"
+        if len(tok) < 2:
+            raise InputError(source, where, "'phone duration_ms [pitch pairs]'", repr(body))
+        dur_ms = _number(tok[1], source, where, "a duration in ms")
+        if len(tok) > 2 and (len(tok) - 2) % 2:
+            raise InputError(source, where, "pitch as (position %, Hz) pairs",
+                             f"{len(tok) - 2} numbers")
+        for x in tok[2:]:
+            _number(x, source, where, "a number in a pitch pair")
+        phones.append((tok[0], dur_ms / 1000.0))
+        lines.append(no)
+    if not phones:
+        raise InputError(source, "file", "at least one 'phone duration_ms' line", "none")
+    return phones, lines
+
+
+def read_phone_file(path, text: str | None = None) -> VisemeChain:
+    """Read and map a phone file (``text`` given: its content, e.g. from stdin)."""
+    if text is None:
+        try:
+            with open(path, encoding="utf-8") as fh:
+                text = fh.read()
+        except (OSError, UnicodeDecodeError) as e:
+            raise InputError(path, "file", "a readable UTF-8 phone file", str(e)) from None
+    phones, lines = parse_phone_text(text, str(path))
+    return viseme_chain(phones, str(path), lines)
+
+
+def is_pause(viseme: str) -> bool:
+    return viseme == PAUSE
