@@ -187,3 +187,32 @@ def write_demo_video(out_path, frame_t_s, lipw, ljawh, liph, seed: int = 0) -> n
         finally:
             vw.release()
     return width
+
+
+def stretch_region(image: np.ndarray, centre_px, factor: float, inner_half_w_px: float,
+                   outer_half_w_px: float, inner_half_h_px: float,
+                   outer_half_h_px: float) -> np.ndarray:
+    """Stretch an image horizontally by ``factor`` about ``centre_px`` (x, y) inside a box.
+
+    The stretch is exact (uniform ``factor``) for |dx| <= inner_half_w and |dy| <= inner_half_h
+    in the output, fading smoothly to none at the outer half sizes: a mouth whose corners lie
+    in the inner box has its corner distance multiplied by exactly ``factor``.
+    """
+    import cv2
+
+    h, w = image.shape[:2]
+    cx, cy = float(centre_px[0]), float(centre_px[1])
+    x = np.arange(w, dtype=np.float64) - cx
+    y = np.arange(h, dtype=np.float64) - cy
+
+    def smooth_weight(d, a, b):
+        t = np.clip((np.abs(d) - a) / max(b - a, 1e-6), 0.0, 1.0)
+        return 0.5 + 0.5 * np.cos(np.pi * t)  # 1 inside, 0 outside
+
+    wx = smooth_weight(x, inner_half_w_px, outer_half_w_px)
+    wy = smooth_weight(y, inner_half_h_px, outer_half_h_px)
+    wgt = wy[:, None] * wx[None, :]
+    src_dx = x[None, :] * (wgt / factor + (1.0 - wgt))
+    map_x = (cx + src_dx).astype(np.float32)
+    map_y = np.repeat((y + cy)[:, None], w, axis=1).astype(np.float32)
+    return cv2.remap(image, map_x, map_y, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)

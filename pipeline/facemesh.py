@@ -1,0 +1,383 @@
+"""Lip corners per video frame: MediaPipe's face mesh run in OpenCV's dnn, refined from the image.
+
+The model (``face_landmark.tflite``, 468 points, METHOD.md section 8) takes a 192x192 RGB crop
+scaled to 0..1 and returns the points in crop pixels (``conv2d_21``) and a face-presence logit
+(``conv2d_31``). The face is found once (Haar cascade, or the session's fixed ``face_box``); then
+the crop follows the previous frame's mesh, and the face is looked for again when the presence
+score drops.
+
+The mesh keeps the mouth close to an average shape, so it reports only about half of a real
+width change. Each corner is therefore refined from the image: along the line through the two
+mesh corners, the darkest value across a thin band (the dark line between the lips, or the
+mouth opening) is followed outwards until it rises to half-way between the mouth's dark level
+and the skin beyond the corner; that crossing, interpolated to sub-pixel, is the corner.
+
+Without the model, or when no face is found by it, :func:`colour_corners` segments the lips by
+pseudo-hue (R/(R+G)) in the mouth region of the face box: less accurate (4-12 px on GRID clips,
+METHOD.md), and reported as method "colour".
+
+All coordinates are frame pixels (x right, y down), float.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+INPUT_PX = 192
+CORNER_LEFT, CORNER_RIGHT = 61, 291          # image-left and image-right mouth corners
+INNER_UPPER, INNER_LOWER = 13, 14            # mid inner upper lip, mid inner lower lip
+PRESENCE_MIN = 0.5
+EDGE_LEVEL = 0.5                             # of the dark-to-skin contrast
+MAX_REFINE_SHIFT = 0.25                      # of the mesh width
+ROI_SCALE = 1.5                              # crop side / landmark extent, as MediaPipe does
+
+_CASCADE = "haarcascade_frontalface_default.xml"
+
+
+# ---------------------------------------------------------------------------------------------
+# the model
+
+
+def load_net(model_path):
+    """The face-mesh network from a ``face_landmark.tflite`` file (single-threaded dnn)."""
+    import cv2
+
+    net = cv2.dnn.readNetFromTFLite(str(model_path))
+    return net
+
+
+def sigmoid(x):
+    return 1.0 / (1.0 + np.exp(-np.asarray(x, dtype=float)))
+
+
+def crop_matrix(cx_px: float, cy_px: float, side_px: float) -> np.ndarray:
+    """2x3 affine frame px -> model input px for a square crop centred on (cx, cy)."""
+    s = INPUT_PX / float(side_px)
+    half = INPUT_PX / 2.0
+    return np.array([[s, 0.0, half - s * cx_px], [0.0, s, half - s * cy_px]])
+
+
+def run_mesh(net, frame_rgb: np.ndarray, roi) -> tuple[np.ndarray, float]:
+    """Mesh points (468, 2) in frame px and the presence probability for crop ``roi``
+    = (cx_px, cy_px, side_px) of an RGB uint8 frame."""
+    import cv2
+
+    m = crop_matrix(*roi)
+    crop = cv2.warpAffine(frame_rgb, m, (INPUT_PX, INPUT_PX), flags=cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_REPLICATE)
+    blob = crop.astype(np.float32).transpose(2, 0, 1)[None] * np.float32(1.0 / 255.0)
+    net.setInput(blob)
+    pts, logit = net.forward(["conv2d_21", "conv2d_31"])
+    pts = pts.reshape(468, 3)[:, :2].astype(float)
+    xy = (pts - m[:, 2]) / m[0, 0]
+    return xy, float(sigmoid(logit.ravel()[0]))
+
+
+def roi_from_box(box) -> tuple[float, float, float]:
+    """Model crop (cx, cy, side) px from a face box (x, y, w, h) px."""
+    x, y, w, h = (float(v) for v in box)
+    return x + w / 2.0, y + h / 2.0, ROI_SCALE * max(w, h)
+
+
+def roi_from_mesh(pts_px: np.ndarray) -> tuple[float, float, float]:
+    lo, hi = pts_px.min(0), pts_px.max(0)
+    c = (lo + hi) / 2.0
+    return float(c[0]), float(c[1]), float(ROI_SCALE * max(hi - lo))
+
+
+def detect_face(gray: np.ndarray):
+    """The largest frontal face (x, y, w, h) px by OpenCV's Haar cascade, or None."""
+    import cv2
+
+    cas = _cascade()
+    min_side = max(24, min(gray.shape) // 8)
+    faces = cas.detectMultiScale(gray, scaleFactor=1.1, minNeighbors=5,
+                                 minSize=(min_side, min_side))
+    if len(faces) == 0:
+        return None
+    return tuple(int(v) for v in max(faces, key=lambda b: b[2] * b[3]))
+
+
+_cascade_cache = {}
+
+
+def _cascade():
+    import cv2
+
+    if "c" not in _cascade_cache:
+        _cascade_cache["c"] = cv2.CascadeClassifier(cv2.data.haarcascades + _CASCADE)
+    return _cascade_cache["c"]
+
+
+# ---------------------------------------------------------------------------------------------
+# corner refinement from the image
+
+
+def _band_profile(gray_f32: np.ndarray, origin, axis, normal, u_px: np.ndarray,
+                  half_band_px: float) -> np.ndarray:
+    """Darkness along the mouth axis: per position u (px from ``origin``), the mean of the two
+    darkest samples across a band of +-half_band_px perpendicular to the axis."""
+    import cv2
+
+    v = np.arange(-half_band_px, half_band_px + 1e-9, 0.5)
+    px = origin[0] + u_px[None, :] * axis[0] + v[:, None] * normal[0]
+    py = origin[1] + u_px[None, :] * axis[1] + v[:, None] * normal[1]
+    samp = cv2.remap(gray_f32, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE)
+    part = np.partition(samp, 1, axis=0)[:2]
+    return part.mean(axis=0)
+
+
+def _crossing(u: np.ndarray, p: np.ndarray, level: float, start: int) -> float | None:
+    """First u after index ``start`` where p rises through ``level`` (linear interpolation)."""
+    above = p[start:] >= level
+    idx = np.flatnonzero(above)
+    if idx.size == 0:
+        return None
+    i = start + int(idx[0])
+    if i == 0:
+        return float(u[0])
+    p0, p1 = p[i - 1], p[i]
+    frac = 0.0 if p1 == p0 else (level - p0) / (p1 - p0)
+    return float(u[i - 1] + np.clip(frac, 0.0, 1.0) * (u[i] - u[i - 1]))
+
+
+def refine_corners(gray: np.ndarray, left_px, right_px, iterations: int = 3
+                   ) -> tuple[np.ndarray, float]:
+    """Refine two rough mouth corners from the image; returns ((2, 2) px, confidence 0..1).
+
+    ``left_px``/``right_px``: rough corners (x, y) px, e.g. mesh points 61 and 291. The search
+    windows are re-centred on the refined corners a few times, so that the result depends on
+    the image and not on where the rough corners were. Where a corner cannot be refined (no
+    contrast) the rough one is kept and the confidence drops.
+    """
+    rough = np.stack([np.asarray(left_px, float), np.asarray(right_px, float)])
+    w_rough = float(np.hypot(*(rough[1] - rough[0])))
+    c = rough
+    conf = 0.0
+    for _ in range(max(1, iterations)):
+        c_new, conf = _refine_once(gray, c[0], c[1])
+        if conf <= 0.0:
+            break
+        # the mesh is off by a fraction of a width change, never by a large part of the mouth:
+        # a refinement that wanders farther has followed a crease or a shadow
+        shift = c_new - rough
+        lim = MAX_REFINE_SHIFT * w_rough
+        norm = np.hypot(shift[:, 0], shift[:, 1])
+        if (norm > lim).any():
+            conf *= 0.5
+            c_new = rough + shift * np.minimum(1.0, lim / np.maximum(norm, 1e-9))[:, None]
+        done = np.abs(c_new - c).max() < 0.05
+        c = c_new
+        if done:
+            break
+    return c, conf
+
+
+def _refine_once(gray: np.ndarray, left_px, right_px) -> tuple[np.ndarray, float]:
+    """One refinement pass of both corners (see :func:`refine_corners`)."""
+    import cv2
+
+    left = np.asarray(left_px, dtype=float)
+    right = np.asarray(right_px, dtype=float)
+    d = right - left
+    width = float(np.hypot(*d))
+    if not np.isfinite(width) or width < 6:
+        return np.stack([left, right]), 0.0
+    axis = d / width
+    normal = np.array([-axis[1], axis[0]])
+    centre = (left + right) / 2.0
+    g = gray if gray.dtype == np.float32 else gray.astype(np.float32)
+    # sub-pixel work needs a little smoothing: noise must not decide the crossing
+    x0 = int(max(0, min(left[0], right[0]) - 0.6 * width))
+    x1 = int(min(g.shape[1], max(left[0], right[0]) + 0.6 * width + 1))
+    y0 = int(max(0, centre[1] - 0.5 * width))
+    y1 = int(min(g.shape[0], centre[1] + 0.5 * width + 1))
+    patch = cv2.GaussianBlur(g[y0:y1, x0:x1], (0, 0), 0.8)
+    origin = centre - np.array([x0, y0], dtype=float)
+    half_band = max(2.0, 0.07 * width)
+    step = 0.25
+    out = []
+    confs = []
+    for sign, rough in ((-1.0, left), (1.0, right)):
+        u_rough = width / 2.0
+        # outward coordinate: 0 at the centre, positive towards this corner
+        u = np.arange(u_rough - 0.35 * width, u_rough + 0.3 * width, step)
+        prof = _band_profile(patch, origin, sign * axis, normal, u, half_band)
+        inner = prof[(u > u_rough - 0.35 * width) & (u < u_rough - 0.12 * width)]
+        outer = prof[u > u_rough + 0.18 * width]
+        if inner.size < 3 or outer.size < 3:
+            out.append(rough)
+            confs.append(0.0)
+            continue
+        dark = float(np.percentile(inner, 50))
+        skin = float(np.percentile(outer, 90))
+        contrast = skin - dark
+        if contrast < 6.0:
+            out.append(rough)
+            confs.append(0.0)
+            continue
+        # the corner is where the lip line's darkness rises half-way to the skin beyond it:
+        # the first such crossing outwards from the dark mouth, interpolated to sub-pixel
+        level = dark + EDGE_LEVEL * contrast
+        start_zone = np.flatnonzero((prof < level) & (u < u_rough + 0.1 * width))
+        start = int(start_zone[-1]) if start_zone.size else 0
+        uc = _crossing(u, prof, level, start)
+        if uc is None:
+            out.append(rough)
+            confs.append(0.1)
+            continue
+        out.append(centre + sign * axis * uc)
+        confs.append(float(np.clip(contrast / 40.0, 0.0, 1.0)))
+    return np.stack(out), float(min(confs))
+
+
+# ---------------------------------------------------------------------------------------------
+# colour fallback
+
+
+def mouth_region(face_box) -> tuple[int, int, int, int]:
+    """Mouth search region (x, y, w, h) px inside a frontal face box (x, y, w, h)."""
+    x, y, w, h = (float(v) for v in face_box)
+    return (int(x + 0.2 * w), int(y + 0.66 * h), int(0.6 * w), int(0.3 * h))
+
+
+def colour_corners(frame_bgr: np.ndarray, face_box) -> tuple[np.ndarray, float]:
+    """Lip corners from a pseudo-hue lip map in the face box's mouth region: ((2,2) px, conf).
+
+    The lips are the reddest blob (R/(R+G), Otsu threshold); its leftmost and rightmost
+    columns give the corners. Confidence from the separation of lip and skin hue and the
+    blob's plausibility; 0 (and NaN corners) when nothing lip-like is found.
+    """
+    import cv2
+
+    nan = np.full((2, 2), np.nan)
+    mx, my, mw, mh = mouth_region(face_box)
+    H, W = frame_bgr.shape[:2]
+    mx0, my0 = max(0, mx), max(0, my)
+    mx1, my1 = min(W, mx + mw), min(H, my + mh)
+    if mx1 - mx0 < 8 or my1 - my0 < 6:
+        return nan, 0.0
+    roi = frame_bgr[my0:my1, mx0:mx1].astype(np.float32)
+    b, g, r = roi[..., 0], roi[..., 1], roi[..., 2]
+    hue = r / (r + g + 1.0)
+    hue = cv2.GaussianBlur(hue, (0, 0), 1.0)
+    lo, hi = np.percentile(hue, [2, 98])
+    if hi - lo < 1e-3:
+        return nan, 0.0
+    # lips are a minority of the mouth region: the reddest fifth, not an Otsu half
+    mask = (hue >= np.percentile(hue, 80)).astype(np.uint8) * 255
+    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    n, lab, stats, cent = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    if n <= 1:
+        return nan, 0.0
+    # the lip blob: large, wider than tall, near the middle of the region
+    best, best_score = None, 0.0
+    cx_mid = (mx1 - mx0) / 2.0
+    for i in range(1, n):
+        x, y, w, h, area = stats[i]
+        if area < 20 or w < 8:
+            continue
+        aspect = w / max(h, 1)
+        centred = 1.0 - min(1.0, abs(cent[i][0] - cx_mid) / (0.5 * (mx1 - mx0)))
+        score = area * centred * (1.0 if 1.3 < aspect < 9 else 0.3)
+        if score > best_score:
+            best, best_score = i, score
+    if best is None:
+        return nan, 0.0
+    ys, xs = np.nonzero(lab == best)
+    xl, xr = xs.min(), xs.max()
+    left = np.array([xl, ys[xs <= xl + 1].mean()]) + [mx0, my0]
+    right = np.array([xr + 1.0, ys[xs >= xr - 1].mean()]) + [mx0, my0]
+    inside = hue[lab == best].mean()
+    outside = hue[lab != best].mean()
+    sep = (inside - outside) / max(hue.std(), 1e-6)
+    conf = float(np.clip(sep / 4.0, 0.0, 1.0) * 0.6)  # never as sure as the mesh
+    return np.stack([left, right]), conf
+
+
+# ---------------------------------------------------------------------------------------------
+# a whole clip
+
+
+def track_frames(frames, net=None, face_box=None, method: str = "auto") -> dict:
+    """Track the lip corners through an iterable of BGR uint8 frames.
+
+    ``net``: the face-mesh network or None (then only the colour fallback runs); ``face_box``:
+    fixed (x, y, w, h) px, else the Haar cascade finds the face. ``method``: ``auto`` (mesh,
+    colour per frame where the mesh finds no face), ``mesh`` or ``colour``.
+
+    Returns arrays per frame: ``corners_px`` (n,2,2, NaN where not found), ``corners_mesh_px``,
+    ``confidence``, ``aperture_px`` (mesh inner-lip distance), ``presence``, ``frame_method``
+    (list of "mesh"/"colour"/""), and ``method`` (what was used for most frames).
+    """
+    import cv2
+
+    use_mesh = net is not None and method in ("auto", "mesh")
+    use_colour = method == "colour" or (method == "auto")
+    corners, mesh_c, conf, aper, pres, fmeth = [], [], [], [], [], []
+    roi = None
+    box = tuple(face_box) if face_box is not None else None
+    colour_box = box
+    for frame in frames:
+        gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        c = np.full((2, 2), np.nan)
+        cm = np.full((2, 2), np.nan)
+        cf, ap, pr, fm = 0.0, np.nan, 0.0, ""
+        if use_mesh:
+            rgb = cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
+            pts, pr = None, 0.0
+            for _ in range(2):
+                if roi is None:
+                    b = box if box is not None else detect_face(gray)
+                    if b is None:
+                        break
+                    colour_box = b
+                    # one extra pass: a cascade box is not the crop the mesh was trained on
+                    pts, pr = run_mesh(net, rgb, roi_from_box(b))
+                    roi = roi_from_mesh(pts) if pr >= PRESENCE_MIN else roi_from_box(b)
+                pts, pr = run_mesh(net, rgb, roi)
+                if pr >= PRESENCE_MIN:
+                    break
+                roi = None  # lost: look for the face again
+            if pts is not None and pr >= PRESENCE_MIN:
+                roi = roi_from_mesh(pts)
+                cm = np.stack([pts[CORNER_LEFT], pts[CORNER_RIGHT]])
+                c, q = refine_corners(gray, cm[0], cm[1])
+                cf = pr * (0.5 + 0.5 * q)
+                ap = float(np.hypot(*(pts[INNER_LOWER] - pts[INNER_UPPER])))
+                fm = "mesh"
+                lo, hi = pts.min(0), pts.max(0)
+                colour_box = (lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1])
+            else:
+                roi = None
+        if fm == "" and use_colour:
+            b = colour_box if colour_box is not None else detect_face(gray)
+            if b is not None:
+                colour_box = b
+                c, cf = colour_corners(frame, b)
+                if np.isfinite(c).all():
+                    fm = "colour"
+        corners.append(c)
+        mesh_c.append(cm)
+        conf.append(cf)
+        aper.append(ap)
+        pres.append(pr)
+        fmeth.append(fm)
+    n = len(corners)
+    used = [m for m in fmeth if m]
+    main = max(set(used), key=used.count) if used else ""
+    return {
+        "corners_px": np.array(corners).reshape(n, 2, 2),
+        "corners_mesh_px": np.array(mesh_c).reshape(n, 2, 2),
+        "confidence": np.asarray(conf, dtype=float),
+        "aperture_px": np.asarray(aper, dtype=float),
+        "presence": np.asarray(pres, dtype=float),
+        "frame_method": fmeth,
+        "method": main,
+    }
+
+
+def measure_image(frame_bgr: np.ndarray, net, face_box=None, passes: int = 3) -> dict:
+    """Corners of a single still image (the mesh settles over a few passes of its own crop)."""
+    return track_frames([frame_bgr] * passes, net=net, face_box=face_box, method="mesh")
