@@ -1,0 +1,329 @@
+"""Head-motion removal (seed 3.1; METHOD.md 8): a head-fixed frame from the two references.
+
+Per sample, the 2D rigid transform that puts the upper-incisor reference at the origin and the
+nose-root -> upper-incisor direction at the reference angle is applied to every coil. Two points
+fix a 2D rigid transform exactly, so no fitting is needed. Everything is vectorised over
+samples; loops run only over coils and over runs of valid samples.
+
+Order of work (docs/HEADMOTION.md):
+1. invalid samples become NaN; the rigidity check (nose-incisor distance against its median)
+   masks samples beyond the tolerance and removes them from the references;
+2. NaN gaps up to ``max_gap_s`` are filled by pchip, longer ones stay NaN (and are reported);
+3. the references are low-passed (default 5 Hz), the transform applied, then every coil is
+   low-passed (default 20 Hz); zero-phase Butterworth, each run of finite samples on its own.
+
+Angles in degrees in the public API (radians inside), positions in mm.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from pipeline.errors import DataError
+
+DEFAULTS = {
+    "reference_lowpass_hz": 5.0,
+    "articulator_lowpass_hz": 20.0,
+    "filter_order": 4,
+    "rigidity_tolerance_mm": 1.0,
+    "max_gap_s": 0.05,
+    "reference_angle": "session_mean",
+}
+PER_SWEEP = "per_sweep_mean"
+
+
+def options_with_defaults(opts: dict | None) -> dict:
+    return {**DEFAULTS, **(opts or {})}
+
+
+# ---------------------------------------------------------------------------------------------
+# runs, gaps, filters
+
+
+def nan_runs(missing: np.ndarray) -> np.ndarray:
+    """(k, 2) start/stop (exclusive) indices of the True runs of a 1-D bool array."""
+    m = np.concatenate([[False], np.asarray(missing, bool), [False]])
+    d = np.diff(m.astype(np.int8))
+    return np.column_stack([np.flatnonzero(d == 1), np.flatnonzero(d == -1)])
+
+
+def fill_gaps(pos_mm: np.ndarray, fs_hz: float, max_gap_s: float):
+    """Fill interior NaN gaps of at most ``max_gap_s`` by pchip, per coil.
+
+    pos_mm: (n, coils, 2); a sample is missing when either axis is NaN. Gaps touching the
+    start or end of the sweep cannot be interpolated and stay. Returns ``(filled, report)``,
+    report: ``{"filled": [(coil, start, stop)], "left": [(coil, start, stop)]}`` in samples.
+    """
+    from scipy.interpolate import PchipInterpolator
+
+    out = np.array(pos_mm, dtype=float, copy=True)
+    n = out.shape[0]
+    max_n = int(np.floor(max_gap_s * fs_hz + 1e-9))
+    filled, left = [], []
+    missing_all = ~np.isfinite(out).all(axis=2)
+    for c in np.flatnonzero(missing_all.any(axis=0)):
+        miss = missing_all[:, c]
+        out[miss, c, :] = np.nan
+        runs = nan_runs(miss)
+        ok = (runs[:, 0] > 0) & (runs[:, 1] < n) & (runs[:, 1] - runs[:, 0] <= max_n)
+        good = np.flatnonzero(~miss)
+        if ok.any() and good.size >= 2:
+            idx = np.concatenate([np.arange(a, b) for a, b in runs[ok]])
+            f = PchipInterpolator(good, out[good, c, :], axis=0, extrapolate=False)
+            out[idx, c, :] = f(idx)
+        else:
+            ok[:] = False
+        filled += [(int(c), int(a), int(b)) for a, b in runs[ok]]
+        left += [(int(c), int(a), int(b)) for a, b in runs[~ok]]
+    return out, {"filled": filled, "left": left}
+
+
+@functools.lru_cache(maxsize=32)
+def butter_sos(order: int, cutoff_hz: float, fs_hz: float):
+    """Butterworth low-pass sections and their step-response initial state (cached:
+    designing costs more than filtering a sweep)."""
+    from scipy.signal import butter, sosfilt_zi
+
+    sos = butter(order, cutoff_hz, btype="low", fs=fs_hz, output="sos")
+    return sos, sosfilt_zi(sos)
+
+
+def filtfilt_sos(sos, zi, x: np.ndarray, padlen: int) -> np.ndarray:
+    """Forward-backward filtering along axis 0 with odd extension (as scipy's sosfiltfilt,
+    with the initial state precomputed). x: (n, k) finite."""
+    from scipy.signal import sosfilt
+
+    n = x.shape[0]
+    padlen = min(padlen, n - 1)
+    if padlen > 0:
+        ext = np.concatenate([2 * x[:1] - x[padlen:0:-1], x, 2 * x[-1:] - x[-2:-padlen - 2:-1]])
+    else:
+        ext = x
+    z = zi[:, :, None]  # (sections, 2, 1) broadcast over columns
+    y, _ = sosfilt(sos, ext, axis=0, zi=z[:, :, :] * ext[0][None, None, :])
+    y = y[::-1]
+    y, _ = sosfilt(sos, y, axis=0, zi=z * y[0][None, None, :])
+    y = y[::-1]
+    return y[padlen:padlen + n] if padlen > 0 else y
+
+
+def lowpass(x: np.ndarray, fs_hz: float, cutoff_hz: float, order: int = 4) -> np.ndarray:
+    """Zero-phase Butterworth low-pass along axis 0 (forward-backward, odd padding), NaN-aware.
+
+    x: (n, ...) with NaN where missing. Each run of finite samples is filtered on its own (a
+    gap never smears into its neighbours); columns sharing a missing pattern are filtered in
+    one call. A cut-off at or above Nyquist returns the input unchanged.
+    """
+    x = np.asarray(x, dtype=float)
+    if cutoff_hz >= 0.5 * fs_hz or x.shape[0] < 2:
+        return x.copy()
+    sos, zi = butter_sos(int(order), float(cutoff_hz), float(fs_hz))
+    pad = 3 * (2 * len(sos) + 1)
+    flat = x.reshape(x.shape[0], -1)
+    fin = np.isfinite(flat)
+    if fin.all():
+        return filtfilt_sos(sos, zi, flat, pad).reshape(x.shape)
+    out = np.full_like(flat, np.nan)
+    groups: dict[bytes, list[int]] = {}
+    for j in range(flat.shape[1]):
+        groups.setdefault(np.packbits(fin[:, j]).tobytes(), []).append(j)
+    for cols in groups.values():
+        for a, b in nan_runs(fin[:, cols[0]]):  # runs of finite samples
+            seg = flat[a:b][:, cols]
+            out[a:b, cols] = seg if b - a < 2 else filtfilt_sos(sos, zi, seg, pad)
+    return out.reshape(x.shape)
+
+
+# ---------------------------------------------------------------------------------------------
+# reference frame
+
+
+def reference_vector_mm(nose_mm: np.ndarray, incisor_mm: np.ndarray) -> np.ndarray:
+    """(n, 2) nose-root -> upper-incisor vectors."""
+    return np.asarray(incisor_mm, float) - np.asarray(nose_mm, float)
+
+
+def circular_mean_deg(angle_rad: np.ndarray) -> float:
+    a = np.asarray(angle_rad, float)
+    a = a[np.isfinite(a)]
+    if a.size == 0:
+        return float("nan")
+    return float(np.degrees(np.arctan2(np.sin(a).mean(), np.cos(a).mean())))
+
+
+def rigidity(nose_mm, incisor_mm, tolerance_mm: float):
+    """Deviation (mm) of the nose-incisor distance from its median, and the mask beyond
+    ``tolerance_mm`` (NaN samples are not masked here: they are missing already)."""
+    dist = np.linalg.norm(reference_vector_mm(nose_mm, incisor_mm), axis=1)
+    med = np.nanmedian(dist) if np.isfinite(dist).any() else np.nan
+    dev = dist - med
+    with np.errstate(invalid="ignore"):
+        bad = np.abs(dev) > tolerance_mm
+    return dev, bad, float(med)
+
+
+def _check_references(roles, pos_mm, name: str):
+    missing = [r for r in ("nose", "upper_incisor") if r not in roles]
+    if missing:
+        raise DataError(f"sweep {name!r}: no coil with role {' or '.join(map(repr, missing))} "
+                        f"(roles: {list(roles)}); head correction needs nose and upper_incisor")
+    i_n, i_i = roles.index("nose"), roles.index("upper_incisor")
+    for role, i in (("nose", i_n), ("upper_incisor", i_i)):
+        if not np.isfinite(pos_mm[:, i, :]).all(axis=1).any():
+            raise DataError(f"sweep {name!r}: reference coil {role!r} (coil {i}) has no valid "
+                            f"sample (all NaN or masked)")
+    return i_n, i_i
+
+
+def _masked_positions(sweep) -> np.ndarray:
+    pos = np.array(sweep.pos_mm, dtype=float, copy=True)
+    pos[~sweep.valid] = np.nan
+    return pos
+
+
+def reference_from_sweeps(sweeps, options: dict | None = None) -> dict:
+    """The session's reference (``reference.json`` content) from rest or bite-plate sweeps.
+
+    angle_deg: circular mean of the nose-root -> upper-incisor direction over all valid,
+    rigid samples of all sweeps; distance_mm: median nose-incisor distance. With no sweeps
+    the method is ``per_sweep_mean`` (each sweep then uses its own mean angle).
+    """
+    o = options_with_defaults(options)
+    method = "bite_plate" if o["reference_angle"] == "bite_plate" else "session_mean"
+    angles, dists, used = [], [], []
+    for sw in sweeps:
+        pos = _masked_positions(sw)
+        i_n, i_i = _check_references(sw.roles, pos, sw.name)
+        dev, bad, _ = rigidity(pos[:, i_n], pos[:, i_i], o["rigidity_tolerance_mm"])
+        v = reference_vector_mm(pos[:, i_n], pos[:, i_i])
+        keep = np.isfinite(v).all(axis=1) & ~bad
+        angles.append(np.arctan2(v[keep, 1], v[keep, 0]))
+        dists.append(np.hypot(v[keep, 0], v[keep, 1]))
+        used.append({"name": sw.name, "n_samples": int(keep.sum())})
+    if not used or sum(u["n_samples"] for u in used) == 0:
+        return {"method": PER_SWEEP, "angle_deg": None, "distance_mm": None, "sweeps": used,
+                "n_samples": 0}
+    a = np.concatenate(angles)
+    d = np.concatenate(dists)
+    return {"method": method, "angle_deg": circular_mean_deg(a),
+            "angle_sd_deg": float(np.degrees(np.std(np.angle(np.exp(1j * (a - np.radians(
+                circular_mean_deg(a)))))))),
+            "distance_mm": float(np.median(d)), "sweeps": used, "n_samples": int(a.size)}
+
+
+def rigid_transform(pos_mm: np.ndarray, nose_mm: np.ndarray, incisor_mm: np.ndarray,
+                    reference_angle_rad: float):
+    """Apply the per-sample head-fixed transform to every coil.
+
+    pos_mm: (n, coils, 2); nose_mm, incisor_mm: (n, 2) (already low-passed). Returns
+    ``(head_pos_mm, rotation_rad (n,))``: p' = R(phi) (p - incisor), phi = ref - angle(t).
+    """
+    v = reference_vector_mm(nose_mm, incisor_mm)
+    phi = reference_angle_rad - np.arctan2(v[:, 1], v[:, 0])
+    c, s = np.cos(phi)[:, None], np.sin(phi)[:, None]
+    d = pos_mm - incisor_mm[:, None, :]
+    out = np.empty_like(d)
+    out[..., 0] = c * d[..., 0] - s * d[..., 1]
+    out[..., 1] = s * d[..., 0] + c * d[..., 1]
+    return out, phi
+
+
+def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_deg=None,
+                      options: dict | None = None, name: str = ""):
+    """Head-motion removal on arrays: ``(head_pos_mm, valid, qc)``.
+
+    pos_mm: (n, coils, 2) device-frame mm, NaN where missing. reference_angle_deg: the
+    session's angle; None uses this sweep's own circular mean. Raises DataError for a missing
+    or all-NaN reference coil, or when no sample has both references.
+    """
+    o = options_with_defaults(options)
+    roles = list(roles)
+    pos = np.array(pos_mm, dtype=float, copy=True)
+    n = pos.shape[0]
+    i_n, i_i = _check_references(roles, pos, name)
+
+    # rigidity on the raw references: a loose coil shows as a changing distance
+    dev, bad, med = rigidity(pos[:, i_n], pos[:, i_i], o["rigidity_tolerance_mm"])
+    pos[bad, i_n, :] = np.nan
+    pos[bad, i_i, :] = np.nan
+
+    pos, gaps = fill_gaps(pos, fs_hz, o["max_gap_s"])
+    order = int(o["filter_order"])
+    refs = lowpass(pos[:, [i_n, i_i], :], fs_hz, o["reference_lowpass_hz"], order)
+    nose, inc = refs[:, 0], refs[:, 1]
+    ok_ref = np.isfinite(refs).all(axis=(1, 2))
+    if not ok_ref.any():
+        raise DataError(f"sweep {name!r}: no sample has both reference coils valid after "
+                        f"rigidity masking and gap filling")
+    v = reference_vector_mm(nose, inc)
+    own_angle = circular_mean_deg(np.arctan2(v[ok_ref, 1], v[ok_ref, 0]))
+    angle_deg = own_angle if reference_angle_deg is None else float(reference_angle_deg)
+
+    head, phi = rigid_transform(pos, nose, inc, np.radians(angle_deg))
+    head = lowpass(head, fs_hz, o["articulator_lowpass_hz"], order)
+    valid = np.isfinite(head).all(axis=2) & ~bad[:, None]
+    head[~valid] = np.nan
+
+    absdev = np.abs(dev[np.isfinite(dev)])
+    p50, p95, p99 = np.percentile(absdev, [50, 95, 99]) if absdev.size else (np.nan,) * 3
+    turn = np.degrees(-phi)  # head angle relative to the reference pose
+    fill_n = sum(b - a for _, a, b in gaps["filled"])
+    left_n = sum(b - a for _, a, b in gaps["left"])
+    qc = {
+        "n_samples": int(n),
+        "reference_angle_deg": angle_deg,
+        "reference_angle_source": "sweep_mean" if reference_angle_deg is None else "session",
+        "sweep_mean_angle_deg": own_angle,
+        "reference_distance_median_mm": med,
+        "rigidity_tolerance_mm": float(o["rigidity_tolerance_mm"]),
+        "n_masked_rigidity": int(bad.sum()),
+        "rigidity_dev_max_mm": float(absdev.max()) if absdev.size else float("nan"),
+        "rigidity_dev_p50_mm": float(p50),
+        "rigidity_dev_p95_mm": float(p95),
+        "rigidity_dev_p99_mm": float(p99),
+        "gaps_filled": len(gaps["filled"]),
+        "gap_samples_filled": int(fill_n),
+        "gaps_left": len(gaps["left"]),
+        "gap_samples_left": int(left_n),
+        "gaps_left_list": [{"coil": c, "role": roles[c], "start_s": a / fs_hz,
+                            "end_s": b / fs_hz} for c, a, b in gaps["left"]],
+        "n_invalid_samples": int((~valid).any(axis=1).sum()),
+        "head_angle_range_deg": [float(np.nanmin(turn)), float(np.nanmax(turn))]
+        if np.isfinite(turn).any() else [None, None],
+        "filters": {"reference_lowpass_hz": float(o["reference_lowpass_hz"]),
+                    "articulator_lowpass_hz": float(o["articulator_lowpass_hz"]),
+                    "order": order, "max_gap_s": float(o["max_gap_s"])},
+        # per-sample arrays: /qc datasets in the HDF5 (not in the JSON)
+        "rigidity_dev_mm": dev,
+        "head_angle_deg": turn,
+        "incisor_mm": inc,
+    }
+    return head, valid, qc
+
+
+def correct_sweep(sweep, reference: dict | None = None, options: dict | None = None):
+    """Head-corrected copy of a ``Sweep`` and its QC dict (arrays included).
+
+    reference: ``reference.json`` content; None or method ``per_sweep_mean`` uses the sweep's
+    own mean angle.
+    """
+    angle = None
+    if reference and reference.get("method") != PER_SWEEP and reference.get("angle_deg") is not None:
+        angle = float(reference["angle_deg"])
+    head, valid, qc = correct_positions(_masked_positions(sweep), sweep.roles, sweep.fs_hz,
+                                        angle, options, sweep.name)
+    qc["reference_method"] = (reference or {}).get("method", PER_SWEEP)
+    attrs = dict(sweep.attrs)
+    attrs.update({"frame": "head", "reference_angle_deg": qc["reference_angle_deg"],
+                  "reference_method": qc["reference_method"]})
+    prov = dict(sweep.provenance)
+    prov["headcorrect"] = {"filters": qc["filters"],
+                           "rigidity_tolerance_mm": qc["rigidity_tolerance_mm"]}
+    return sweep.copy(pos_mm=head, valid=valid, attrs=attrs, provenance=prov), qc
+
+
+def qc_scalars(qc: dict) -> dict:
+    """The JSON-able part of a QC dict (per-sample arrays dropped)."""
+    return {k: v for k, v in qc.items() if not (isinstance(v, np.ndarray) and v.ndim > 0)}

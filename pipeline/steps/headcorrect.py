@@ -1,0 +1,87 @@
+"""``python -m pipeline headcorrect``: the session's reference frame, or one corrected sweep.
+
+Two modes (rules/ingest.smk):
+- ``--reference-only --inputs A.h5 B.h5 ... --out reference.json``: mean reference angle and
+  distance over the given ingested sweeps (rejected inputs are skipped; none left gives
+  method ``per_sweep_mean``);
+- ``--sweep-file IN.h5 --reference reference.json --out OUT.h5 --qc OUT.qc.json``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from pipeline.steps._common import (add_options_argument, log, parse_options, rejecting,
+                                    setup_logging, step_info, upstream_rejected)
+
+STAGE = "headcorrect"
+
+
+def add_arguments(p):
+    p.add_argument("--reference-only", action="store_true",
+                   help="compute reference.json from --inputs instead of correcting a sweep")
+    p.add_argument("--inputs", nargs="*", default=[], type=Path,
+                   help="ingested reference sweeps (rest or bite-plate trials); may be empty")
+    p.add_argument("--sweep-file", type=Path, help="the ingested sweep to correct")
+    p.add_argument("--reference", type=Path, help="the session's reference.json")
+    p.add_argument("--out", required=True, type=Path, help="output .h5 (or reference.json)")
+    p.add_argument("--qc", type=Path, help="per-sweep QC JSON")
+    add_options_argument(p)
+
+
+def run_reference(args, opts) -> int:
+    from pipeline.atomic import write_json
+    from pipeline.headmotion import reference_from_sweeps
+    from pipeline.sweep import read_sweep
+
+    sweeps, skipped = [], []
+    for path in args.inputs:
+        sw, status = read_sweep(path)
+        if sw is None:
+            skipped.append({"path": str(path), "reason": status["reason"]})
+            continue
+        sweeps.append(sw)
+    ref = reference_from_sweeps(sweeps, opts)
+    ref["skipped"] = skipped
+    ref["info"] = step_info("reference", opts, args.inputs)
+    log.info("reference: method %s, angle %s deg from %d sweeps", ref["method"],
+             ref["angle_deg"], len(sweeps))
+    write_json(args.out, ref)
+    return 0
+
+
+def run(args) -> int:
+    setup_logging()
+    opts = parse_options(args)
+    if args.reference_only:
+        return run_reference(args, opts)
+    if args.sweep_file is None or args.reference is None or args.qc is None:
+        raise SystemExit("headcorrect: --sweep-file, --reference and --qc are required "
+                         "unless --reference-only")
+    from pipeline.atomic import write_json
+    from pipeline.errors import PipelineError
+    from pipeline.headmotion import correct_sweep, qc_scalars
+    from pipeline.sweep import read_sweep, write_sweep
+
+    info = step_info(STAGE, opts, [args.sweep_file, args.reference])
+    sweep, status = read_sweep(args.sweep_file)
+    if sweep is None:
+        write_json(args.qc, {"status": status["status"], "reason": status["reason"]})
+        return upstream_rejected(status, STAGE, args.out, info)
+    reference = json.loads(Path(args.reference).read_text(encoding="utf-8"))
+
+    def work():
+        try:
+            corrected, qc = correct_sweep(sweep, reference, opts)
+        except PipelineError as e:
+            write_json(args.qc, {"status": "rejected", "name": sweep.name,
+                                 "reason": f"{STAGE}: {e}"})
+            raise
+        write_sweep(args.out, corrected, STAGE, info=info, qc=qc)
+        write_json(args.qc, {"status": "ok", "name": sweep.name, "speaker": sweep.speaker,
+                             **qc_scalars(qc)})
+        log.info("%s: %d samples masked by rigidity, %d gaps filled, %d left", sweep.name,
+                 qc["n_masked_rigidity"], qc["gaps_filled"], qc["gaps_left"])
+
+    return rejecting(STAGE, args.out, name=sweep.name, speaker=sweep.speaker, info=info)(work)
