@@ -110,8 +110,10 @@ def _slope(x, y, min_n: int = 10):
         return None
     A = np.vstack([x[ok], np.ones(n)]).T
     (k, c), *_ = np.linalg.lstsq(A, y[ok], rcond=None)
-    r = np.corrcoef(x[ok], y[ok])[0, 1]
-    return {"slope": float(k), "intercept_mm": float(c), "r2": float(r * r), "n": n}
+    resid = y[ok] - (k * x[ok] + c)
+    ss = float(np.sum((y[ok] - y[ok].mean()) ** 2))
+    r2 = 1.0 - float(np.sum(resid ** 2)) / ss if ss > 0 else 0.0
+    return {"slope": float(k), "intercept_mm": float(c), "r2": r2, "n": n}
 
 
 def estimate_lip_jaw(lower_lip_y_mm, upper_lip_y_mm, jaw_y_mm, closure_tol_mm: float = 1.0):

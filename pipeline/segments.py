@@ -204,9 +204,35 @@ def assign_pattern(table: dict, source, pattern: str | None = None) -> str:
     return found
 
 
+def clip_edge_pauses(segs, t_start_s: float, t_end_s: float):
+    """Pauses at either end that reach beyond the sweep are cut to it (dropped when wholly
+    outside): a recording often stops inside the final silence (MOCHA fsew0_001 does). Speech
+    segments outside the sweep stay, for :func:`check_segments` to refuse."""
+    segs = list(segs)
+
+    def is_pause(lab):
+        try:
+            return phone_to_visemes(lab) == [PAUSE]
+        except InputError:
+            return False
+
+    while segs and is_pause(segs[-1][2]) and segs[-1][1] > t_end_s:
+        s, e, lab = segs.pop()
+        if s < t_end_s:
+            segs.append((s, t_end_s, lab))
+            break
+    while segs and is_pause(segs[0][2]) and segs[0][0] < t_start_s:
+        s, e, lab = segs.pop(0)
+        if e > t_start_s:
+            segs.insert(0, (t_start_s, e, lab))
+            break
+    return segs
+
+
 def labelled_segments(segs, source, t_start_s, t_end_s, mode: str = "pattern",
                       pattern: str | None = None) -> tuple[dict, str]:
     """Checked segment table from labelled segments; ``(table, pattern_id or "")``."""
+    segs = clip_edge_pauses(segs, t_start_s, t_end_s)
     check_segments(segs, source, t_start_s, t_end_s)
     table = map_visemes(segs, source, lenient=(mode == "all"))
     if mode == "all":

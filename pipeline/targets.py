@@ -17,6 +17,9 @@ from pipeline.errors import DataError
 from pipeline.parameters import EMA_PARAMETERS
 
 FLAT_TOLERANCE = 0.05  # fraction of the segment's speed range that still counts as "minimum"
+# the extreme of LipW is sought in the segment's central part: at the segment's edges the lips
+# are half-way to the neighbour, which may lie farther from neutral than the segment's own target
+LIPW_CORE_FRACTION = 0.6
 
 
 def _moving_mean(x, window: int):
@@ -85,7 +88,8 @@ def min_motion_target(t_s, x, seg_start_s: float, seg_end_s: float, smoothing_s:
         j = inside[np.nonzero(okx)[0][okx.sum() // 2]]
         return float(t[j]), float(x[j])
     lo, hi = np.nanmin(s), np.nanmax(s)
-    cand = ok & (s <= lo + flat_tolerance * (hi - lo))
+    # the absolute floor keeps rounding noise of a flat track from splitting its plateau
+    cand = ok & (s <= lo + flat_tolerance * (hi - lo) + 1e-9 * (1.0 + abs(hi)))
     centre = len(inside) // 2
     j = inside[_longest_run_centre(cand, centre)]
     dt = np.median(np.diff(t)) if len(t) > 1 else 1.0
@@ -140,11 +144,13 @@ def target_rows(table: dict, mode: str = "pattern", syllable: int = 3) -> list[i
 
 def pick_targets(params: dict, table: dict, rows: list[int], smoothing_s: float = 0.02,
                  flat_tolerance: float = FLAT_TOLERANCE, lipw_neutral_px: float = np.nan,
-                 source: str = "") -> dict:
+                 source: str = "", lipw_core_fraction: float = LIPW_CORE_FRACTION) -> dict:
     """Targets of the segments ``rows`` of ``table``.
 
     params: ``t_s``, one raw track per EMA parameter, and optionally ``lipw_frame_t_s``,
-    ``lipw_frame_px`` (frame-rate lip width, NaN where invalid). Returns the targets table:
+    ``lipw_frame_px`` (frame-rate lip width, NaN where invalid); the LipW extreme is searched
+    in the central ``lipw_core_fraction`` of the segment (the whole segment when no frame
+    falls there). Returns the targets table:
     ``role``, ``viseme``, ``phone``, ``seg_start_s``, ``seg_end_s``, ``syllable``, ``flags``
     and ``value_<param>``, ``time_<param>`` per parameter (NaN + a flag when not measurable).
     A target segment in which no EMA parameter has a valid sample is a DataError."""
@@ -179,7 +185,12 @@ def pick_targets(params: dict, table: dict, rows: list[int], smoothing_s: float 
             fw = np.asarray(params["lipw_frame_px"], float)
             ft = np.asarray(params["lipw_frame_t_s"], float)
             ok = np.isfinite(fw)
-            vv, tt = extreme(ft[ok], fw[ok], s, e, lipw_neutral_px)
+            half = 0.5 * lipw_core_fraction * (e - s)
+            c0, c1 = 0.5 * (s + e) - half, 0.5 * (s + e) + half
+            if np.any((ft[ok] >= c0) & (ft[ok] <= c1)):
+                vv, tt = extreme(ft[ok], fw[ok], c0, c1, lipw_neutral_px)
+            else:
+                vv, tt = extreme(ft[ok], fw[ok], s, e, lipw_neutral_px)
         else:
             vv, tt = np.nan, np.nan
         if not np.isfinite(vv):

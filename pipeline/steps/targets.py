@@ -21,7 +21,7 @@ def targets_of(params: dict, segs: dict, opts: dict, source: str = ""):
     """``(targets table, attrs)`` from the loaded parameters and segments files."""
     import numpy as np
 
-    from pipeline.targets import FLAT_TOLERANCE, pick_targets, target_rows
+    from pipeline.targets import FLAT_TOLERANCE, LIPW_CORE_FRACTION, pick_targets, target_rows
 
     sattrs = segs.get("attrs", {})
     pattrs = params.get("attrs", {})
@@ -38,7 +38,9 @@ def targets_of(params: dict, segs: dict, opts: dict, source: str = ""):
                        smoothing_s=float(opts.get("velocity_smoothing_s", 0.02)),
                        flat_tolerance=float(opts.get("flat_tolerance", FLAT_TOLERANCE)),
                        lipw_neutral_px=float(pattrs.get("lipw_neutral_px", np.nan)),
-                       source=source)
+                       source=source,
+                       lipw_core_fraction=float(opts.get("lipw_core_fraction",
+                                                         LIPW_CORE_FRACTION)))
     return out, attrs
 
 
