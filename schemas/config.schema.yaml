@@ -25,6 +25,7 @@ properties:
       dropouts: {type: boolean, default: true}
       video: {type: boolean, default: true}
       faults: {type: boolean, default: false}
+      bite_plate: {type: boolean, default: false, description: add a bite-plate trial (the session reference)}
       patterns:
         description: restrict the corpus to these pattern ids (small fixtures); empty = all 135
         type: array
