@@ -61,7 +61,8 @@ def test_mview_roundtrip_labels(tmp_path):
 def test_mview_bad(tmp_path):
     p = tmp_path / "junk.mat"
     p.write_bytes(b"MATLAB 5.0 MAT-file" + b"\x00" * 50 + b"\xff" * 300)
-    with pytest.raises(InputError, match=r"junk\.mat: file: expected a readable MATLAB"):
+    with pytest.raises(InputError, match=r"junk\.mat: header bytes 126-127: expected the "
+                                         r"endian indicator"):
         read_mview_sweep(p)
     sig = {"TT": np.zeros((10, 6)), "UL": np.zeros((12, 6))}
     p = write_mview(tmp_path / "m.mat", sig)

@@ -1,4 +1,4 @@
-"""Haskins ``mview`` .mat files (MATLAB v5, read with scipy.io.loadmat; no code is run).
+"""Haskins ``mview`` .mat files (MATLAB level 5, read by ``pipeline.io.matv5``: data only).
 
 The file holds a struct array named after the file (else its only struct array) with fields
 NAME, SRATE, SIGNAL per element: element 0 is the audio, the others one sensor each, SIGNAL
@@ -17,28 +17,11 @@ import numpy as np
 from pipeline.errors import InputError
 from pipeline.io._common import (project_3d, provenance, remaining_axis, require_file,
                                  roles_for)
+from pipeline.io.matv5 import MatStruct, loadmat_v5
 from pipeline.sweep import Sweep
 
 READER = "mview"
 DEFAULT_AXES = {"x": "+x", "y": "+z"}
-
-
-def _load(path: Path) -> dict:
-    import scipy.io
-
-    try:
-        # scipy's loader only decodes arrays; MATLAB objects and function handles are not run
-        return scipy.io.loadmat(str(path), squeeze_me=False, struct_as_record=True,
-                                mat_dtype=False)
-    except NotImplementedError:
-        raise InputError(path, "file", "a MATLAB v5 .mat file (v7.3/HDF5 files are not read)",
-                         "a v7.3 file") from None
-    except MemoryError:
-        raise InputError(path, "file", "a MATLAB v5 .mat file of plausible size",
-                         "array sizes beyond memory") from None
-    except Exception as e:  # scipy raises many kinds on malformed files; all mean bad input
-        raise InputError(path, "file", "a readable MATLAB v5 .mat file",
-                         f"{type(e).__name__}: {str(e)[:120]}") from None
 
 
 def _string(v) -> str:
@@ -52,33 +35,34 @@ def _string(v) -> str:
 
 def _scalar(v, path, where) -> float:
     a = np.asarray(v)
-    try:
-        f = float(a.ravel()[0]) if a.size and a.dtype.kind in "iuf" else float("nan")
-    except (TypeError, ValueError):
-        f = float("nan")
+    f = float(a.ravel()[0]) if a.size and a.dtype.kind in "iuf" else float("nan")
     if not (np.isfinite(f) and f > 0):
-        raise InputError(path, where, "a positive sample rate", repr(a.ravel()[:1].tolist()))
+        raise InputError(path, where, "a positive sample rate",
+                         repr(a.ravel()[:1].tolist()) if a.dtype.kind in "iufUS" else a.dtype)
     return f
+
+
+def _is_struct(v) -> bool:
+    return isinstance(v, np.ndarray) and v.dtype == object and v.size > 0 \
+        and all(isinstance(e, MatStruct) for e in v.ravel())
 
 
 def _labels(v, path, tier) -> list[tuple[float, float, str]]:
     """(start_s, end_s, label) from an mview PHONES/WORDS struct array of (label, [t0 t1])."""
-    a = np.asarray(v)
-    if a.size == 0 or a.dtype.names is None or len(a.dtype.names) < 2:
+    if not _is_struct(v):
         return []
     out = []
-    n0, n1 = a.dtype.names[:2]
-    for i, e in enumerate(a.ravel()):
-        t = np.asarray(e[n1], dtype=object).ravel()
-        try:
-            t = np.asarray([float(x) for x in np.concatenate([np.ravel(x) for x in t])]) \
-                if t.size else np.array([])
-        except (TypeError, ValueError):
-            t = np.array([])
+    for i, e in enumerate(v.ravel()):
+        vals = list(e.values())
+        if len(vals) < 2:
+            raise InputError(path, f"{tier}[{i}]", "a label and [start end] in s",
+                             f"{len(vals)} fields")
+        t = np.asarray(vals[1])
+        t = t.astype(np.float64).ravel() if t.dtype.kind in "iuf" else np.array([])
         if t.size != 2 or not np.isfinite(t).all():
             raise InputError(path, f"{tier}[{i}]", "a label and [start end] in s",
                              f"{t.size} time values")
-        out.append((float(t[0]), float(t[1]), _string(e[n0])))
+        out.append((float(t[0]), float(t[1]), _string(vals[0])))
     return out
 
 
@@ -88,10 +72,9 @@ def read_mview_sweep(path, channel_map: dict | None = None, options: dict | None
     """Read an mview .mat file as a sweep; sensors share one rate and length (else InputError)."""
     path = require_file(path, "mview .mat")
     opts = dict(options or {})
-    m = _load(path)
+    m = loadmat_v5(path)
     var = opts.get("variable") or path.stem
-    structs = {k: v for k, v in m.items() if not k.startswith("__")
-               and isinstance(v, np.ndarray) and v.dtype.names is not None}
+    structs = {k: v for k, v in m.items() if _is_struct(v)}
     if var in structs:
         s = structs[var]
     elif len(structs) == 1:
@@ -99,17 +82,18 @@ def read_mview_sweep(path, channel_map: dict | None = None, options: dict | None
     else:
         raise InputError(path, f"variable {var!r}", "the mview struct array named after the "
                          "file (or a single struct array)", f"variables {sorted(structs)[:8]}")
-    for f in ("NAME", "SRATE", "SIGNAL"):
-        if f not in s.dtype.names:
-            raise InputError(path, f"{var}.{f}", f"a field {f}", f"fields {s.dtype.names}")
     elems = s.ravel()
+    fields = list(elems[0])
+    for f in ("NAME", "SRATE", "SIGNAL"):
+        if f not in fields:
+            raise InputError(path, f"{var}.{f}", f"a field {f}", f"fields {fields[:10]}")
     names, sig, rates = [], [], []
     for i, e in enumerate(elems):
         nm = _string(e["NAME"]) or f"sensor{i}"
-        x = np.asarray(e["SIGNAL"])
-        if x.dtype.kind not in "iuf":
+        x = e["SIGNAL"]
+        if not isinstance(x, np.ndarray) or x.dtype.kind not in "iuf":
             raise InputError(path, f"{var}({i + 1}).SIGNAL ({nm})", "a numeric array",
-                             f"dtype {x.dtype}")
+                             type(x).__name__ if not isinstance(x, np.ndarray) else x.dtype)
         if i == 0 or nm.upper() == "AUDIO" or x.ndim != 2 or x.shape[1] < 3:
             continue  # the audio element, or a 1-D side channel
         names.append(nm)
@@ -130,11 +114,11 @@ def read_mview_sweep(path, channel_map: dict | None = None, options: dict | None
     ann, attrs = {}, {"axes": {**DEFAULT_AXES, **(axes or {})}, "variable": var}
     e0 = elems[0]
     for field, tier in (("PHONES", "phones"), ("WORDS", "words")):
-        if field in s.dtype.names:
+        if field in e0:
             labs = _labels(e0[field], path, f"{var}(1).{field}")
             if labs:
                 ann[tier] = labs
-    if "SENTENCE" in s.dtype.names:
+    if "SENTENCE" in e0:
         attrs["sentence"] = _string(e0["SENTENCE"])
     roles = roles_for(names, list(range(1, len(names) + 1)), channel_map, path,
                       aliases=bool(opts.get("name_roles", True)))
