@@ -154,7 +154,9 @@ def phone_to_visemes(label: str, source: str = "<phone chain>", where: str = "")
     """Viseme ids of one phone label (SAMPA or IPA). [] for transparent phones, ["pause"] for
     pauses, two ids for diphthongs and affricates. Unknown labels raise InputError naming it."""
     raw = label.strip()
-    if raw.lower() in _PAUSES or raw.lower().strip("<>") in {"p", "sil", "pau"}:
+    # only bracketed forms (<p>, <sil>) are pauses: a bare "p" is the bilabial plosive
+    if raw.lower() in _PAUSES or (raw.startswith("<") and raw.lower().strip("<>") in
+                                  {"p", "sil", "pau"}):
         return [PAUSE]
     if raw in _DIPHTHONGS:
         return list(_DIPHTHONGS[raw])
