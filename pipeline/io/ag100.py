@@ -41,7 +41,11 @@ def _layout(options: dict | None, where) -> dict:
     ys = opt_choice(o, "y_sign", 1, (1, -1), where)
     dtype = np.dtype(("<" if bo == "little" else ">") + ("i2" if nb == 2 else "i4"))
     info = np.iinfo(dtype)
-    sentinel = int(o.get("sentinel", info.min))
+    try:
+        sentinel = int(o.get("sentinel", info.min))
+    except (TypeError, ValueError):
+        raise InputError(where, "format option 'sentinel'", "an integer",
+                         repr(o.get("sentinel"))) from None
     return {"dtype": dtype, "interleave": il, "sentinel": sentinel, "signs": (xs, ys),
             "fs_hz": opt_float(o, "sample_rate_hz", 200.0, where, positive=True),
             "unit_mm": opt_float(o, "unit_mm", 0.01, where, positive=True),

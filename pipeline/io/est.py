@@ -65,9 +65,21 @@ def _is_true(v: str) -> bool:
 
 def _ascii_body(path: Path, text: str, n_cols: int, start_line: int) -> np.ndarray:
     """Parse whitespace-separated numeric rows; every row must have ``n_cols`` fields."""
-    rows = [ln for ln in text.splitlines()]
-    out = []
-    for i, ln in enumerate(rows):
+    import io
+
+    try:
+        a = np.loadtxt(io.StringIO(text), dtype=np.float64, comments=None, ndmin=2)
+        if a.size == 0:
+            return np.zeros((0, n_cols))
+        if a.shape[1] == n_cols:
+            return a
+    except ValueError:
+        pass
+    # the slow path finds and names the first bad line or field
+    lines = text.splitlines()
+    out = np.empty((len(lines), n_cols))
+    k = 0
+    for i, ln in enumerate(lines):
         fields = ln.split()
         if not fields:
             continue
@@ -75,12 +87,13 @@ def _ascii_body(path: Path, text: str, n_cols: int, start_line: int) -> np.ndarr
             raise InputError(path, f"line {start_line + i}", f"{n_cols} fields",
                              f"{len(fields)} fields")
         try:
-            out.append([float(f) for f in fields])
+            out[k] = [float(f) for f in fields]
         except ValueError:
-            bad = next(f for f in fields if not _is_number(f))
-            raise InputError(path, f"line {start_line + i}, field {fields.index(bad) + 1}",
-                             "a number", repr(bad[:40])) from None
-    return np.array(out, dtype=np.float64).reshape(len(out), n_cols)
+            j = next(j for j, f in enumerate(fields) if not _is_number(f))
+            raise InputError(path, f"line {start_line + i}, field {j + 1}", "a number",
+                             repr(fields[j][:40])) from None
+        k += 1
+    return out[:k]
 
 
 def _is_number(s: str) -> bool:

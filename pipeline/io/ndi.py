@@ -53,7 +53,8 @@ def read_ndi_table(path) -> tuple[list[str], np.ndarray]:
         raise InputError(path, "line 1", "a header row", "an empty file")
     header = lines[0].split("\t")
     n_cols = len(header)
-    rows = []
+    out = np.empty((len(lines) - 1, n_cols))
+    k = 0
     for lineno, line in enumerate(lines[1:], 2):
         if not line.strip():
             continue
@@ -64,12 +65,13 @@ def read_ndi_table(path) -> tuple[list[str], np.ndarray]:
             raise InputError(path, f"line {lineno}", f"{n_cols} tab-separated fields (as the "
                              "header)", f"{len(fields)} fields")
         try:
-            rows.append([float(f) if f.strip() else np.nan for f in fields])
+            out[k] = [float(f) if f.strip() else np.nan for f in fields]
         except ValueError:
-            k, bad = next((k, f) for k, f in enumerate(fields) if f.strip() and not _num(f))
-            raise InputError(path, f"line {lineno}, column {k + 1} ({header[k].strip()!r})",
+            j, bad = next((j, f) for j, f in enumerate(fields) if f.strip() and not _num(f))
+            raise InputError(path, f"line {lineno}, column {j + 1} ({header[j].strip()!r})",
                              "a number or an empty field", repr(bad[:40])) from None
-    return header, np.array(rows, dtype=np.float64).reshape(len(rows), n_cols)
+        k += 1
+    return header, out[:k]
 
 
 def _num(s: str) -> bool:

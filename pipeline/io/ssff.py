@@ -116,6 +116,11 @@ def read_ssff_sweep(stem, channel_map: dict | None = None, options: dict | None 
     stem = Path(stem)
     opts = dict(options or {})
     wanted = opts.get("tracks")
+    if wanted is not None and (not isinstance(wanted, list)
+                               or not all(isinstance(t, str) and t and "/" not in t
+                                          for t in wanted)):
+        raise InputError(stem, "format option 'tracks'", "a list of file extensions",
+                         repr(wanted)[:80])
     if wanted:
         files = [stem.with_name(f"{stem.name}.{t}") for t in wanted]
         for f in files:
