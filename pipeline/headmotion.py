@@ -90,19 +90,34 @@ def butter_sos(order: int, cutoff_hz: float, fs_hz: float):
     return sos, sosfilt_zi(sos)
 
 
-def filtfilt_sos(sos, zi, x: np.ndarray, padlen: int) -> np.ndarray:
-    """Forward-backward filtering along axis 0 with odd extension (as scipy's sosfiltfilt,
-    with the initial state precomputed). x: (n, k) finite."""
+def _end_value(x: np.ndarray, m: int) -> np.ndarray:
+    """Value at the first row of a straight line fitted to the first ``m`` rows of x (n, k):
+    a pivot for the odd extension that does not inherit the first sample's noise."""
+    m = min(m, x.shape[0])
+    if m < 3:
+        return x[0]
+    t = np.arange(m, dtype=float)
+    tc = t - t.mean()
+    slope = tc @ (x[:m] - x[:m].mean(axis=0)) / (tc @ tc)
+    return x[:m].mean(axis=0) - slope * t.mean()
+
+
+def filtfilt_sos(sos, zi, x: np.ndarray, padlen: int, pivot_n: int = 1) -> np.ndarray:
+    """Forward-backward filtering along axis 0 with odd extension, as scipy's sosfiltfilt but
+    with the initial state precomputed and the extension pivoting on a line fitted to the
+    first/last ``pivot_n`` samples (edge values less noisy). x: (n, k) finite."""
     from scipy.signal import sosfilt
 
     n = x.shape[0]
     padlen = min(padlen, n - 1)
     if padlen > 0:
-        ext = np.concatenate([2 * x[:1] - x[padlen:0:-1], x, 2 * x[-1:] - x[-2:-padlen - 2:-1]])
+        a = _end_value(x, pivot_n)[None, :]
+        b = _end_value(x[::-1], pivot_n)[None, :]
+        ext = np.concatenate([2 * a - x[padlen:0:-1], x, 2 * b - x[-2:-padlen - 2:-1]])
     else:
         ext = x
     z = zi[:, :, None]  # (sections, 2, 1) broadcast over columns
-    y, _ = sosfilt(sos, ext, axis=0, zi=z[:, :, :] * ext[0][None, None, :])
+    y, _ = sosfilt(sos, ext, axis=0, zi=z * ext[0][None, None, :])
     y = y[::-1]
     y, _ = sosfilt(sos, y, axis=0, zi=z * y[0][None, None, :])
     y = y[::-1]
@@ -120,11 +135,14 @@ def lowpass(x: np.ndarray, fs_hz: float, cutoff_hz: float, order: int = 4) -> np
     if cutoff_hz >= 0.5 * fs_hz or x.shape[0] < 2:
         return x.copy()
     sos, zi = butter_sos(int(order), float(cutoff_hz), float(fs_hz))
-    pad = 3 * (2 * len(sos) + 1)
+    # pad over two periods of the cut-off (scipy's default of 15 samples is short for a 5 Hz
+    # filter at 200 Hz), pivot on a line over half a period
+    pad = max(3 * (2 * len(sos) + 1), int(round(2 * fs_hz / cutoff_hz)))
+    piv = max(1, int(round(0.5 * fs_hz / cutoff_hz)))
     flat = x.reshape(x.shape[0], -1)
     fin = np.isfinite(flat)
     if fin.all():
-        return filtfilt_sos(sos, zi, flat, pad).reshape(x.shape)
+        return filtfilt_sos(sos, zi, flat, pad, piv).reshape(x.shape)
     out = np.full_like(flat, np.nan)
     groups: dict[bytes, list[int]] = {}
     for j in range(flat.shape[1]):
@@ -132,7 +150,7 @@ def lowpass(x: np.ndarray, fs_hz: float, cutoff_hz: float, order: int = 4) -> np
     for cols in groups.values():
         for a, b in nan_runs(fin[:, cols[0]]):  # runs of finite samples
             seg = flat[a:b][:, cols]
-            out[a:b, cols] = seg if b - a < 2 else filtfilt_sos(sos, zi, seg, pad)
+            out[a:b, cols] = seg if b - a < 2 else filtfilt_sos(sos, zi, seg, pad, piv)
     return out.reshape(x.shape)
 
 
