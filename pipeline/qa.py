@@ -221,8 +221,10 @@ def normalise_values(param: str, raw, norm: dict | None):
     try:
         from pipeline.normalise import normalise
 
-        out = normalise(param, np.asarray(raw, dtype=float), norm)
-        return np.asarray(out, dtype=float)
+        x = np.asarray(raw, dtype=float)
+        out = np.asarray(normalise(param, x, norm), dtype=float)
+        # an unusable mapping gives all NaN: then the raw values are the better picture
+        return out if (np.isfinite(out).any() or not np.isfinite(x).any()) else None
     except ImportError:
         pass
     except Exception as e:  # unknown parameter in the file etc.: draw raw

@@ -138,8 +138,14 @@ def write_sweep_outputs(root: Path, spk: str, sweep: str, pattern: str, I, D, rn
 
 
 def write_normalisation(path: Path):
-    doc = {"parameters": {p: {"raw": [-5.0, 5.0], "norm": [0.0, 1.0]} for p in PARAMETERS}}
-    doc["parameters"]["LipW"] = {"raw": [72.0, 60.0, 48.0], "norm": [-1.0, 0.0, 1.0]}
+    """In the normalise stage's format (pipeline/normalise.py): anchors ``raw_at``."""
+    par = {p: {"param": p, "raw_at": {"0": -5.0, "1": 5.0}, "usable": True, "neutral": float("nan")}
+           for p in PARAMETERS}
+    for p in ("LipH",):
+        par[p]["raw_at"] = {"-1": -15.0, "0": -5.0, "1": 5.0}
+    par["LipW"] = {"param": "LipW", "raw_at": {"-1": 72.0, "0": 60.0, "1": 48.0}, "usable": True,
+                   "neutral": 60.0}
+    doc = {"format": "massy-normalisation", "format_version": 1, "parameters": par}
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc))
 
