@@ -9,6 +9,7 @@ Tilt files use the same integer layout with one value per channel and sample, 0.
 
 from __future__ import annotations
 
+import functools
 import re
 from pathlib import Path
 
@@ -160,11 +161,25 @@ def read_ag100_protocol(path) -> dict:
     Lines outside the two sections, comments (``;`` or ``#``) and blank lines are skipped; a
     sweep line with non-numeric counts is an InputError naming the line.
     """
+    p = _protocol_cached(path)
+    return {"system": dict(p["system"]), "sweeps": {k: dict(v) for k, v in p["sweeps"].items()},
+            "unparsed": p["unparsed"]}
+
+
+def _protocol_cached(path) -> dict:
+    """The parsed protocol, shared between calls: callers must not change it."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8", errors="replace")
     except OSError as e:
         raise InputError(path, "file", "a readable protocol file", str(e)) from None
+    # one study's sweeps share the protocol: parse each content once per process
+    return _parse_protocol(str(path), text)
+
+
+@functools.lru_cache(maxsize=8)
+def _parse_protocol(path_str: str, text: str) -> dict:
+    path = Path(path_str)
     system, sweeps, unparsed, section = {}, {}, 0, None
     for lineno, line in enumerate(text.splitlines(), 1):
         s = line.strip()
@@ -222,7 +237,7 @@ def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None
     proto = None
     prt = files.get("protocol")
     if prt is not None and Path(prt).is_file():
-        proto = read_ag100_protocol(prt)
+        proto = _protocol_cached(prt)
 
     c2 = Path(files["coords_6_10"]) if files.get("coords_6_10") is not None else None
     mapped = {str(k).strip() for k in (channel_map or {})}
@@ -277,11 +292,11 @@ def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None
             if rec["n_samples"] != n:
                 raise InputError(prt, f"sweep {number:02d} sample count",
                                  f"{n} samples (as in {c1.name})", str(rec["n_samples"]))
-            attrs["comment"] = rec["comment"]
+            attrs["comment"] = str(rec["comment"])
             # the protocol's start time is the sweep's place in the session; the sweep's own
             # time base still starts at 0 (video offsets are given per sweep)
             attrs["start_s"] = rec["start_s"]
-        attrs["protocol_system"] = proto["system"]
+        attrs["protocol_system"] = dict(proto["system"])
 
     numbers = list(range(1, n_coils + 1))
     names = [str(k) for k in numbers]

@@ -68,6 +68,7 @@ def _ascii_body(path: Path, text: str, n_cols: int, start_line: int) -> np.ndarr
     import io
 
     try:
+        # numpy's C parser checks that every row has the same number of fields
         a = np.loadtxt(io.StringIO(text), dtype=np.float64, comments=None, ndmin=2)
         if a.size == 0:
             return np.zeros((0, n_cols))
