@@ -29,6 +29,7 @@ INNER_UPPER, INNER_LOWER = 13, 14            # mid inner upper lip, mid inner lo
 PRESENCE_MIN = 0.5
 EDGE_LEVEL = 0.5                             # of the dark-to-skin contrast
 MAX_REFINE_SHIFT = 0.25                      # of the mesh width
+SETTLE_PASSES = 4                            # mesh passes on a fresh face box
 ROI_SCALE = 1.5                              # crop side / landmark extent, as MediaPipe does
 
 _CASCADE = "haarcascade_frontalface_default.xml"
@@ -333,9 +334,14 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto") -> dict:
                     if b is None:
                         break
                     colour_box = b
-                    # one extra pass: a cascade box is not the crop the mesh was trained on
-                    pts, pr = run_mesh(net, rgb, roi_from_box(b))
-                    roi = roi_from_mesh(pts) if pr >= PRESENCE_MIN else roi_from_box(b)
+                    # a cascade box is not the crop the mesh was trained on: let the crop
+                    # settle on the mesh for a few passes, or the first frames drift
+                    roi = roi_from_box(b)
+                    for _ in range(SETTLE_PASSES):
+                        pts, pr = run_mesh(net, rgb, roi)
+                        if pr < PRESENCE_MIN:
+                            break
+                        roi = roi_from_mesh(pts)
                 pts, pr = run_mesh(net, rgb, roi)
                 if pr >= PRESENCE_MIN:
                     break

@@ -1,0 +1,201 @@
+"""Lip width (LipW) per video frame, on the EMA time base (seed 4.1, section 2.1).
+
+Pure functions on numpy arrays: corner distance in px, gap-aware smoothing, frame times from
+the session's ``video.offset_s`` (EMA time of the first frame) and ``video.fps``, neutral width
+from the rest frames at the sweep's start and end, an offset check against the lip coils, and
+the two functions the normalise stage calls: :func:`lipw_normalise` and :func:`lipw_extreme`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+REST_S = 0.3            # rest at each end of a sweep used for the neutral width
+MAX_GAP_FRAMES = 3      # gaps up to this long are bridged before smoothing
+
+
+def frame_times_s(n_frames: int, fps: float, offset_s: float = 0.0) -> np.ndarray:
+    """EMA time (s) of each video frame: ``offset_s + i / fps``."""
+    return float(offset_s) + np.arange(int(n_frames)) / float(fps)
+
+
+def corner_width_px(corners_px: np.ndarray) -> np.ndarray:
+    """Corner distance (px) per frame of (n, 2, 2) corners [frame, left/right, x/y]."""
+    c = np.asarray(corners_px, dtype=float)
+    return np.hypot(c[:, 1, 0] - c[:, 0, 0], c[:, 1, 1] - c[:, 0, 1])
+
+
+def _bridge_gaps(x: np.ndarray, max_gap: int) -> np.ndarray:
+    """Linearly fill NaN runs of at most ``max_gap`` samples between finite samples."""
+    x = np.asarray(x, dtype=float).copy()
+    ok = np.isfinite(x)
+    if ok.sum() < 2:
+        return x
+    idx = np.arange(x.size)
+    filled = np.interp(idx, idx[ok], x[ok])
+    bad = ~ok
+    # run lengths of NaN stretches; only inner, short ones are filled
+    starts = np.flatnonzero(bad & ~np.r_[False, bad[:-1]])
+    ends = np.flatnonzero(bad & ~np.r_[bad[1:], False])
+    for s, e in zip(starts, ends):
+        if e - s + 1 <= max_gap and s > 0 and e < x.size - 1:
+            x[s:e + 1] = filled[s:e + 1]
+    return x
+
+
+def smooth_width(width_px: np.ndarray, method: str = "savgol", window: int = 5,
+                 max_gap_frames: int = MAX_GAP_FRAMES) -> np.ndarray:
+    """Smooth a width track (px) per the ``lipwidth`` config: ``none``, ``median`` or ``savgol``.
+
+    Short gaps are bridged first so that one lost frame does not split the track; frames that
+    were NaN stay NaN in the result. Savitzky-Golay uses order 2 (keeps the extreme of a
+    narrowing gesture, which a median or mean would flatten).
+    """
+    w = np.asarray(width_px, dtype=float)
+    if method == "none" or window <= 1 or w.size < 3:
+        return w.copy()
+    win = int(window) | 1  # odd
+    filled = _bridge_gaps(w, max_gap_frames)
+    out = np.full_like(w, np.nan)
+    ok = np.isfinite(filled)
+    # smooth each finite run separately: a filter must not reach across a long gap
+    starts = np.flatnonzero(ok & ~np.r_[False, ok[:-1]])
+    ends = np.flatnonzero(ok & ~np.r_[ok[1:], False])
+    for s, e in zip(starts, ends):
+        seg = filled[s:e + 1]
+        k = min(win, seg.size if seg.size % 2 else seg.size - 1)
+        if k < 3:
+            out[s:e + 1] = seg
+            continue
+        if method == "median":
+            from scipy.signal import medfilt
+
+            pad = k // 2
+            padded = np.pad(seg, pad, mode="edge")
+            out[s:e + 1] = medfilt(padded, k)[pad:-pad]
+        elif method == "savgol":
+            from scipy.signal import savgol_filter
+
+            out[s:e + 1] = savgol_filter(seg, k, min(2, k - 1), mode="interp")
+        else:
+            raise ValueError(f"smoothing {method!r}: expected none, median or savgol")
+    out[~np.isfinite(w)] = np.nan
+    return out
+
+
+def rest_mask(frame_t_s: np.ndarray, sweep_start_s: float, sweep_end_s: float,
+              rest_s: float = REST_S) -> np.ndarray:
+    """Frames in the first and last ``rest_s`` of the sweep (the speaker at rest)."""
+    t = np.asarray(frame_t_s, dtype=float)
+    return ((t >= sweep_start_s) & (t < sweep_start_s + rest_s)) | \
+        ((t > sweep_end_s - rest_s) & (t <= sweep_end_s))
+
+
+def neutral_width_px(frame_t_s, width_px, sweep_start_s: float, sweep_end_s: float,
+                     rest_s: float = REST_S) -> float:
+    """Neutral lip width (px): median width of the rest frames at the sweep's start and end.
+
+    NaN when no valid frame falls into the rest windows.
+    """
+    w = np.asarray(width_px, dtype=float)
+    sel = rest_mask(frame_t_s, sweep_start_s, sweep_end_s, rest_s) & np.isfinite(w)
+    return float(np.median(w[sel])) if sel.any() else float("nan")
+
+
+def lipw_normalise(width_px, neutral_px: float, max_narrow_px: float, max_spread_px: float,
+                   clip: bool = False):
+    """LipW (seed 2.1) from width in px: 0 at ``neutral_px``, +1 at ``max_narrow_px`` (the
+    corpus's narrowest, rounding), -1 at ``max_spread_px`` (its widest, spreading).
+
+    Piecewise linear on each side of neutral; values beyond the anchors extend linearly unless
+    ``clip``. ``max_narrow_px < neutral_px < max_spread_px`` is required.
+    """
+    w = np.asarray(width_px, dtype=float)
+    if not (max_narrow_px < neutral_px < max_spread_px):
+        raise ValueError(f"LipW anchors: expected max_narrow < neutral < max_spread px, found "
+                         f"{max_narrow_px}, {neutral_px}, {max_spread_px}")
+    narrow = (neutral_px - w) / (neutral_px - max_narrow_px)
+    spread = (neutral_px - w) / (max_spread_px - neutral_px)
+    out = np.where(w <= neutral_px, narrow, spread)
+    if clip:
+        out = np.clip(out, -1.0, 1.0)
+    return out if out.ndim else float(out)
+
+
+def lipw_extreme(t_s, width_px, seg_start_s: float, seg_end_s: float,
+                 neutral_px: float) -> tuple[float, float]:
+    """The extreme lip width inside a target segment: ``(value_px, time_s)`` of the frame
+    farthest from ``neutral_px`` among the valid frames with seg_start <= t <= seg_end.
+
+    A segment shorter than a frame interval takes the valid frame nearest its middle; no valid
+    frame at all (or a NaN neutral) gives (NaN, NaN).
+    """
+    t = np.asarray(t_s, dtype=float)
+    w = np.asarray(width_px, dtype=float)
+    ok = np.isfinite(w) & np.isfinite(t)
+    if not ok.any() or not np.isfinite(neutral_px):
+        return float("nan"), float("nan")
+    inside = ok & (t >= seg_start_s) & (t <= seg_end_s)
+    if not inside.any():
+        mid = 0.5 * (seg_start_s + seg_end_s)
+        cand = np.flatnonzero(ok)
+        i = int(cand[np.argmin(np.abs(t[cand] - mid))])
+        # only a neighbour of the segment counts: farther away it is another phone's frame
+        if abs(t[i] - mid) > max(0.5 * (seg_end_s - seg_start_s), 0.0) + _frame_step(t):
+            return float("nan"), float("nan")
+        return float(w[i]), float(t[i])
+    idx = np.flatnonzero(inside)
+    i = int(idx[np.argmax(np.abs(w[idx] - neutral_px))])
+    return float(w[i]), float(t[i])
+
+
+def _frame_step(t: np.ndarray) -> float:
+    d = np.diff(t[np.isfinite(t)])
+    return float(np.median(d)) if d.size else 0.0
+
+
+def lip_aperture_mm(upper_lip_y_mm, lower_lip_y_mm) -> np.ndarray:
+    """Lip aperture from the lip coils (mm): upper-lip y minus lower-lip y (y superior)."""
+    return np.asarray(upper_lip_y_mm, dtype=float) - np.asarray(lower_lip_y_mm, dtype=float)
+
+
+def offset_check(frame_t_s, video_aperture_px, ema_t_s, ema_aperture_mm, fps: float,
+                 max_lag_s: float = 0.4, step_s: float = 0.005) -> dict:
+    """Check the video offset: cross-correlate lip aperture from video and from the coils.
+
+    Returns ``{"lag_s", "corr", "frames_off", "ok", "n"}``: ``lag_s`` is how much later than the
+    configured frame times the EMA shows the same movement (the offset should be increased by
+    it); ``ok`` is False when it exceeds one frame. Both signals are z-scored; the EMA one is
+    interpolated at the shifted frame times. ``lag_s`` is NaN when too few frames overlap or
+    the mouth hardly moves.
+    """
+    tv = np.asarray(frame_t_s, dtype=float)
+    av = np.asarray(video_aperture_px, dtype=float)
+    te = np.asarray(ema_t_s, dtype=float)
+    ae = np.asarray(ema_aperture_mm, dtype=float)
+    oke = np.isfinite(ae) & np.isfinite(te)
+    result = {"lag_s": float("nan"), "corr": float("nan"), "frames_off": float("nan"),
+              "ok": True, "n": 0}
+    if oke.sum() < 10 or np.isfinite(av).sum() < 10:
+        return result
+    te, ae = te[oke], ae[oke]
+    best = (-np.inf, np.nan, 0)
+    for lag in np.arange(-max_lag_s, max_lag_s + 1e-9, step_s):
+        tt = tv + lag
+        sel = np.isfinite(av) & (tt >= te[0]) & (tt <= te[-1])
+        if sel.sum() < 10:
+            continue
+        a = av[sel]
+        e = np.interp(tt[sel], te, ae)
+        if a.std() < 1e-6 or e.std() < 1e-6:
+            continue
+        r = float(np.corrcoef(a, e)[0, 1])
+        if r > best[0]:
+            best = (r, float(lag), int(sel.sum()))
+    if not np.isfinite(best[0]) or best[0] < 0.3:
+        result["corr"] = float(best[0]) if np.isfinite(best[0]) else float("nan")
+        return result
+    r, lag, n = best
+    frames_off = lag * fps
+    return {"lag_s": lag, "corr": r, "frames_off": frames_off, "ok": bool(abs(frames_off) <= 1.0),
+            "n": n}
