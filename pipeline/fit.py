@@ -181,14 +181,31 @@ def ideal_bounds(param: str, margin: float = 0.25):
 
 
 def seed_start(prob: Problem, param: str) -> np.ndarray:
-    """The seed's start: D = 1, I = each viseme's mean measured target (range centre for a
-    viseme without data)."""
+    """The seed's start: D = 1, I = each viseme's mean measured target (a viseme without data:
+    the mean target of its class, consonants or vowels)."""
     lo, hi = PARAM_RANGE[param]
     I = np.full(NV, 0.5 * (lo + hi))
     tv = prob.chains[np.arange(prob.n), prob.pos]
     for v in np.unique(tv):
         I[v] = prob.y[tv == v].mean()
+    for cls in (slice(0, NC), slice(NC, NV)):
+        seen = np.isin(np.arange(NV)[cls], tv)
+        if seen.any():
+            I[cls][~seen] = I[cls][seen].mean()
     return np.concatenate([I, np.ones(NV)])
+
+
+def _fill_unobserved(x: np.ndarray, observed: np.ndarray) -> np.ndarray:
+    """Visemes without data take their class's mean ideal and median dominance."""
+    x = x.copy()
+    for cls in (slice(0, NC), slice(NC, NV)):
+        seen = observed[cls]
+        if seen.any() and not seen.all():
+            I, D = x[:NV][cls], x[NV:][cls]
+            I[~seen] = I[seen].mean()
+            D[~seen] = np.median(D[seen])
+            x[:NV][cls], x[NV:][cls] = I, D
+    return x
 
 
 def _bounds(param, margin, d_min=D_MIN):
@@ -238,30 +255,45 @@ def fit_least_squares(prob: Problem, starts: int = 8, seed: int = 7, margin: flo
     lo, hi = PARAM_RANGE[prob.param]
     for _ in range(max(int(starts), 1) - 1):
         x0s.append(np.concatenate([rng.uniform(lo, hi, NV), rng.uniform(0.05, 1.0, NV)]))
+    # only the unknowns of visemes that occur in the data can move
+    free = np.concatenate([prob.observed, prob.observed])
     cache = {}
 
-    def fun(x):
-        key = x.tobytes()
+    def full(z, base):
+        x = base.copy()
+        x[free] = z
+        return x
+
+    def fun(z, base):
+        key = z.tobytes()
         if key not in cache:
             cache.clear()
-            cache[key] = residuals_and_jacobian(prob, x)
+            r, J = residuals_and_jacobian(prob, full(z, base))
+            cache[key] = (r, J[:, free])
         return cache[key][0]
 
-    def jac(x):
-        fun(x)
-        return cache[x.tobytes()][1]
+    def jac(z, base):
+        fun(z, base)
+        return cache[z.tobytes()][1]
 
-    best, best_sse, start_sse, nfev = None, np.inf, [], 0
+    best, best_sse, start_sse, nfev = x0s[0], np.inf, [], 0
     for x0 in x0s:
-        r = least_squares(fun, x0, jac=jac, bounds=(lb, ub), method="trf",
+        x0 = np.clip(x0, lb, ub)
+        if prob.n == 0 or not free.any():
+            start_sse.append(float(sse(prob, x0[:NV], x0[NV:])) if prob.n else 0.0)
+            best = x0
+            continue
+        r = least_squares(fun, x0[free], jac=jac, bounds=(lb[free], ub[free]), method="trf",
                           x_scale=opts.get("x_scale", 1.0), ftol=opts.get("ftol", 1e-10),
                           xtol=opts.get("xtol", 1e-10), gtol=opts.get("gtol", 1e-10),
-                          max_nfev=opts.get("max_nfev", 200))
+                          max_nfev=opts.get("max_nfev", 200), args=(x0,),
+                          tr_solver=opts.get("tr_solver", "exact"))
         s = 2.0 * r.cost
         start_sse.append(s)
         nfev += r.nfev
         if s < best_sse:
-            best, best_sse = r.x, s
+            best, best_sse = full(r.x, x0), s
+    best = _fill_unobserved(best, prob.observed)
     return _finish(prob, best, "least_squares", len(x0s), t0, start_sse, opts,
                    {"nfev": int(nfev), "ideal_bounds": list(ideal_bounds(prob.param, margin)),
                     "d_min": float(lb[NV])})
@@ -288,6 +320,10 @@ def fit_random_search(prob: Problem, seconds: float | None = 30.0,
     x = np.clip(seed_start(prob, prob.param), lb, ub)
     free = np.concatenate([prob.observed, prob.observed])  # unseen visemes cannot matter
     idx_free = np.nonzero(free)[0]
+    if idx_free.size == 0 or prob.n == 0:
+        return _finish(prob, x, "random_search", 1, t0, [0.0], opts, {"iterations": 0,
+                       "accepted": 0, "batch": batch, "step0": step0, "evaluations": 0,
+                       "budget_s": seconds, "budget_iterations": iterations})
     cur = float(sse(prob, x[:NV], x[NV:]))
     sse0 = max(cur, 1e-300)
     it = accepted = 0
@@ -309,6 +345,7 @@ def fit_random_search(prob: Problem, seconds: float | None = 30.0,
         if s[b] < cur:
             x, cur = X[b], float(s[b])
             accepted += 1
+    x = _fill_unobserved(x, prob.observed)
     return _finish(prob, x, "random_search", 1, t0, [cur], opts,
                    {"iterations": it, "accepted": accepted, "batch": batch, "step0": step0,
                     "evaluations": it * batch, "budget_s": seconds,

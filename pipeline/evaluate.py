@@ -1,0 +1,205 @@
+"""Cross-validated errors of the articulation models on held-out patterns.
+
+Per parameter, each scheme splits the database's patterns into folds; each fold's patterns
+are held out, the models are built from the rest, and the held-out targets (the C and the V of
+syllable ``db.syllable``) are predicted:
+
+- ``pattern``: equation 1 on the database without the held-out patterns (a held-out pattern
+  is a hole there, so its prediction is the fill: the nearest context or the viseme's mean);
+- ``dominance``: equation 2 refitted by least squares on the training patterns;
+- ``seed``: the seed's random-search model evaluated as fitted (on all patterns: an
+  in-sample figure, for comparison only);
+- ``baseline``: context-free, each viseme's mean training target.
+
+Schemes: ``kfold`` (k folds over the patterns, seeded) and ``lovo`` (leave one vowel out: all
+patterns of a vowel held out; visemes without any training data get their class mean, and
+the dominance model their seed start). Errors are RMSE over all held-out targets, and per role.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.inventory import CONSONANT_IDS, PARAMETERS, VOWEL_IDS
+
+MODELS = ("pattern", "dominance", "seed", "baseline")
+
+
+def kfold_masks(present: np.ndarray, k: int = 5, seed: int = 7) -> list:
+    """Held-out masks (9 x 15 bool) of k folds over the present patterns."""
+    ci, vi = np.nonzero(present)
+    order = np.random.default_rng(seed).permutation(ci.size)
+    masks = []
+    for part in np.array_split(order, min(k, max(ci.size, 1))):
+        m = np.zeros(present.shape, bool)
+        m[ci[part], vi[part]] = True
+        masks.append(m)
+    return masks
+
+
+def lovo_masks(present: np.ndarray) -> list:
+    """Held-out masks leaving one vowel's patterns out (vowels with data only)."""
+    out = []
+    for v in range(present.shape[1]):
+        if present[:, v].any():
+            m = np.zeros(present.shape, bool)
+            m[:, v] = present[:, v]
+            out.append(m)
+    return out
+
+
+def without(db, held_out: np.ndarray):
+    """A copy of ``db`` with the held-out patterns turned into holes."""
+    import copy
+
+    d = copy.copy(db)
+    d.present = db.present & ~held_out
+    d.P_CV = {p: np.where(held_out, np.nan, db.P_CV[p]) for p in db.P_CV}
+    d.P_VC = {p: np.where(held_out, np.nan, db.P_VC[p]) for p in db.P_VC}
+    d.holes = dict(db.holes)
+    return d
+
+
+def _baseline(train, param, c, v, role):
+    import warnings
+
+    CV, VC = train.P_CV[param], train.P_VC[param]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a vowel without data: mean of nothing
+        mc = np.nanmean(CV, axis=1) if np.isfinite(CV).any() else np.zeros(CV.shape[0])
+        mv = np.nanmean(VC, axis=0) if np.isfinite(VC).any() else np.zeros(VC.shape[1])
+    mc = np.where(np.isfinite(mc), mc, np.nanmean(CV) if np.isfinite(CV).any() else 0.0)
+    mv = np.where(np.isfinite(mv), mv, np.nanmean(VC) if np.isfinite(VC).any() else 0.0)
+    return np.where(role == 0, mc[c], mv[v])
+
+
+def _pattern(train, param, c, v, role):
+    from pipeline.patternmodel import PatternModel
+
+    pm = PatternModel(train, (param,))
+    n = 2 * (int(train.syllable) - 1)
+    pred = np.empty(c.size)
+    for i in range(c.size):
+        chain = [CONSONANT_IDS[c[i]], VOWEL_IDS[v[i]]] * 4
+        T, _ = pm.targets(chain)
+        pred[i] = T[param][n + role[i]]
+    return pred
+
+
+def evaluate_parameter(db, param: str, seed_model=None, k: int = 5, seed: int = 7,
+                       starts: int = 4, fit_options: dict | None = None) -> list:
+    """Rows ``{param, scheme, model, rmse, rmse_C, rmse_V, n, folds}`` for one parameter.
+
+    seed_model: (I, D) of the seed's random-search model for this parameter, or None.
+    """
+    from pipeline.fit import fit_least_squares, predict, problem_from_db
+
+    opts = dict(fit_options or {})
+    margin = float(opts.get("ideal_margin", 0.25))
+    schemes = {"kfold": kfold_masks(db.present, k, seed), "lovo": lovo_masks(db.present)}
+    rows = []
+    for scheme, masks in schemes.items():
+        err = {m: [] for m in MODELS}
+        roles = []
+        for held in masks:
+            test = problem_from_db(db, param, patterns_mask=held, abort=opts.get("abort"))
+            if test.n == 0:
+                continue
+            c, vv, role, y = db.targets(param)
+            keep = held[c, vv]
+            c, vv, role, y = c[keep], vv[keep], role[keep], y[keep]
+            train = without(db, held)
+            roles.append(role)
+            err["baseline"].append(_baseline(train, param, c, vv, role) - y)
+            err["pattern"].append(_pattern(train, param, c, vv, role) - y)
+            fit = fit_least_squares(problem_from_db(train, param, abort=opts.get("abort")),
+                                    starts=starts, seed=seed, margin=margin, options=opts)
+            err["dominance"].append(predict(test, fit.I, fit.D) - y)
+            if seed_model is not None:
+                err["seed"].append(predict(test, *seed_model) - y)
+        if not roles:
+            continue
+        role = np.concatenate(roles)
+        for m in MODELS:
+            if not err[m]:
+                continue
+            e = np.concatenate(err[m])
+            rmse = lambda x: float(np.sqrt(np.mean(x * x))) if x.size else float("nan")  # noqa
+            rows.append({"param": param, "scheme": scheme, "model": m, "rmse": rmse(e),
+                         "rmse_C": rmse(e[role == 0]), "rmse_V": rmse(e[role == 1]),
+                         "n": int(e.size), "folds": len(roles),
+                         "in_sample": m == "seed"})
+    return rows
+
+
+def _evaluate_one(job):
+    db, param, seed_model, k, seed, starts, opts = job
+    return evaluate_parameter(db, param, seed_model, k, seed, starts, opts)
+
+
+def evaluate(db, seed_model=None, params=PARAMETERS, k: int = 5, seed: int = 7,
+             starts: int = 4, threads: int = 1, fit_options: dict | None = None) -> list:
+    """Rows of :func:`evaluate_parameter` for every parameter, ``threads`` processes.
+
+    seed_model: a :class:`pipeline.fit.DominanceModel` or None."""
+    jobs = [(db, p, (seed_model.I[p], seed_model.D[p]) if seed_model is not None
+             and p in seed_model.I else None, k, seed, starts, fit_options) for p in params]
+    if threads <= 1 or len(jobs) == 1:
+        results = [_evaluate_one(j) for j in jobs]
+    else:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=threads) as ex:
+            results = list(ex.map(_evaluate_one, jobs))
+    return [r for rows in results for r in rows]
+
+
+def fitted_rows(db, model, name: str, params=PARAMETERS) -> list:
+    """In-sample RMSE of a fitted model file on the whole database (scheme ``fitted``)."""
+    from pipeline.fit import predict, problem_from_db
+
+    rows = []
+    for p in params:
+        if p not in model.I:
+            continue
+        prob = problem_from_db(db, p)
+        if prob.n == 0:
+            continue
+        e = predict(prob, model.I[p], model.D[p]) - prob.y
+        role = prob.pos - 2 * (int(db.syllable) - 1)
+        r = lambda x: float(np.sqrt(np.mean(x * x))) if x.size else float("nan")  # noqa: E731
+        rows.append({"param": p, "scheme": "fitted", "model": name, "rmse": r(e),
+                     "rmse_C": r(e[role == 0]), "rmse_V": r(e[role == 1]), "n": int(e.size),
+                     "folds": 0, "in_sample": True})
+    return rows
+
+
+def plot(rows: list, path) -> None:
+    """Grouped bars: RMSE per parameter and model, one panel per scheme."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pipeline.atomic import atomic_path
+
+    schemes = [s for s in ("kfold", "lovo", "fitted") if any(r["scheme"] == s for r in rows)]
+    fig, axes = plt.subplots(len(schemes), 1, figsize=(9, 3.2 * len(schemes)), squeeze=False)
+    for ax, s in zip(axes[:, 0], schemes):
+        models = [m for m in dict.fromkeys(r["model"] for r in rows if r["scheme"] == s)]
+        w = 0.8 / max(len(models), 1)
+        for j, m in enumerate(models):
+            vals = [next((r["rmse"] for r in rows if r["scheme"] == s and r["model"] == m
+                          and r["param"] == p), np.nan) for p in PARAMETERS]
+            ax.bar(np.arange(len(PARAMETERS)) + (j - (len(models) - 1) / 2) * w, vals, w,
+                   label=m)
+        ax.set_xticks(np.arange(len(PARAMETERS)), PARAMETERS)
+        ax.set_ylabel("RMSE (normalised)")
+        title = {"kfold": "held-out patterns (k-fold)", "lovo": "leave one vowel out",
+                 "fitted": "in-sample (fitted model files)"}[s]
+        ax.set_title(title)
+        ax.legend(fontsize=8, ncol=len(models))
+    fig.tight_layout()
+    with atomic_path(path, suffix=".tmp.png") as tmp:
+        fig.savefig(tmp, format="png", dpi=100)
+    plt.close(fig)
