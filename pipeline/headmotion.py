@@ -90,16 +90,22 @@ def butter_sos(order: int, cutoff_hz: float, fs_hz: float):
     return sos, sosfilt_zi(sos)
 
 
+@functools.lru_cache(maxsize=64)
+def _end_weights(m: int) -> np.ndarray:
+    """Weights w (m,) such that w @ x[:m] is the value at row 0 of the least-squares line
+    through the first m rows."""
+    t = np.arange(m, dtype=float)
+    tc = t - t.mean()
+    return 1.0 / m - t.mean() * tc / (tc @ tc)
+
+
 def _end_value(x: np.ndarray, m: int) -> np.ndarray:
     """Value at the first row of a straight line fitted to the first ``m`` rows of x (n, k):
     a pivot for the odd extension that does not inherit the first sample's noise."""
     m = min(m, x.shape[0])
     if m < 3:
         return x[0]
-    t = np.arange(m, dtype=float)
-    tc = t - t.mean()
-    slope = tc @ (x[:m] - x[:m].mean(axis=0)) / (tc @ tc)
-    return x[:m].mean(axis=0) - slope * t.mean()
+    return _end_weights(m) @ x[:m]
 
 
 def filtfilt_sos(sos, zi, x: np.ndarray, padlen: int, pivot_n: int = 1) -> np.ndarray:
@@ -284,8 +290,12 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
     valid = np.isfinite(head).all(axis=2) & ~bad[:, None]
     head[~valid] = np.nan
 
-    absdev = np.abs(dev[np.isfinite(dev)])
-    p50, p95, p99 = np.percentile(absdev, [50, 95, 99]) if absdev.size else (np.nan,) * 3
+    absdev = np.sort(np.abs(dev[np.isfinite(dev)]))
+    if absdev.size:  # linear-interpolated percentiles (np.percentile's default), cheaper
+        p50, p95, p99 = np.interp(np.array([0.5, 0.95, 0.99]) * (absdev.size - 1),
+                                  np.arange(absdev.size), absdev)
+    else:
+        p50 = p95 = p99 = np.nan
     turn = np.degrees(-phi)  # head angle relative to the reference pose
     fill_n = sum(b - a for _, a, b in gaps["filled"])
     left_n = sum(b - a for _, a, b in gaps["left"])
@@ -297,7 +307,7 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
         "reference_distance_median_mm": med,
         "rigidity_tolerance_mm": float(o["rigidity_tolerance_mm"]),
         "n_masked_rigidity": int(bad.sum()),
-        "rigidity_dev_max_mm": float(absdev.max()) if absdev.size else float("nan"),
+        "rigidity_dev_max_mm": float(absdev[-1]) if absdev.size else float("nan"),
         "rigidity_dev_p50_mm": float(p50),
         "rigidity_dev_p95_mm": float(p95),
         "rigidity_dev_p99_mm": float(p99),
