@@ -70,3 +70,13 @@ def test_ingest_rejects_missing_and_non_numeric(tmp_path):
         assert main(["ingest", "--session", str(sess), "--sweep", sid, "--out", str(out)]) == 0
         st = read_status(out)
         assert st["status"] == "rejected" and needle in st["reason"], st["reason"]
+
+    # a channel map that names a coil the file does not have (wrong channel count)
+    write_est_track(raw / "c.ema", t, v, ["ui_x", "ui_y", "bn_x", "bn_y"])
+    sess = _session(raw, {"speaker": "m", "format": "est", "channels": {"td": "tongue_dorsum"},
+                          "sweeps": [{"id": "c", "file": "c.ema"}]})
+    for sid, needle in (("c", "c.ema: channels ['td']"),):
+        out = tmp_path / f"{sid}.h5"
+        assert main(["ingest", "--session", str(sess), "--sweep", sid, "--out", str(out)]) == 0
+        st = read_status(out)
+        assert st["status"] == "rejected" and needle in st["reason"], st["reason"]

@@ -17,9 +17,10 @@ def _data(n=120, ch=16, seed=3):
 def test_roundtrip_headers(tmp_path, version, header_bytes):
     a = _data()
     p = write_pos(tmp_path / "x.pos", a, fs_hz=250.0, version=version, header_bytes=header_bytes)
-    s = read_pos_sweep(p, {3: "nose", "Sensor 9": "jaw"})
+    s = read_pos_sweep(p, {3: "nose", "9": "jaw"})
     assert s.fs_hz == 250.0 and s.n_samples == 120 and s.n_coils == 16
-    assert s.roles[2] == "nose" and s.attrs["unused_channels"] == [14, 15, 16]
+    assert s.roles[2] == "nose" and s.roles[8] == "jaw" and s.roles.count("other") == 14
+    assert s.attrs["unused_channels"] == [14, 15, 16]
     assert not s.valid[:, 13:].any() and s.valid[:, :13].all()
     np.testing.assert_array_equal(s.pos_mm[..., 0], a[..., 0])      # x anterior = +x
     np.testing.assert_array_equal(s.pos_mm[..., 1], a[..., 2])      # y superior = +z
@@ -35,6 +36,13 @@ def test_headerless_ag500_and_axes(tmp_path):
     np.testing.assert_array_equal(s.pos_mm[..., 0], -a[..., 1])
     np.testing.assert_array_equal(s.extra["z_mm"], a[..., 0])
     assert read_pos_sweep(p, options={"sample_rate_hz": 100}).fs_hz == 100.0
+
+
+def test_channel_map_for_another_device(tmp_path):
+    p = write_pos(tmp_path / "x.pos", _data(ch=12), version=None)
+    with pytest.raises(InputError, match=r"x\.pos: channels \['16'\]: expected channel names "
+                                         r"or numbers 1-12"):
+        read_pos_sweep(p, {3: "nose", 16: "jaw"})
 
 
 def test_bad_pos(tmp_path):

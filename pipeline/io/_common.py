@@ -48,8 +48,18 @@ NAME_ROLES = {
 def roles_for(names: list[str], numbers: list[int], channel_map: dict | None, where,
               aliases: bool = True) -> list[str]:
     """Role of each source channel: the session's map by name, then by 1-based number, then
-    (``aliases``) the usual role of its name in ``NAME_ROLES``; else ``"other"``."""
+    (``aliases``) the usual role of its name in ``NAME_ROLES``; else ``"other"``.
+
+    A map key that names no channel of the file is an InputError (a map for another device or
+    a file with fewer channels than the session expects).
+    """
     m = role_map(channel_map, where)
+    keys = {str(x) for x in names} | {str(x) for x in numbers}
+    unknown = [k for k in m if k not in keys]
+    if unknown:
+        shown = ", ".join(map(str, names[:24])) + (" ..." if len(names) > 24 else "")
+        raise InputError(where, f"channels {unknown[:6]}", f"channel names or numbers 1-"
+                         f"{len(names)} of this file ({shown})", "none with that key")
     roles = []
     for name, num in zip(names, numbers):
         role = m.get(str(name), m.get(str(num)))

@@ -300,7 +300,7 @@ def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None
 
     numbers = list(range(1, n_coils + 1))
     names = [str(k) for k in numbers]
-    roles = roles_for(names, numbers, channel_map, where)
+    roles = roles_for(names, numbers, channel_map, where, aliases=False)
     return Sweep(pos_mm=pos, coil_names=names, roles=roles, fs_hz=fs_hz, t0_s=t0_s, name=name,
                  speaker=speaker, extra=extra, attrs=attrs,
                  provenance=provenance(READER, used, opts, root=root,

@@ -90,7 +90,7 @@ def read_pos_sweep(path, channel_map: dict | None = None, options: dict | None =
     valid = np.isfinite(a[..., :3]).all(axis=2) & ~unused[None, :]
     numbers = list(range(1, n_ch + 1))
     names = [str(k) for k in numbers]
-    roles = roles_for(names, numbers, channel_map, path)
+    roles = roles_for(names, numbers, channel_map, path, aliases=False)
     lateral = remaining_axis(axes, DEFAULT_AXES, path)
     extra = {"z_mm": xyz[..., lateral], "angles_deg": a[..., 3:5], "rms": a[..., 5]}
     attrs = {"pos_header": keys, "unused_channels": [k for k, u in zip(numbers, unused) if u],

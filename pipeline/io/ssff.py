@@ -162,8 +162,9 @@ def read_ssff_sweep(stem, channel_map: dict | None = None, options: dict | None 
     cmap = {str(k): v for k, v in (channel_map or {}).items()}
     # the map may name a coil by its column prefix: fold those keys onto the extension
     for nm, pre in zip(names, prefixes):
-        if nm not in cmap and pre in cmap:
-            cmap[nm] = cmap[pre]
+        if pre in cmap and pre != nm:
+            role = cmap.pop(pre)
+            cmap.setdefault(nm, role)
     roles = roles_for(names, list(range(1, len(names) + 1)), cmap, stem,
                       aliases=bool(opts.get("name_roles", True)))
     extra = {"z_mm": xyz[..., remaining_axis(axes, DEFAULT_AXES, stem)]}
