@@ -356,44 +356,72 @@ def db_heatmaps_uri(db) -> str:
     return fig_to_data_uri(fig)
 
 
-def load_model_doc(path) -> dict | None:
-    """``{param: {"I": (24,), "D": (24,), ...}}`` in VISEME_IDS order, from the JSON twin of
-    ``path`` (models/dominance.h5 -> dominance.json) or ``pipeline.fit.load_model``."""
-    p = Path(path)
-    doc = None
-    for cand in (p.with_suffix(".json"), p):
-        if cand.suffix == ".json" and cand.is_file():
-            try:
-                doc = json.loads(cand.read_text(encoding="utf-8"))
-                break
-            except (OSError, ValueError) as e:
-                log.warning("%s: %s", cand, e)
-    if doc is None and p.is_file():
-        try:
-            from pipeline.fit import load_model
-
-            m = load_model(p)
-            doc = m if isinstance(m, dict) else None
-        except Exception as e:  # no loader yet, or not a model file
-            log.warning("%s: no model: %s", p, e)
-    if not isinstance(doc, dict):
+def _by_viseme(x, visemes):
+    """A per-viseme vector in VISEME_IDS order from a list (in ``visemes`` order) or a dict."""
+    if isinstance(x, dict):
+        return np.array([np.nan if x.get(v) is None else float(x[v]) for v in VISEME_IDS])
+    x = np.asarray(x, float)
+    if len(x) != len(visemes):
         return None
-    params = doc.get("parameters", doc)
-    visemes = list(doc.get("visemes", VISEME_IDS))
-    out = {}
-    for prm in PARAMETERS:
-        m = params.get(prm) if isinstance(params, dict) else None
-        if not isinstance(m, dict) or "I" not in m or "D" not in m:
+    pos = {v: i for i, v in enumerate(visemes)}
+    return np.array([x[pos[v]] if v in pos else np.nan for v in VISEME_IDS])
+
+
+def load_model_doc(path) -> dict | None:
+    """``{param: {"I": (24,), "D": (24,), "identifiable": (24,) or None, "rmse", "sse", ...}}``
+    in VISEME_IDS order. Reads with ``pipeline.fit.load_model`` (the HDF5, else its JSON
+    twin); falls back to the plain JSON twin (``dominance.h5`` -> ``dominance.json``)."""
+    p = Path(path)
+    cands = [c for c in (p, p.with_suffix(".json")) if c.is_file()]
+    try:
+        from pipeline.fit import load_model
+    except ImportError:
+        load_model = None
+    if load_model is not None:
+        for cand in cands:
+            try:
+                m = load_model(cand)
+            except Exception as e:  # not a model file: try the next form
+                log.warning("%s: %s", cand, e)
+                continue
+            out = {}
+            for prm in PARAMETERS:
+                if prm not in m.I:
+                    continue
+                rec = {k: v for k, v in (m.fits.get(prm) or {}).items()
+                       if not isinstance(v, (list, dict, np.ndarray))}
+                ident = (m.fits.get(prm) or {}).get("identifiable")
+                rec.update(I=np.asarray(m.I[prm], float), D=np.asarray(m.D[prm], float),
+                           identifiable=None if ident is None else np.asarray(ident, bool))
+                out[prm] = rec
+            if out:
+                return out
+    for cand in cands:
+        if cand.suffix != ".json":
             continue
-        I = np.asarray(m["I"], float)
-        D = np.asarray(m["D"], float)
-        if len(I) != len(visemes) or len(D) != len(visemes):
+        try:
+            doc = json.loads(cand.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as e:
+            log.warning("%s: %s", cand, e)
             continue
-        order = [visemes.index(v) if v in visemes else -1 for v in VISEME_IDS]
-        I = np.array([I[k] if k >= 0 else np.nan for k in order])
-        D = np.array([D[k] if k >= 0 else np.nan for k in order])
-        out[prm] = {**{k: v for k, v in m.items() if k not in ("I", "D")}, "I": I, "D": D}
-    return out or None
+        params = doc.get("parameters", doc) if isinstance(doc, dict) else {}
+        visemes = list(doc.get("visemes", VISEME_IDS))
+        out = {}
+        for prm in PARAMETERS:
+            m = params.get(prm) if isinstance(params, dict) else None
+            if not isinstance(m, dict) or "I" not in m or "D" not in m:
+                continue
+            I, D = _by_viseme(m["I"], visemes), _by_viseme(m["D"], visemes)
+            if I is None or D is None:
+                continue
+            ident = m.get("identifiable")
+            ident = _by_viseme(ident, visemes) if ident is not None else None
+            out[prm] = {**{k: v for k, v in m.items() if not isinstance(v, (list, dict))},
+                        "I": I, "D": D,
+                        "identifiable": None if ident is None else ident.astype(bool)}
+        if out:
+            return out
+    return None
 
 
 def predict_db(db, I, D, param: str):
@@ -429,8 +457,14 @@ def models_uri(models: dict) -> str:
                 m = models[n].get(p) if models[n] else None
                 if m is None:
                     continue
-                ax.bar(x + (k - (len(names) - 1) / 2) * width, m[key], width, label=n,
-                       color=colours[k % 3])
+                bars = ax.bar(x + (k - (len(names) - 1) / 2) * width, m[key], width, label=n,
+                              color=colours[k % 3])
+                ident = m.get("identifiable")
+                if key == "D" and ident is not None and len(ident) == len(bars):
+                    for b, ok in zip(bars, ident):
+                        if not ok:  # the data do not pin this dominance down
+                            b.set_alpha(0.35)
+                            b.set_hatch("//")
             ax.axvline(len(CONSONANT_IDS) - 0.5, color="#999", lw=0.8)
             ax.set_xticks(x, VISEME_IDS, fontsize=7, rotation=90)
             ax.set_title(f"{p}: {'ideal I' if key == 'I' else 'dominance D'}", fontsize=10)
@@ -742,6 +776,8 @@ def _read_truth(path) -> dict:
             g = f.get(f"dominance/{p}")
             if isinstance(g, h5py.Group) and "I" in g and "D" in g:
                 out["dominance"][p] = (g["I"][()], g["D"][()])
+        coils = f.attrs.get("coils")
+        coils = json.loads(coils) if isinstance(coils, str) else None
         sw = f.get("sweeps")
         if isinstance(sw, h5py.Group):
             for name, g in sw.items():
@@ -756,6 +792,8 @@ def _read_truth(path) -> dict:
                 elif "roles" in g.attrs:
                     d["roles"] = list(json.loads(g.attrs["roles"])) if isinstance(
                         g.attrs["roles"], str) else [str(x) for x in g.attrs["roles"]]
+                if "roles" not in d and coils:
+                    d["roles"] = list(coils)
                 out["sweeps"][name] = d
     return out
 
@@ -1005,6 +1043,9 @@ def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True) -> t
             models[label] = m
     parts.append("<h3>Dominance model: ideal I and dominance D per viseme</h3>")
     if models:
+        parts.append("<p>Left of the grey line the 9 consonant visemes, right the 15 vowels. "
+                     "Hatched, pale D bars: not identifiable from the data (the fit's "
+                     "profile standard error is too large).</p>")
         parts.append(models_table(models))
         parts.append(_img(models_uri(models), "I and D per viseme"))
     else:

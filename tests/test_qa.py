@@ -183,13 +183,16 @@ def make_corpus(root: Path, spk="demo", patterns=("p-a", "t-i", "f-u", "k-o"), t
     write_normalisation(d / "normalisation.json")
     db = PatternDB(speaker=spk, P_CV=P_CV, P_VC=P_VC, present=present, holes=holes)
     save_pattern_db(d / "pattern_db.h5", db)
+    from pipeline.fit import DominanceModel, save_model
+
     for name, noise in (("dominance", 0.0), ("dominance_seed", 0.05)):
-        doc = {"visemes": list(VISEME_IDS), "method": name, "parameters": {
-            p: {"I": (I[p] + rng.normal(0, noise, len(I[p]))).tolist(),
-                "D": np.clip(D[p] + rng.normal(0, noise, len(D[p])), 0, 1).tolist(),
-                "sse": 0.01, "rmse": 0.02} for p in PARAMETERS}}
-        write_json(d / "models" / f"{name}.json", doc)
-        (d / "models" / f"{name}.h5").write_bytes(b"not read by the report")
+        mI = {p: I[p] + rng.normal(0, noise, len(I[p])) for p in PARAMETERS}
+        mD = {p: np.clip(D[p] + rng.normal(0, noise, len(D[p])), 0, 1) for p in PARAMETERS}
+        fits = {p: {"param": p, "sse": 0.01, "rmse": 0.02, "method": name,
+                    "identifiable": (mD[p] > 0.3).tolist()} for p in PARAMETERS}
+        save_model(d / "models" / f"{name}.h5", DominanceModel(I=mI, D=mD, fits=fits,
+                                                               meta={"speaker": spk}),
+                   json_path=d / "models" / f"{name}.json")
     import pandas as pd
 
     ev = pd.DataFrame([{"param": p, "model": m, "scheme": "kfold5", "rmse": 0.05 + 0.01 * j}

@@ -53,6 +53,9 @@ def write_truth(root: Path, rows, truth, head_offset_mm=0.0, lip_offset_px=0.0):
     gt.parent.mkdir(parents=True, exist_ok=True)
     d = root / "derived" / "demo"
     with h5py.File(gt, "w") as f:
+        f.attrs["format"] = "massy-demo-truth"
+        f.attrs["coils"] = json.dumps(["nose", "upper_incisor", "upper_lip", "lower_lip", "jaw",
+                                       "tongue_tip", "tongue_blade", "tongue_dorsum"])
         for p in PARAMETERS:
             cv = np.full((9, 15), np.nan)
             vc = np.full((9, 15), np.nan)
@@ -221,3 +224,24 @@ def test_report_in_headless_chromium(built, tmp_path):
     assert img is not None and img.shape[1] == 1400
     # figures drawn: far from a blank white page
     assert (img < 200).mean() > 0.02
+
+
+def test_model_loading_both_forms(built, tmp_path):
+    from pipeline.report import load_model_doc
+    import test_qa
+
+    root, _, _, _ = built
+    I, D = test_qa._true_model()
+    m = load_model_doc(root / "derived" / "demo" / "models" / "dominance.h5")
+    assert set(m) == set(PARAMETERS)
+    assert np.allclose(m["LipH"]["I"], I["LipH"]) and np.allclose(m["LipH"]["D"], D["LipH"])
+    assert m["LipH"]["identifiable"].dtype == bool and m["LipH"]["rmse"] == pytest.approx(0.02)
+    # a plain JSON twin with per-viseme dicts, no HDF5 beside it
+    from pipeline.inventory import VISEME_IDS
+
+    doc = {"visemes": list(VISEME_IDS), "parameters": {"LJawH": {
+        "I": {v: 0.5 for v in VISEME_IDS}, "D": {v: 1.0 for v in VISEME_IDS}, "rmse": 0.1}}}
+    (tmp_path / "m.json").write_text(json.dumps(doc))
+    m2 = load_model_doc(tmp_path / "m.h5")
+    assert list(m2) == ["LJawH"] and np.allclose(m2["LJawH"]["I"], 0.5)
+    assert load_model_doc(tmp_path / "absent.h5") is None
