@@ -110,3 +110,10 @@ def test_ssff_bad(tmp_path):
         read_ssff_sweep(stem)
     with pytest.raises(InputError, match="tracks"):
         read_ssff_sweep(tmp_path / "nothing")
+
+
+def test_ssff_without_records(tmp_path):
+    stem = tmp_path / "e"
+    write_ssff(stem.with_name("e.jaw"), {f"jw_pos{a}": np.zeros(0) for a in "xyz"}, 200.0)
+    s = read_ssff_sweep(stem)  # a sweep of no samples: read_session_sweep refuses it
+    assert s.n_samples == 0 and s.n_coils == 1

@@ -86,7 +86,8 @@ def read_ssff(path) -> dict:
                          f"{body} bytes ({body // dt.itemsize} records and "
                          f"{body % dt.itemsize} bytes over)")
     rec = np.frombuffer(data, dtype=dt, offset=m.end(), count=body // dt.itemsize)
-    columns = {name: rec[name].astype(np.float64).reshape(len(rec), -1) for name, _, _ in cols}
+    columns = {name: rec[name].astype(np.float64).reshape(len(rec), cnt)
+               for name, _, cnt in cols}
     return {"fs_hz": fs_hz, "t0_s": t0, "columns": columns, "keys": keys}
 
 
@@ -184,7 +185,10 @@ def write_ssff(path, columns: dict, fs_hz: float, t0_s: float = 0.0,
 
     order = ">" if machine.upper().startswith(BIG_ENDIAN) else "<"
     types = types or {}
-    arrs = {k: np.asarray(v, dtype=np.float64).reshape(len(v), -1) for k, v in columns.items()}
+    arrs = {}
+    for k, v in columns.items():
+        a = np.asarray(v, dtype=np.float64)
+        arrs[k] = a.reshape(a.shape[0], int(np.prod(a.shape[1:], dtype=int)))
     lines = [MAGIC.decode(), f"Machine {machine}", f"Record_Freq {fs_hz:g}",
              f"Start_Time {t0_s:g}"]
     for k, a in arrs.items():
