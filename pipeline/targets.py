@@ -20,6 +20,10 @@ FLAT_TOLERANCE = 0.05  # fraction of the segment's speed range that still counts
 # the extreme of LipW is sought in the segment's central part: at the segment's edges the lips
 # are half-way to the neighbour, which may lie farther from neutral than the segment's own target
 LIPW_CORE_FRACTION = 0.6
+# minimum motion is sought in the central part of the segment: at its edges a neighbour's
+# transition is just starting and moves slowly too, and quantisation ripples in a short hold can
+# make the hold look no quieter than those edges
+MOTION_CORE_FRACTION = 0.8
 
 
 def _moving_mean(x, window: int):
@@ -68,13 +72,21 @@ def _longest_run_centre(mask: np.ndarray, prefer: int) -> int:
 
 
 def min_motion_target(t_s, x, seg_start_s: float, seg_end_s: float, smoothing_s: float = 0.02,
-                      flat_tolerance: float = FLAT_TOLERANCE, speed=None):
-    """``(time_s, value)`` of minimum motion of track ``x`` inside [seg_start_s, seg_end_s];
+                      flat_tolerance: float = FLAT_TOLERANCE, speed=None,
+                      core_fraction: float = 1.0):
+    """``(time_s, value)`` of minimum motion of track ``x`` inside [seg_start_s, seg_end_s]
+    (its central ``core_fraction``; the whole segment when the core has no valid sample);
     ``(nan, nan)`` when the segment has no valid sample. ``speed``: precomputed
     :func:`smoothed_speed` (saves recomputing it per segment)."""
     t = np.asarray(t_s, float)
     x = np.asarray(x, float)
     sp = smoothed_speed(t, x, smoothing_s) if speed is None else speed
+    if core_fraction < 1.0:
+        half = 0.5 * core_fraction * (seg_end_s - seg_start_s)
+        mid = 0.5 * (seg_start_s + seg_end_s)
+        core = (t >= mid - half) & (t <= mid + half) & np.isfinite(x)
+        if core.any():
+            seg_start_s, seg_end_s = mid - half, mid + half
     inside = np.nonzero((t >= seg_start_s) & (t <= seg_end_s))[0]
     if len(inside) == 0:
         return np.nan, np.nan
@@ -144,13 +156,14 @@ def target_rows(table: dict, mode: str = "pattern", syllable: int = 3) -> list[i
 
 def pick_targets(params: dict, table: dict, rows: list[int], smoothing_s: float = 0.02,
                  flat_tolerance: float = FLAT_TOLERANCE, lipw_neutral_px: float = np.nan,
-                 source: str = "", lipw_core_fraction: float = LIPW_CORE_FRACTION) -> dict:
+                 source: str = "", lipw_core_fraction: float = LIPW_CORE_FRACTION,
+                 core_fraction: float = MOTION_CORE_FRACTION) -> dict:
     """Targets of the segments ``rows`` of ``table``.
 
     params: ``t_s``, one raw track per EMA parameter, and optionally ``lipw_frame_t_s``,
     ``lipw_frame_px`` (frame-rate lip width, NaN where invalid); the LipW extreme is searched
     in the central ``lipw_core_fraction`` of the segment (the whole segment when no frame
-    falls there). Returns the targets table:
+    falls there); minimum motion in the central ``core_fraction``. Returns the targets table:
     ``role``, ``viseme``, ``phone``, ``seg_start_s``, ``seg_end_s``, ``syllable``, ``flags``
     and ``value_<param>``, ``time_<param>`` per parameter (NaN + a flag when not measurable).
     A target segment in which no EMA parameter has a valid sample is a DataError."""
@@ -171,7 +184,7 @@ def pick_targets(params: dict, table: dict, rows: list[int], smoothing_s: float 
                 tt, vv = np.nan, np.nan
             else:
                 tt, vv = min_motion_target(t, params[p], s, e, smoothing_s, flat_tolerance,
-                                           speeds[p])
+                                           speeds[p], core_fraction)
             if np.isfinite(vv):
                 n_ok += 1
             else:

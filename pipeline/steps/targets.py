@@ -21,7 +21,8 @@ def targets_of(params: dict, segs: dict, opts: dict, source: str = ""):
     """``(targets table, attrs)`` from the loaded parameters and segments files."""
     import numpy as np
 
-    from pipeline.targets import FLAT_TOLERANCE, LIPW_CORE_FRACTION, pick_targets, target_rows
+    from pipeline.targets import (FLAT_TOLERANCE, LIPW_CORE_FRACTION, MOTION_CORE_FRACTION,
+                                  pick_targets, target_rows)
 
     sattrs = segs.get("attrs", {})
     pattrs = params.get("attrs", {})
@@ -40,7 +41,8 @@ def targets_of(params: dict, segs: dict, opts: dict, source: str = ""):
                        lipw_neutral_px=float(pattrs.get("lipw_neutral_px", np.nan)),
                        source=source,
                        lipw_core_fraction=float(opts.get("lipw_core_fraction",
-                                                         LIPW_CORE_FRACTION)))
+                                                         LIPW_CORE_FRACTION)),
+                       core_fraction=float(opts.get("core_fraction", MOTION_CORE_FRACTION)))
     return out, attrs
 
 
