@@ -1,0 +1,89 @@
+"""The virtual speaker's video: format, ground truth, and that the tracker measures it."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+cv2 = pytest.importorskip("cv2")
+pytest.importorskip("skimage")
+
+from pipeline import facemesh, lipwidth, videosynth  # noqa: E402
+
+MODEL = Path(__file__).resolve().parents[1] / "resources" / "face_landmark.tflite"
+
+
+def _read(path):
+    cap = cv2.VideoCapture(str(path))
+    fps = cap.get(cv2.CAP_PROP_FPS)
+    frames = []
+    while True:
+        ok, fr = cap.read()
+        if not ok:
+            break
+        frames.append(fr)
+    cap.release()
+    return frames, fps
+
+
+def _tracks(n, seed):
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / 25.0
+    ph = rng.uniform(0, 2 * np.pi, 3)
+    lipw = np.clip(1.1 * np.sin(2 * np.pi * 0.7 * t + ph[0]), -1, 1)
+    ljawh = 0.5 + 0.5 * np.sin(2 * np.pi * 1.3 * t + ph[1])
+    liph = np.sin(2 * np.pi * 0.9 * t + ph[2])
+    return t, lipw, ljawh, liph
+
+
+def test_video_format_and_ground_truth(tmp_path):
+    t, lipw, ljawh, liph = _tracks(30, 0)
+    gt = videosynth.write_demo_video(tmp_path / "v.avi", t, lipw, ljawh, liph, seed=1)
+    frames, fps = _read(tmp_path / "v.avi")
+    assert len(frames) == 30 and fps == pytest.approx(25.0)
+    assert frames[0].shape == (288, 360, 3)
+    np.testing.assert_allclose(gt, videosynth.ground_truth_width_px(lipw))
+    assert videosynth.ground_truth_width_px(0.0) == pytest.approx(videosynth.NEUTRAL_WIDTH_PX)
+    assert videosynth.ground_truth_width_px(1.0) < videosynth.NEUTRAL_WIDTH_PX
+    assert videosynth.ground_truth_width_px(-1.0) > videosynth.NEUTRAL_WIDTH_PX
+    # the mouth really opens: darker mouth region when the jaw is open
+    closed = videosynth.render_frame(66.0, videosynth.aperture_px(0.0, 1.0), 0.0)
+    open_ = videosynth.render_frame(66.0, videosynth.aperture_px(1.0, -1.0), 12.0)
+    y, x = int(videosynth.MOUTH_CY_PX), int(videosynth.MOUTH_CX_PX)
+    assert open_[y - 4:y + 8, x - 10:x + 10].mean() < closed[y - 4:y + 8, x - 10:x + 10].mean() - 20
+
+
+def test_same_seed_same_video(tmp_path):
+    t, lipw, ljawh, liph = _tracks(10, 2)
+    videosynth.write_demo_video(tmp_path / "a.avi", t, lipw, ljawh, liph, seed=5)
+    videosynth.write_demo_video(tmp_path / "b.avi", t, lipw, ljawh, liph, seed=5)
+    assert (tmp_path / "a.avi").read_bytes() == (tmp_path / "b.avi").read_bytes()
+
+
+def test_stretch_region_is_exact_inside():
+    img = np.zeros((100, 200), np.float32)
+    img[:, ::10] = 255
+    out = videosynth.stretch_region(img, (100, 50), 1.1, 40, 80, 20, 40)
+    # a column at dx=20 in the source appears at dx=22 in the output
+    row = out[50]
+    assert row[122] > 200 and row[100 + 22 - 2] < 60
+    np.testing.assert_allclose(out[0], img[0], atol=1e-3)  # outside: unchanged
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_tracker_measures_the_demo_width_within_1px(tmp_path, seed):
+    from pipeline.steps.fetch_model import ensure_model
+
+    try:
+        net = facemesh.load_net(ensure_model(MODEL))
+    except RuntimeError as e:
+        pytest.skip(f"face-landmark model cannot be fetched: {e}")
+    t, lipw, ljawh, liph = _tracks(100, seed)
+    gt = videosynth.write_demo_video(tmp_path / "v.avi", t, lipw, ljawh, liph, seed=seed)
+    frames, _ = _read(tmp_path / "v.avi")
+    res = facemesh.track_frames(frames, net)
+    w = lipwidth.corner_width_px(res["corners_px"])
+    assert np.isfinite(w).mean() >= 0.98
+    assert np.nanmedian(np.abs(w - gt)) <= 1.0
+    # it follows the width, not the average mouth: correlation with the truth
+    assert np.corrcoef(w[np.isfinite(w)], gt[np.isfinite(w)])[0, 1] > 0.95
