@@ -105,9 +105,8 @@ def evaluate_parameter(db, param: str, seed_model=None, k: int = 5, seed: int = 
             test = problem_from_db(db, param, patterns_mask=held, abort=opts.get("abort"))
             if test.n == 0:
                 continue
-            c, vv, role, y = db.targets(param)
-            keep = held[c, vv]
-            c, vv, role, y = c[keep], vv[keep], role[keep], y[keep]
+            c, vv = test.chains[:, 0], test.chains[:, 1] - len(CONSONANT_IDS)
+            role, y = test.pos - 2 * (int(db.syllable) - 1), test.y
             train = without(db, held)
             roles.append(role)
             err["baseline"].append(_baseline(train, param, c, vv, role) - y)

@@ -64,7 +64,12 @@ class Problem:
             self.slot_vis[r, :len(s)] = s
         self.slot_mask = (self.chains[None, :, :] == self.slot_vis.T[:, :, None]) & \
                          (self.slot_vis.T[:, :, None] >= 0)  # (S, R, L)
-        self.groups = [(n, np.nonzero(self.pos == n)[0]) for n in np.unique(self.pos)]
+        self.groups = []
+        for n in np.unique(self.pos):
+            rows = np.nonzero(self.pos == n)[0]
+            contiguous = rows.size and rows[-1] - rows[0] + 1 == rows.size
+            self.groups.append((int(n), slice(int(rows[0]), int(rows[-1]) + 1)
+                                if contiguous else rows))
         self.observed = np.zeros(NV, bool)
         self.observed[np.unique(self.chains)] = True
 
@@ -94,9 +99,9 @@ def _weights(prob: Problem, d: np.ndarray) -> np.ndarray:
     L = prob.chains.shape[1]
     W = np.zeros(d.shape, dtype=d.dtype)
     ab = L if prob.abort is None else int(prob.abort)
-    for n, rows in prob.groups:
+    for n, rows in prob.groups:  # rows: a slice when the group is contiguous (no copies)
         dg = d[..., rows, :]
-        Wg = np.zeros(dg.shape, dtype=d.dtype)
+        Wg = W[..., rows, :] if isinstance(rows, slice) else np.zeros(dg.shape, d.dtype)
         dn = dg[..., n]
         Wg[..., n] = dn
         share = 0.5 * (1.0 - dn)
@@ -110,9 +115,10 @@ def _weights(prob: Problem, d: np.ndarray) -> np.ndarray:
             if m < n - 1:
                 run = run * (1.0 - dg[..., m + 1])
             Wg[..., m] = run * dg[..., m]
-        W[..., rows, :] = Wg
-    den = W.sum(axis=-1, keepdims=True)
-    return W / den
+        if not isinstance(rows, slice):
+            W[..., rows, :] = Wg
+    W /= W.sum(axis=-1, keepdims=True)
+    return W
 
 
 def predict(prob: Problem, I, D) -> np.ndarray:
@@ -147,8 +153,9 @@ def residuals_and_jacobian(prob: Problem, x: np.ndarray):
         vis = prob.slot_vis[:, s]
         ok = vis >= 0
         wsum = (Wr * prob.slot_mask[s]).sum(axis=-1)
-        np.add.at(J, (rows[ok], vis[ok]), wsum[ok])
-        np.add.at(J, (rows[ok], NV + vis[ok]), Tz[s].imag[ok] / h)
+        # (row, viseme) pairs are distinct within one slot: plain fancy indexing suffices
+        J[rows[ok], vis[ok]] += wsum[ok]
+        J[rows[ok], NV + vis[ok]] += Tz[s].imag[ok] / h
     return T - prob.y, J
 
 
@@ -334,11 +341,13 @@ def fit_random_search(prob: Problem, seconds: float | None = 30.0,
             break
         it += 1
         step = step0 * np.sqrt(cur / sse0)
-        k = rng.integers(1, 5, size=batch)  # 1..4 unknowns per variation
+        # each variation moves 1..4 unknowns chosen at random (the k smallest of random keys)
+        k = rng.integers(1, 5, size=(batch, 1))
+        keys = rng.random((batch, idx_free.size))
+        move = np.argsort(np.argsort(keys, axis=1), axis=1) < k
         X = np.repeat(x[None, :], batch, axis=0)
-        for b in range(batch):
-            j = rng.choice(idx_free, size=min(k[b], idx_free.size), replace=False)
-            X[b, j] += step * span[j] * rng.standard_normal(j.size)
+        X[:, idx_free] += np.where(move, step * span[idx_free]
+                                   * rng.standard_normal((batch, idx_free.size)), 0.0)
         np.clip(X, lb, ub, out=X)
         s = sse(prob, X[:, :NV], X[:, NV:])
         b = int(np.argmin(s))
@@ -372,7 +381,7 @@ def db_from_model(I: dict, D: dict, noise: float = 0.0, seed: int = 0, syllable:
         prob = Problem(p, chains.reshape(-1, CHAIN_LENGTH), np.full(ci.size, n), np.zeros(ci.size))
         tc = predict(prob, I[p], D[p]).reshape(SHAPE)
         prob.pos[:] = n + 1
-        prob.groups = [(n + 1, np.arange(ci.size))]
+        prob.groups = [(n + 1, slice(0, ci.size))]
         tv = predict(prob, I[p], D[p]).reshape(SHAPE)
         P_CV[p] = np.where(present, tc + noise * rng.standard_normal(SHAPE), np.nan)
         P_VC[p] = np.where(present, tv + noise * rng.standard_normal(SHAPE), np.nan)
