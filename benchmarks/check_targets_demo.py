@@ -144,11 +144,14 @@ def evaluate(res: dict, renormalise_truth: bool = False) -> dict:
         if renormalise_truth:
             tv = np.concatenate([np.asarray(gt["targets"][p][k], float)[db.present]
                                  for k in ("P_CV", "P_VC")])
-            m = anchors(p, tv, [""] * len(tv), neutral=0.0)
+            # the truth grows with opening (LJawH) and narrowing (LipW): the raw-unit
+            # schemes of those two run the other way, so anchor the truth like its twin
+            twin = {"LJawH": "TongueTipH", "LipW": "LipH"}.get(p, p)
+            m = anchors(twin, tv, [""] * len(tv), neutral=0.0)
         for tab, key in ((db.P_CV, "P_CV"), (db.P_VC, "P_VC")):
             truth = np.asarray(gt["targets"][p][key], float)
             if m is not None:
-                truth = normalise(p, truth, m)
+                truth = normalise(twin, truth, m)
             e = (tab[p] - truth)[db.present]
             err.append(e)
         e = np.concatenate(err)

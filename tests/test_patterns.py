@@ -2,6 +2,7 @@
 virtual speaker (small fixture; the full corpus is benchmarks/check_targets_demo.py)."""
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -78,6 +79,7 @@ def _check_module():
     spec = importlib.util.spec_from_file_location("check_targets_demo",
                                                   ROOT / "benchmarks" / "check_targets_demo.py")
     mod = importlib.util.module_from_spec(spec)
+    sys.modules["check_targets_demo"] = mod  # worker processes pickle its functions by name
     spec.loader.exec_module(mod)
     return mod
 
