@@ -22,6 +22,10 @@ SWEEPS_PER_STUDY = 99
 N_REST = 2
 VIDEO_FPS = 25.0
 VIDEO_OFFSET_S = 0.1
+#: Seed calibration constants of eq. 3a-e (equal to ``geometry.SEED_CALIBRATION``; repeated
+#: here so that the parse-time code stays numpy-free).
+CALIBRATION = {"lip_jaw": 1.06, "llipr_shift_cm": 2.0, "llipr_threshold_cm2": 1.4,
+               "tip_jaw": 0.925, "dorsum_jaw": 0.581}
 #: AG100 channel -> role (channels 9 and 10 stay unused).
 CHANNELS = {"1": "nose", "2": "upper_incisor", "3": "upper_lip", "4": "lower_lip", "5": "jaw",
             "6": "tongue_tip", "7": "tongue_blade", "8": "tongue_dorsum"}
@@ -71,8 +75,6 @@ def sweep_plan(demo_cfg: dict) -> list[dict]:
 
 def demo_sessions(demo_cfg: dict) -> dict:
     """``{speaker: ("<speaker>/session.yaml", session document)}`` of the demo speaker(s)."""
-    from pipeline.geometry import SEED_CALIBRATION
-
     video = bool(demo_cfg.get("video", True))
     out = {}
     for spk in demo_speakers(demo_cfg):
@@ -92,7 +94,7 @@ def demo_sessions(demo_cfg: dict) -> dict:
             "sample_rate_hz": FS_HZ,
             "channels": dict(CHANNELS),
             "format_options": {},
-            "calibration": dict(SEED_CALIBRATION),
+            "calibration": dict(CALIBRATION),
             "video": {"fps": VIDEO_FPS, "offset_s": VIDEO_OFFSET_S},
             "reference": {"bite_plate": "biteplate" if demo_cfg.get("bite_plate") else None},
             "sweeps": sweeps,

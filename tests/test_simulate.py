@@ -29,7 +29,7 @@ def test_demo_sessions_valid_and_split_over_studies():
     keys = {(s["study"], s["number"]) for s in sweeps}
     assert len(keys) == len(sweeps) and {s["study"] for s in sweeps} == {"DEMOA", "DEMOB"}
     assert all(s["video"].endswith(".avi") and s["labels"].endswith(".TextGrid") for s in sweeps)
-    assert doc["calibration"]["lip_jaw"] == 1.06 and doc["video"]["fps"] == 25.0
+    assert doc["calibration"] == G.SEED_CALIBRATION and doc["video"]["fps"] == 25.0
 
 
 def test_demo_sessions_several_speakers_and_restricted_patterns():
