@@ -83,14 +83,35 @@ def dominance_targets(chains, I, D, abort: int | None = None) -> np.ndarray:
     return T[0] if chains_in.ndim == 1 else T
 
 
+def _suffix_recurrence(a, b, tol):
+    """x_n = a_n + b_n x_{n+1} (x beyond the end = 0) for all n, by recursive doubling:
+    log2(L) vector steps instead of a loop over the chain. a: (..., L), b: (P, L) with a's
+    trailing shape. Stops once every remaining product of b is below ``tol``."""
+    A = a.copy()
+    B = b.copy()
+    L = b.shape[-1]
+    s = 1
+    while s < L:
+        if B.max(initial=0.0) < tol:
+            break
+        A[..., :L - s] += B[:, :L - s] * A[..., s:]
+        B[:, :L - s] *= B[:, s:]
+        B[:, L - s:] = 0.0
+        s *= 2
+    return A
+
+
 def chain_targets(chain, I, D, abort: int | None = None, tol: float = 1e-12) -> np.ndarray:
     """Equation 2 for one long chain, without the (L, L) weight matrix of :func:`weights`.
 
     chain: (L,) int viseme indices (no padding). I, D: (n_visemes,) or (n_params, n_visemes)
-    to do several parameters at once. Contributions are summed outwards distance by distance
-    and stop once every running product of (1 - D) is below ``tol`` (the rest of the chain can
-    then change no target by more than ``tol`` times the span of the ideals), so the cost is
-    L times the reach of the weakest dominances. Returns (L,) or (n_params, L).
+    to do several parameters at once. Returns (L,) or (n_params, L).
+
+    Without an abort distance the sums over each side obey a first-order recurrence
+    (R_n = D_{n+1} I_{n+1} + (1 - D_{n+1}) R_{n+1}), solved by recursive doubling in
+    O(L log L) vector work; it stops when every product of (1 - D) left is below ``tol``
+    (what remains could change a target by at most ``tol`` times the largest ideal). With an
+    abort distance the contributions are summed distance by distance up to it.
     """
     chain = np.asarray(chain, dtype=int)
     I = np.asarray(I, dtype=float)
@@ -98,30 +119,43 @@ def chain_targets(chain, I, D, abort: int | None = None, tol: float = 1e-12) -> 
     one = I.ndim == 1
     I2, D2 = np.atleast_2d(I), np.atleast_2d(D)
     L = chain.size
+    if L == 0:
+        return np.zeros(0) if one else np.zeros((I2.shape[0], 0))
     d = D2[:, chain]
     ideal = I2[:, chain]
-    if L == 0:
-        return np.zeros((I2.shape[0], 0))[0] if one else np.zeros((I2.shape[0], 0))
     q = 1.0 - d
-    num = d * ideal
-    den = d.copy()
     share = 0.5 * q
-    run_r = np.ones_like(d)
-    run_l = np.ones_like(d)
-    kmax = L - 1 if abort is None else min(int(abort), L - 1)
-    for k in range(1, kmax + 1):
-        a = L - k  # positions with a neighbour k to the right: [0, a); to the left: [k, L)
-        if k > 1:
-            run_r[:, :a] *= q[:, k - 1:L - 1]
-            run_l[:, k:] *= q[:, 1:a + 1]
-        w = share[:, :a] * run_r[:, :a] * d[:, k:]
-        num[:, :a] += w * ideal[:, k:]
-        den[:, :a] += w
-        w = share[:, k:] * run_l[:, k:] * d[:, :a]
-        num[:, k:] += w * ideal[:, :a]
-        den[:, k:] += w
-        if max(run_r[:, :a].max(), run_l[:, k:].max()) < tol:
-            break
+    if abort is None:
+        # a[0] numerator terms D I, a[1] denominator terms D; right side then left side
+        di = np.stack([d * ideal, d])
+        a = np.zeros_like(di)
+        a[..., :-1] = di[..., 1:]
+        b = np.zeros_like(q)
+        b[:, :-1] = q[:, 1:]
+        right = _suffix_recurrence(a, b, tol)
+        a = np.zeros_like(di)
+        a[..., :-1] = di[..., ::-1][..., 1:]
+        b = np.zeros_like(q)
+        b[:, :-1] = q[:, ::-1][:, 1:]
+        left = _suffix_recurrence(a, b, tol)[..., ::-1]
+        num = d * ideal + share * (right[0] + left[0])
+        den = d + share * (right[1] + left[1])
+    else:
+        num = d * ideal
+        den = d.copy()
+        run_r = np.ones_like(d)
+        run_l = np.ones_like(d)
+        for k in range(1, min(int(abort), L - 1) + 1):
+            n = L - k  # positions with a neighbour k to the right: [0, n); to the left: [k, L)
+            if k > 1:
+                run_r[:, :n] *= q[:, k - 1:L - 1]
+                run_l[:, k:] *= q[:, 1:n + 1]
+            w = share[:, :n] * run_r[:, :n] * d[:, k:]
+            num[:, :n] += w * ideal[:, k:]
+            den[:, :n] += w
+            w = share[:, k:] * run_l[:, k:] * d[:, :n]
+            num[:, k:] += w * ideal[:, :n]
+            den[:, k:] += w
     with np.errstate(invalid="ignore", divide="ignore"):
         T = np.where(den > 0, num / np.where(den > 0, den, 1.0), ideal)
     return T[0] if one else T

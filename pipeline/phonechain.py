@@ -43,26 +43,43 @@ def viseme_chain(phones, source: str = "<phone chain>", lines=None) -> VisemeCha
     ``lines``: optional line numbers of the phones in ``source`` (for error messages).
     Raises InputError for unknown phones and for durations that are not positive numbers.
     """
-    vis, st, en, idx = [], [], [], []
-    t = 0.0
-    for i, (phone, dur) in enumerate(phones):
-        where = f"line {lines[i]}" if lines is not None else f"phone {i + 1}"
-        try:
-            dur = float(dur)
-        except (TypeError, ValueError):
-            raise InputError(source, where, "a duration in s", repr(dur)) from None
-        if not np.isfinite(dur) or dur <= 0:
-            raise InputError(source, where, f"a positive duration for phone {phone!r}",
-                             repr(dur))
-        parts = phone_to_visemes(str(phone), source, f"{where}: phone {phone!r}")
-        n = len(parts)
-        for k, v in enumerate(parts):
-            vis.append(v)
-            st.append(t + dur * k / n)
-            en.append(t + dur * (k + 1) / n)
-            idx.append(i)
-        t += dur
-    return VisemeChain(vis, np.array(st, float), np.array(en, float), np.array(idx, int), t)
+    phones = list(phones)
+    where = (lambda i: f"line {lines[i]}") if lines is not None else \
+        (lambda i: f"phone {i + 1}")  # noqa: E731
+    names = [str(p) for p, _ in phones]
+    try:
+        dur = np.array([float(d) for _, d in phones], dtype=float)
+    except (TypeError, ValueError):
+        i = next(k for k, (_, d) in enumerate(phones) if not _is_number(d))
+        raise InputError(source, where(i), "a duration in s", repr(phones[i][1])) from None
+    bad = ~(np.isfinite(dur) & (dur > 0))
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise InputError(source, where(i), f"a positive duration for phone {names[i]!r}",
+                         repr(float(dur[i])))
+    # map each distinct label once (long chains repeat a few dozen phones)
+    table = {}
+    for i, name in enumerate(names):
+        if name not in table:
+            table[name] = phone_to_visemes(name, source, f"{where(i)}: phone {name!r}")
+    parts = [table[n] for n in names]
+    count = np.array([len(p) for p in parts], int)
+    idx = np.repeat(np.arange(len(names)), count)
+    k = np.arange(idx.size) - np.repeat(np.cumsum(count) - count, count)  # part within phone
+    t0 = np.concatenate([[0.0], np.cumsum(dur)])
+    n = count[idx]
+    start = t0[idx] + dur[idx] * k / np.maximum(n, 1)
+    end = t0[idx] + dur[idx] * (k + 1) / np.maximum(n, 1)
+    vis = [v for p in parts for v in p]
+    return VisemeChain(vis, start, end, idx, float(t0[-1]))
+
+
+def _is_number(x) -> bool:
+    try:
+        float(x)
+        return True
+    except (TypeError, ValueError):
+        return False
 
 
 def _number(tok: str, source, where, what):

@@ -17,7 +17,7 @@ import numpy as np
 
 from pipeline.dominance import chain_targets, with_pause
 from pipeline.inventory import NEUTRAL, PARAM_RANGE, PARAMETERS, PAUSE, VISEME_IDS
-from pipeline.trajectory import frame_times, hold_intervals, track
+from pipeline.trajectory import frame_times, hold_intervals, track_many
 
 _INDEX = {v: i for i, v in enumerate(VISEME_IDS)}
 _INDEX[PAUSE] = len(VISEME_IDS)
@@ -69,7 +69,6 @@ def synthesize(chain, model: str, pattern_model=None, dominance=None, rate_hz: f
     else:
         raise ValueError(f"model must be 'pattern' or 'dominance', not {model!r}")
     t = frame_times(chain.duration_s, rate_hz)
-    tracks = {}
     for p in params:
         lo, hi = PARAM_RANGE[p]
         T = np.asarray(targets[p], float)
@@ -80,8 +79,18 @@ def synthesize(chain, model: str, pattern_model=None, dominance=None, rate_hz: f
                                         f"clipped"})
             T = np.clip(T, lo, hi)
         targets[p] = T
-        hs, he = hold_intervals(chain.start_s, chain.end_s, _hold_fraction(hold_fraction, p))
-        tracks[p] = track(t, hs, he, T) if len(T) else np.full(t.shape, NEUTRAL[p])
+    tracks = {}
+    if not len(chain):
+        tracks = {p: np.full(t.shape, NEUTRAL[p]) for p in params}
+    # parameters with the same hold fraction share one hold search
+    groups: dict = {}
+    for p in params:
+        groups.setdefault(float(_hold_fraction(hold_fraction, p)), []).append(p)
+    for f, ps in groups.items() if len(chain) else ():
+        hs, he = hold_intervals(chain.start_s, chain.end_s, f)
+        Y = track_many(t, hs, he, np.vstack([targets[p] for p in ps]))
+        tracks.update(zip(ps, Y))
+    tracks = {p: tracks[p] for p in params}
     return Synthesis(t, tracks, targets, chain, warnings)
 
 

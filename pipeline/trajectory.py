@@ -66,3 +66,32 @@ def frame_times(duration_s: float, rate_hz: float, t0_s: float = 0.0) -> np.ndar
     """Frame times from ``t0_s`` up to (not including) ``t0_s + duration_s`` at ``rate_hz``."""
     n = int(np.floor(duration_s * rate_hz + 1e-9))
     return t0_s + np.arange(n) / rate_hz
+
+
+def track_many(t_s, hold_start_s, hold_end_s, values) -> np.ndarray:
+    """:func:`track` for several parameters sharing the same holds: ``values`` (P, n) ->
+    (P, len(t_s)); the hold search is done once."""
+    t = np.asarray(t_s, dtype=float)
+    hs = np.asarray(hold_start_s, dtype=float)
+    he = np.asarray(hold_end_s, dtype=float)
+    v = np.atleast_2d(np.asarray(values, dtype=float))
+    if v.shape[1] == 0:
+        return np.full((v.shape[0],) + t.shape, np.nan)
+    if np.any(hs[1:] < he[:-1] - 1e-12):
+        raise ValueError("holds overlap or are not sorted")
+    k = np.searchsorted(hs, t, side="right") - 1
+    kk = np.clip(k, 0, v.shape[1] - 1)
+    before = k < 0
+    in_hold = ~before & (t <= he[kk])
+    last = ~before & ~in_hold & (kk == v.shape[1] - 1)
+    trans = ~before & ~in_hold & ~last
+    out = v[:, kk]  # holds, and the last target after the last hold
+    out[:, before] = v[:, :1]
+    if trans.any():
+        a = kk[trans]
+        t0, t1 = he[a], hs[a + 1]
+        span = np.where(t1 > t0, t1 - t0, 1.0)
+        u = np.clip((t[trans] - t0) / span, 0.0, 1.0)
+        s = u * u * (3.0 - 2.0 * u)
+        out[:, trans] = v[:, a] + (v[:, a + 1] - v[:, a]) * s
+    return out

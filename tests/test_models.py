@@ -241,3 +241,18 @@ def test_track_any_rate_c1(rate):
         ya, yb, yc = track([edge - e, edge, edge + e], hs, he, v)
         assert abs((yb - ya) / e - (yc - yb) / e) < 1e-3
         assert abs(yc - ya) < 1e-5
+
+
+def test_track_many_matches_track():
+    from pipeline.trajectory import track_many
+
+    rng = np.random.default_rng(3)
+    dur = rng.uniform(0.03, 0.2, 40)
+    end = np.cumsum(dur)
+    start = end - dur
+    hs, he = hold_intervals(start, end, 0.6)
+    V = rng.uniform(0, 1, (3, 40))
+    t = frame_times(end[-1] + 0.1, 100.0, t0_s=-0.05)
+    Y = track_many(t, hs, he, V)
+    for p in range(3):
+        assert np.allclose(Y[p], track(t, hs, he, V[p]))
