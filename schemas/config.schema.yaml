@@ -73,6 +73,10 @@ properties:
       starts: {type: integer, minimum: 1, default: 8}
       random_search_seconds: {type: number, minimum: 0, default: 30}
       seed: {type: integer, default: 7}
+      ideal_margin: {type: number, minimum: 0, default: 0.25}
+      eval_folds: {type: integer, minimum: 2, default: 5}
+      eval_starts: {type: integer, minimum: 1, default: 4}
+      abort: {type: [integer, "null"], minimum: 1}
   synthesis:
     type: object
     additionalProperties: true
@@ -80,3 +84,6 @@ properties:
     properties:
       hold_fraction: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.6}
       frame_rate_hz: {type: number, exclusiveMinimum: 0, default: 100}
+      hold_fraction_per_param:
+        type: object
+        additionalProperties: {type: number, minimum: 0, maximum: 1}
