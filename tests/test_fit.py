@@ -191,3 +191,26 @@ def test_predict_batched(truth_db):
     one = predict(prob, I["LLipR"], D["LLipR"])
     two = predict(prob, np.vstack([I["LLipR"]] * 2), np.vstack([D["LLipR"]] * 2))
     assert np.allclose(two[1], one)
+
+
+def test_virtual_speaker_truth():
+    """The virtual speaker's own model (pipeline.simulate), noise SD 0.01: the fit reaches the
+    noise floor and the truth wherever the data determine it; in LLipR (every D = 1, ideals 0
+    except f) the consonants' D cannot show (their ideal equals every context's)."""
+    from pipeline.simulate import ground_truth_model
+
+    gt = ground_truth_model()
+    I = {p: gt[p]["I"] for p in PARAMETERS}
+    D = {p: gt[p]["D"] for p in PARAMETERS}
+    db = db_from_model(I, D, noise=NOISE, seed=5)
+    for p in PARAMETERS:
+        prob = problem_from_db(db, p)
+        f = fit_least_squares(prob, starts=3, seed=7)
+        assert f.sse <= 1.05 * float(sse(prob, I[p], D[p])), p
+        assert np.all(np.abs(f.D - D[p])[f.identifiable] <= 0.1), p
+        assert np.all(np.abs(f.I - I[p])[f.I_identifiable] <= 0.05), p
+        if p == "LLipR":
+            flagged = {VISEME_IDS[i] for i in np.nonzero(~f.identifiable)[0]}
+            assert {"p", "t", "k", "s", "sh", "ch", "x", "l"} <= flagged
+        else:
+            assert f.identifiable.sum() >= 18, p
