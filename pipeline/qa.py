@@ -349,6 +349,7 @@ def _arr(data: dict | None, key: str):
 
 
 def _shade_segments(ax, seg: dict | None, label: bool = False):
+    """Segments as one bar collection per kind (cheap to draw), phones written above."""
     if not seg:
         return
     starts = np.asarray(seg.get("start_s", []), float)
@@ -356,15 +357,39 @@ def _shade_segments(ax, seg: dict | None, label: bool = False):
     kinds = list(seg.get("kind", [""] * len(starts)))
     phones = list(seg.get("phone", [""] * len(starts)))
     syl = np.asarray(seg.get("syllable", np.zeros(len(starts))), int)
+    by_kind: dict = {}
     for i, (a, b) in enumerate(zip(starts, ends)):
         k = kinds[i] if i < len(kinds) else ""
-        col = KIND_COLOURS.get(k, KIND_COLOURS["other"])
-        ax.axvspan(a, b, color=col, alpha=0.9 if k in ("C", "V") else 0.6, lw=0, zorder=0)
-        if label and i < len(phones):
+        by_kind.setdefault(k if k in KIND_COLOURS else "other", []).append((a, b - a))
+    tr = ax.get_xaxis_transform()
+    for k, ranges in by_kind.items():
+        ax.broken_barh(ranges, (0, 1), transform=tr, color=KIND_COLOURS[k], lw=0, zorder=0,
+                       alpha=0.9 if k in ("C", "V") else 0.6)
+    if label:
+        for i, (a, b) in enumerate(zip(starts, ends)):
+            if i >= len(phones):
+                break
             target_syl = i < len(syl) and syl[i] > 0
-            ax.text((a + b) / 2, 1.02, phones[i] or k, transform=ax.get_xaxis_transform(),
-                    ha="center", va="bottom", fontsize=8,
-                    fontweight="bold" if target_syl else "normal", clip_on=False)
+            ax.text((a + b) / 2, 1.02, phones[i] or kinds[i], transform=tr, ha="center",
+                    va="bottom", fontsize=8, fontweight="bold" if target_syl else "normal",
+                    clip_on=False)
+
+
+def _mark_targets(ax, times, values, roles):
+    """Target frames as dashed lines and circled values: one artist per role."""
+    times = np.asarray(times, float)
+    values = np.asarray(values, float)
+    roles = np.asarray(list(roles) + [""] * max(0, len(times) - len(roles)))[:len(times)]
+    for role, col in (("C", "#c00"), ("V", "#06c")):
+        sel = (roles == role) if role == "C" else (roles != "C")
+        sel &= np.isfinite(times)
+        if not sel.any():
+            continue
+        ax.vlines(times[sel], 0, 1, transform=ax.get_xaxis_transform(), colors=col, lw=0.7,
+                  linestyles="--")
+        ok = sel & np.isfinite(values)
+        if ok.any():
+            ax.plot(times[ok], values[ok], "o", ms=4, mfc="none", mec=col, mew=1.2, ls="none")
 
 
 def _target_rows(targets: dict | None) -> int:
@@ -457,14 +482,7 @@ def _draw_parameters(axes, q: SweepQA | None, norm: dict | None, xlim):
             if normalised:
                 vn = normalise_values(param, vv, norm)
                 vv = vn if vn is not None else vv
-            roles = list(q.targets.get("role", [""] * n_tg))
-            for j in range(min(n_tg, len(tt))):
-                if not np.isfinite(tt[j]):
-                    continue
-                ax.axvline(tt[j], color="#c00" if roles[j] == "C" else "#06c", lw=0.7, ls="--")
-                if np.isfinite(vv[j]):
-                    ax.plot(tt[j], vv[j], "o", ms=4, mfc="none",
-                            mec="#c00" if roles[j] == "C" else "#06c", mew=1.2)
+            _mark_targets(ax, tt, vv, q.targets.get("role", [""] * n_tg))
     axes[-1].set_xlabel("time (s, EMA time base)")
     return notes
 
@@ -523,11 +541,8 @@ def _draw_lipwidth(ax, q: SweepQA | None, xlim):
     if isinstance(neutral, (int, float)) and np.isfinite(neutral):
         ax.axhline(neutral, color="#999", lw=0.6, ls=":")
     if q.targets and "time_LipW" in q.targets:
-        roles = list(q.targets.get("role", []))
-        for j, tt in enumerate(np.asarray(q.targets["time_LipW"], float)):
-            if np.isfinite(tt):
-                ax.axvline(tt, color="#c00" if j < len(roles) and roles[j] == "C" else "#06c",
-                           lw=0.7, ls="--")
+        tt = np.asarray(q.targets["time_LipW"], float)
+        _mark_targets(ax, tt, np.full(len(tt), np.nan), q.targets.get("role", []))
     fin = w[np.isfinite(w)]
     if fin.size:
         lo, hi = np.percentile(fin, [0, 100])
@@ -569,6 +584,29 @@ def _thumbnails(q: SweepQA | None, max_n: int = 8):
             c = np.asarray(corners)[m]
         out.append((f"{roles[j]} {phones[j]} {tt[j]:.2f}s #{k}", mouth_crop(img, c)))
     return out, "" if out else "no thumbnails: frames could not be read"
+
+
+def _mosaic(images, cols: int = 4, cell=(160, 100)):
+    """Thumbnails on one white canvas (one imshow instead of one axes each): ``(canvas,
+    top-left corners)``; each image scaled to fit ``cell`` (w, h) px keeping its aspect."""
+    import cv2
+
+    cw, ch = cell
+    rows = (len(images) + cols - 1) // cols
+    canvas = np.full((rows * (ch + 14), cols * (cw + 4), 3), 255, np.uint8)
+    boxes = []
+    for i, im in enumerate(images):
+        h, w = im.shape[:2]
+        f = min(cw / w, ch / h)
+        small = cv2.resize(np.ascontiguousarray(im), (max(1, int(w * f)), max(1, int(h * f))),
+                           interpolation=cv2.INTER_AREA)
+        if small.ndim == 2:
+            small = np.repeat(small[:, :, None], 3, axis=2)
+        x0 = (i % cols) * (cw + 4)
+        y0 = (i // cols) * (ch + 14) + 12
+        canvas[y0:y0 + small.shape[0], x0:x0 + small.shape[1]] = small
+        boxes.append((x0, y0 - 12))
+    return canvas, boxes
 
 
 def _status_text(pattern: str, sweeps: list[SweepQA], chosen: int | None, notes: list[str],
@@ -672,15 +710,17 @@ def render_pattern_qa(pattern: str, sweeps: list[SweepQA], norm: dict | None, ou
     missing = [why] if why else []
     if norm is None:
         missing.append("normalisation missing: parameters shown raw")
-    sub = gs[8:12, 2].subgridspec(2, 4, wspace=0.05, hspace=0.3)
-    for i in range(8):
-        a = fig.add_subplot(sub[i // 4, i % 4])
-        a.set_axis_off()
-        if i < len(thumbs):
-            a.imshow(thumbs[i][1], interpolation="nearest")
-            a.set_title(thumbs[i][0], fontsize=6)
-        elif i == 0 and not thumbs:
-            a.text(0, 0.5, why, fontsize=7, color="#a60", transform=a.transAxes)
+    ax_th = fig.add_subplot(gs[8:12, 2])
+    ax_th.set_axis_off()
+    if thumbs:
+        mosaic, boxes = _mosaic([im for _, im in thumbs])
+        ax_th.imshow(mosaic, interpolation="antialiased")
+        for (label, _), (x0, y0) in zip(thumbs, boxes):
+            ax_th.text(x0 + 2, y0 + 2, label, fontsize=6, va="top", ha="left",
+                       color="k", backgroundcolor=(1, 1, 1, 0.7))
+        ax_th.set_title("video at the LipW target frames", fontsize=9)
+    else:
+        ax_th.text(0, 0.5, why, fontsize=7, color="#a60", transform=ax_th.transAxes)
 
     ax_t = fig.add_subplot(gs[8:12, 0])
     ax_t.set_axis_off()
@@ -690,7 +730,7 @@ def render_pattern_qa(pattern: str, sweeps: list[SweepQA], norm: dict | None, ou
               clip_on=True)
 
     with atomic_path(out_png, suffix=".tmp.png") as tmp:
-        fig.savefig(tmp, format="png", dpi=DPI)
+        fig.savefig(tmp, format="png", dpi=DPI, pil_kwargs={"compress_level": 3})
     plt.close(fig)
     return {"pattern": pattern, "sweep": q.name if q is not None else "",
             "usable": chosen is not None, "notes": notes + missing}
