@@ -58,15 +58,15 @@ def crop_matrix(cx_px: float, cy_px: float, side_px: float) -> np.ndarray:
     return np.array([[s, 0.0, half - s * cx_px], [0.0, s, half - s * cy_px]])
 
 
-def run_mesh(net, frame_rgb: np.ndarray, roi) -> tuple[np.ndarray, float]:
+def run_mesh(net, frame_bgr: np.ndarray, roi) -> tuple[np.ndarray, float]:
     """Mesh points (468, 2) in frame px and the presence probability for crop ``roi``
-    = (cx_px, cy_px, side_px) of an RGB uint8 frame."""
+    = (cx_px, cy_px, side_px) of a BGR uint8 frame (the model wants RGB: the crop is swapped)."""
     import cv2
 
     m = crop_matrix(*roi)
-    crop = cv2.warpAffine(frame_rgb, m, (INPUT_PX, INPUT_PX), flags=cv2.INTER_LINEAR,
+    crop = cv2.warpAffine(frame_bgr, m, (INPUT_PX, INPUT_PX), flags=cv2.INTER_LINEAR,
                           borderMode=cv2.BORDER_REPLICATE)
-    blob = crop.astype(np.float32).transpose(2, 0, 1)[None] * np.float32(1.0 / 255.0)
+    blob = cv2.dnn.blobFromImage(crop, 1.0 / 255.0, swapRB=True)
     net.setInput(blob)
     pts, logit = net.forward(["conv2d_21", "conv2d_31"])
     pts = pts.reshape(468, 3)[:, :2].astype(float)
@@ -143,42 +143,64 @@ def _crossing(u: np.ndarray, p: np.ndarray, level: float, start: int) -> float |
     return float(u[i - 1] + np.clip(frac, 0.0, 1.0) * (u[i] - u[i - 1]))
 
 
-def refine_corners(gray: np.ndarray, left_px, right_px, iterations: int = 3
-                   ) -> tuple[np.ndarray, float]:
+def refine_corners(gray: np.ndarray, left_px, right_px, iterations: int = 3,
+                   start_px=None) -> tuple[np.ndarray, float]:
     """Refine two rough mouth corners from the image; returns ((2, 2) px, confidence 0..1).
 
     ``left_px``/``right_px``: rough corners (x, y) px, e.g. mesh points 61 and 291. The search
     windows are re-centred on the refined corners a few times, so that the result depends on
     the image and not on where the rough corners were. Where a corner cannot be refined (no
-    contrast) the rough one is kept and the confidence drops.
+    contrast) the rough one is kept and the confidence drops. ``start_px`` (2, 2): where the
+    first pass looks (e.g. the previous frame's answer moved with the mesh); the rough corners
+    still bound how far a refinement may go.
     """
+    import cv2
+
     rough = np.stack([np.asarray(left_px, float), np.asarray(right_px, float)])
     w_rough = float(np.hypot(*(rough[1] - rough[0])))
-    c = rough
+    if not np.isfinite(w_rough) or w_rough < 6:
+        return rough, 0.0
+    # one smoothed patch for all passes, large enough for any window a pass can look at;
+    # sub-pixel work needs a little smoothing: noise must not decide the crossing
+    reach = (0.9 + MAX_REFINE_SHIFT) * w_rough
+    lo = np.floor(rough.min(0) - reach).astype(int).clip(0)
+    hi = np.ceil(rough.max(0) + reach).astype(int) + 1
+    hi = np.minimum(hi, [gray.shape[1], gray.shape[0]])
+    patch = gray[lo[1]:hi[1], lo[0]:hi[0]].astype(np.float32)
+    patch = cv2.GaussianBlur(patch, (0, 0), 0.8)
+    rough_p = rough - lo
+    c = rough_p.copy() if start_px is None else np.asarray(start_px, float) - lo
     conf = 0.0
     for _ in range(max(1, iterations)):
-        c_new, conf = _refine_once(gray, c[0], c[1])
+        c_new, conf = _refine_once(patch, c[0], c[1])
         if conf <= 0.0:
             break
         # the mesh is off by a fraction of a width change, never by a large part of the mouth:
         # a refinement that wanders farther has followed a crease or a shadow
-        shift = c_new - rough
+        shift = c_new - rough_p
         lim = MAX_REFINE_SHIFT * w_rough
         norm = np.hypot(shift[:, 0], shift[:, 1])
         if (norm > lim).any():
             conf *= 0.5
-            c_new = rough + shift * np.minimum(1.0, lim / np.maximum(norm, 1e-9))[:, None]
+            c_new = rough_p + shift * np.minimum(1.0, lim / np.maximum(norm, 1e-9))[:, None]
         done = np.abs(c_new - c).max() < 0.05
         c = c_new
         if done:
             break
-    return c, conf
+    return c + lo, conf
 
 
-def _refine_once(gray: np.ndarray, left_px, right_px) -> tuple[np.ndarray, float]:
-    """One refinement pass of both corners (see :func:`refine_corners`)."""
-    import cv2
+def _quantile(x: np.ndarray, q: float) -> float:
+    """Linear-interpolated quantile of a small array (np.percentile costs more than the work)."""
+    xs = np.sort(x)
+    pos = q * (xs.size - 1)
+    i = int(pos)
+    j = min(i + 1, xs.size - 1)
+    return float(xs[i] + (pos - i) * (xs[j] - xs[i]))
 
+
+def _refine_once(patch: np.ndarray, left_px, right_px) -> tuple[np.ndarray, float]:
+    """One refinement pass of both corners on a smoothed float32 patch (patch px)."""
     left = np.asarray(left_px, dtype=float)
     right = np.asarray(right_px, dtype=float)
     d = right - left
@@ -188,14 +210,7 @@ def _refine_once(gray: np.ndarray, left_px, right_px) -> tuple[np.ndarray, float
     axis = d / width
     normal = np.array([-axis[1], axis[0]])
     centre = (left + right) / 2.0
-    g = gray if gray.dtype == np.float32 else gray.astype(np.float32)
-    # sub-pixel work needs a little smoothing: noise must not decide the crossing
-    x0 = int(max(0, min(left[0], right[0]) - 0.6 * width))
-    x1 = int(min(g.shape[1], max(left[0], right[0]) + 0.6 * width + 1))
-    y0 = int(max(0, centre[1] - 0.5 * width))
-    y1 = int(min(g.shape[0], centre[1] + 0.5 * width + 1))
-    patch = cv2.GaussianBlur(g[y0:y1, x0:x1], (0, 0), 0.8)
-    origin = centre - np.array([x0, y0], dtype=float)
+    origin = centre
     half_band = max(2.0, 0.07 * width)
     step = 0.25
     out = []
@@ -211,8 +226,8 @@ def _refine_once(gray: np.ndarray, left_px, right_px) -> tuple[np.ndarray, float
             out.append(rough)
             confs.append(0.0)
             continue
-        dark = float(np.percentile(inner, 50))
-        skin = float(np.percentile(outer, 90))
+        dark = _quantile(inner, 0.5)
+        skin = _quantile(outer, 0.9)
         contrast = skin - dark
         if contrast < 6.0:
             out.append(rough)
@@ -318,6 +333,7 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto") -> dict:
     use_colour = method == "colour" or (method == "auto")
     corners, mesh_c, conf, aper, pres, fmeth = [], [], [], [], [], []
     roi = None
+    prev_offset = None
     box = tuple(face_box) if face_box is not None else None
     colour_box = box
     for frame in frames:
@@ -326,7 +342,6 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto") -> dict:
         cm = np.full((2, 2), np.nan)
         cf, ap, pr, fm = 0.0, np.nan, 0.0, ""
         if use_mesh:
-            rgb = cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
             pts, pr = None, 0.0
             for _ in range(2):
                 if roi is None:
@@ -338,18 +353,22 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto") -> dict:
                     # settle on the mesh for a few passes, or the first frames drift
                     roi = roi_from_box(b)
                     for _ in range(SETTLE_PASSES):
-                        pts, pr = run_mesh(net, rgb, roi)
+                        pts, pr = run_mesh(net, frame, roi)
                         if pr < PRESENCE_MIN:
                             break
                         roi = roi_from_mesh(pts)
-                pts, pr = run_mesh(net, rgb, roi)
+                pts, pr = run_mesh(net, frame, roi)
                 if pr >= PRESENCE_MIN:
                     break
                 roi = None  # lost: look for the face again
             if pts is not None and pr >= PRESENCE_MIN:
                 roi = roi_from_mesh(pts)
                 cm = np.stack([pts[CORNER_LEFT], pts[CORNER_RIGHT]])
-                c, q = refine_corners(gray, cm[0], cm[1])
+                # start where the last frame's refinement sat relative to the mesh: the image
+                # changes little between frames, so one or two passes then suffice
+                start = cm + prev_offset if prev_offset is not None else None
+                c, q = refine_corners(gray, cm[0], cm[1], start_px=start)
+                prev_offset = c - cm if q > 0 else None
                 cf = pr * (0.5 + 0.5 * q)
                 ap = float(np.hypot(*(pts[INNER_LOWER] - pts[INNER_UPPER])))
                 fm = "mesh"
@@ -357,6 +376,7 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto") -> dict:
                 colour_box = (lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1])
             else:
                 roi = None
+                prev_offset = None
         if fm == "" and use_colour:
             b = colour_box if colour_box is not None else detect_face(gray)
             if b is not None:

@@ -18,7 +18,7 @@ from pipeline.steps._common import (add_options_argument, add_sweep_arguments, l
 STAGE = "lipwidth"
 DEFAULTS = {"enabled": True, "method": "auto", "smoothing": "savgol", "smoothing_window": 5,
             "offset_check": True, "min_confidence": 0.2, "min_found_fraction": 0.5,
-            "rest_s": 0.3, "fps_tolerance": 0.01}
+            "rest_s": 0.3, "fps_tolerance": 0.01, "max_uncovered_s": 0.2}
 
 
 class VideoMissing(PipelineError):
@@ -104,8 +104,10 @@ def measure(frames, sweep, net, video_opts: dict, opts: dict, model_reason: str 
     n = len(frames)
     t = lipwidth.frame_times_s(n, fps, offset_s)
     sweep_start, sweep_end = float(sweep.t0_s), float(sweep.t0_s + sweep.duration_s)
-    # one frame interval of slack: the last frame covers the sweep's last 1/fps
-    if t[0] > sweep_start + 1.0 / fps or t[-1] + 1.0 / fps < sweep_end - 1.0 / fps:
+    # a camera started a moment after the articulograph is normal; a video that misses
+    # more than max_uncovered_s at either end of the sweep is not this sweep's video
+    slack = float(opts["max_uncovered_s"])
+    if t[0] > sweep_start + slack or t[-1] + 1.0 / fps < sweep_end - slack:
         raise VideoMissing(f"video shorter than the sweep: frames cover {t[0]:.3f}-"
                            f"{t[-1] + 1 / fps:.3f} s, the sweep {sweep_start:.3f}-"
                            f"{sweep_end:.3f} s (video.offset_s {offset_s:g})")
