@@ -32,7 +32,12 @@ lipwidth:
   method: auto                    # auto | mesh | colour
   smoothing: savgol               # none | median | savgol
   smoothing_window: 5
-  offset_check: true
+  offset_check: true              # cross-correlate lip aperture (video vs lip coils)
+  min_confidence: 0.2
+  min_found_fraction: 0.5
+  rest_s: 0.3                     # neutral width: rest frames at each end of the sweep
+  fps_tolerance: 0.01
+  max_uncovered_s: 0.2
 
 segments:
   auto_when_unlabelled: true

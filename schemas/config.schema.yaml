@@ -52,6 +52,11 @@ properties:
       smoothing: {enum: [none, median, savgol], default: savgol}
       smoothing_window: {type: integer, minimum: 1, default: 5}
       offset_check: {type: boolean, default: true}
+      min_confidence: {type: number, minimum: 0, maximum: 1, default: 0.2, description: frames below it are not valid}
+      min_found_fraction: {type: number, minimum: 0, maximum: 1, default: 0.5, description: fewer frames with corners -> LipW missing}
+      rest_s: {type: number, exclusiveMinimum: 0, default: 0.3, description: rest at each end of a sweep for the neutral width}
+      fps_tolerance: {type: number, minimum: 0, default: 0.01, description: relative frame-rate disagreement allowed}
+      max_uncovered_s: {type: number, minimum: 0, default: 0.2, description: sweep time the video may miss at either end}
   segments:
     type: object
     additionalProperties: true
