@@ -3,8 +3,8 @@
 Generates the 135-pattern demo corpus (plus rest trials, no video) into a temporary folder,
 then on one core: reads every sweep with the session reader (AG100 decode, SHA-256, protocol)
 and removes head motion (gap filling, rigidity QC, filters, rigid transform). Prints samples
-per second and the multiple of real time (goal >= 1000x per core), with and without the step's
-HDF5 output, and compares the vectorised transform against the same transform written as a
+per second and the multiple of real time (goal >= 1000x per core; CPU time of this process, so
+other load on the machine does not count), with and without the step's HDF5 output, and compares the vectorised transform against the same transform written as a
 per-sample Python loop, measured in the same run.
 """
 
@@ -46,11 +46,13 @@ def loop_transform(pos_mm, nose_mm, incisor_mm, reference_angle_rad):
 
 
 def best_of(fn, repeat=3):
+    """Least CPU time (s) of ``repeat`` runs: CPU time is what one core spends, and unlike
+    wall time it does not count the waits when other jobs share the machine."""
     times = []
     for _ in range(repeat):
-        t = time.perf_counter()
+        t = time.process_time()
         fn()
-        times.append(time.perf_counter() - t)
+        times.append(time.process_time() - t)
     return min(times)
 
 
@@ -109,6 +111,9 @@ def main() -> int:
           f"{real_s / t_ing:8.0f}x real time")
     print(f"ingest + headcorrect:       {t_all:.3f} s  {n_samples / t_all:12.0f} samples/s  "
           f"{real_s / t_all:8.0f}x real time  (goal >= 1000x per core)")
+    t_hc = t_all - t_ing
+    print(f"  of which headcorrect:     {t_hc:.3f} s  {n_samples / t_hc:12.0f} samples/s  "
+          f"{real_s / t_hc:8.0f}x real time")
     print(f"  + HDF5 output per sweep:  {t_io:.3f} s  {n_samples / t_io:12.0f} samples/s  "
           f"{real_s / t_io:8.0f}x real time")
     print(f"transform, vectorised:      {t_vec:.4f} s  {n_samples / t_vec:12.0f} samples/s")

@@ -49,34 +49,41 @@ def nan_runs(missing: np.ndarray) -> np.ndarray:
     return np.column_stack([np.flatnonzero(d == 1), np.flatnonzero(d == -1)])
 
 
-def fill_gaps(pos_mm: np.ndarray, fs_hz: float, max_gap_s: float):
+def fill_gaps(pos_mm: np.ndarray, fs_hz: float, max_gap_s: float, context: int = 8):
     """Fill interior NaN gaps of at most ``max_gap_s`` by pchip, per coil.
 
-    pos_mm: (n, coils, 2); a sample is missing when either axis is NaN. Gaps touching the
-    start or end of the sweep cannot be interpolated and stay. Returns ``(filled, report)``,
-    report: ``{"filled": [(coil, start, stop)], "left": [(coil, start, stop)]}`` in samples.
+    pos_mm: (n, coils, 2); a sample is missing when either axis is NaN. The interpolant of a
+    gap goes through up to ``context`` valid samples on each side (pchip is local: farther
+    samples would not change it). Gaps touching the start or end of the sweep cannot be
+    interpolated and stay. Returns ``(filled, report)``, report:
+    ``{"filled": [(coil, start, stop)], "left": [(coil, start, stop)]}`` in samples.
     """
-    from scipy.interpolate import PchipInterpolator
-
     out = np.array(pos_mm, dtype=float, copy=True)
     n = out.shape[0]
     max_n = int(np.floor(max_gap_s * fs_hz + 1e-9))
     filled, left = [], []
     missing_all = ~np.isfinite(out).all(axis=2)
-    for c in np.flatnonzero(missing_all.any(axis=0)):
+    coils = np.flatnonzero(missing_all.any(axis=0))
+    if coils.size == 0:
+        return out, {"filled": filled, "left": left}
+    from scipy.interpolate import PchipInterpolator
+
+    for c in coils:
         miss = missing_all[:, c]
         out[miss, c, :] = np.nan
-        runs = nan_runs(miss)
-        ok = (runs[:, 0] > 0) & (runs[:, 1] < n) & (runs[:, 1] - runs[:, 0] <= max_n)
-        good = np.flatnonzero(~miss)
-        if ok.any() and good.size >= 2:
-            idx = np.concatenate([np.arange(a, b) for a, b in runs[ok]])
-            f = PchipInterpolator(good, out[good, c, :], axis=0, extrapolate=False)
-            out[idx, c, :] = f(idx)
-        else:
-            ok[:] = False
-        filled += [(int(c), int(a), int(b)) for a, b in runs[ok]]
-        left += [(int(c), int(a), int(b)) for a, b in runs[~ok]]
+        for a, b in nan_runs(miss):
+            if a == 0 or b == n or b - a > max_n:
+                left.append((int(c), int(a), int(b)))
+                continue
+            lo, hi = max(0, a - context), min(n, b + context)
+            idx = np.arange(lo, hi)
+            ok = ~miss[lo:hi]
+            if ok.sum() < 2:
+                left.append((int(c), int(a), int(b)))
+                continue
+            f = PchipInterpolator(idx[ok], out[idx[ok], c, :], axis=0, extrapolate=False)
+            out[a:b, c, :] = f(np.arange(a, b))
+            filled.append((int(c), int(a), int(b)))
     return out, {"filled": filled, "left": left}
 
 
