@@ -42,6 +42,7 @@ def _one_sweep(job):
     from pipeline.sweep import write_rejected
 
     session, sid, d, video, opts = job
+    model = opts.get("model", d / "face_landmark.tflite")
     seg_opts = json.dumps({"auto_when_unlabelled": True})
     tgt_opts = json.dumps({"syllable": 3, "velocity_smoothing_s": 0.02})
     ing = d / "ingest" / f"{sid}.h5"
@@ -49,9 +50,11 @@ def _one_sweep(job):
     lw = d / "lipwidth" / f"{sid}.h5"
     _main(["headcorrect", "--sweep-file", ing, "--reference", d / "reference.json", "--out", hc,
            "--qc", d / "headcorrect" / f"{sid}.qc.json", "--options", "{}"])
-    if video:
+    if opts.get("lipw_truth"):
+        _truth_lipwidth(opts["lipw_truth"], sid, lw)
+    elif video:
         _main(["lipwidth", "--session", session, "--sweep", sid, "--sweep-file", hc,
-               "--model", d / "face_landmark.tflite", "--out", lw, "--options",
+               "--model", model, "--out", lw, "--options",
                json.dumps(opts.get("lipwidth", {}))])
     else:
         write_rejected(lw, "lipwidth", "no video in this check", name=sid, status="missing")
@@ -64,8 +67,28 @@ def _one_sweep(job):
            tgt_opts])
 
 
+def _truth_lipwidth(truth_path, sid, out):
+    """A lip-width stage output made of the simulator's true per-frame widths (a perfect
+    tracker): checks LipW resampling, extremes and normalisation apart from the tracker."""
+    import h5py
+
+    from pipeline.sweep import write_rejected, write_stage_h5
+
+    with h5py.File(truth_path, "r") as f:
+        g = f["sweeps"][sid] if sid in f["sweeps"] else None
+        if g is None or "lipw_px" not in g:
+            write_rejected(out, "lipwidth", "no true widths", name=sid, status="missing")
+            return
+        ft, w = g["frame_t_s"][()], g["lipw_px"][()]
+    rest = (ft <= ft[0] + 0.3) | (ft >= ft[-1] - 0.3)
+    write_stage_h5(out, "lipwidth", {"frame_t_s": ft, "width_px": w,
+                                     "valid": np.ones(len(w), np.uint8)},
+                   attrs={"method": "truth", "neutral_width_px": float(np.median(w[rest]))},
+                   name=sid)
+
+
 def run_demo(workdir, patterns=None, labels=True, video=False, threads=1, seed=20031,
-             demo_overrides=None, after_simulate=None) -> dict:
+             demo_overrides=None, after_simulate=None, lipw_truth=False) -> dict:
     """Simulate and process a demo corpus in ``workdir``; returns paths and the truth.
 
     after_simulate: called with the raw folder before processing (to plant faults)."""
@@ -83,6 +106,8 @@ def run_demo(workdir, patterns=None, labels=True, video=False, threads=1, seed=2
            "patterns": list(patterns or [])}
     cfg.update(demo_overrides or {})
     t0 = time.perf_counter()
+    if lipw_truth:
+        cfg["video"] = True
     simulate_speaker(raw, "demo", cfg, threads=threads)
     session = raw / "session.yaml"
     if after_simulate is not None:
@@ -101,9 +126,16 @@ def run_demo(workdir, patterns=None, labels=True, video=False, threads=1, seed=2
     rest = [d / "ingest" / f"{r['sweep']}.h5" for r in rows if r["kind"] in ("rest", "bite_plate")]
     _main(["headcorrect", "--reference-only", "--inputs", *rest, "--out", d / "reference.json",
            "--options", "{}"])
-    if video:
-        _main(["fetch-model", "--out", d / "face_landmark.tflite"])
-    jobs = [(session, r["sweep"], d, video, {}) for r in rows]
+    opts = {}
+    if lipw_truth:
+        opts["lipw_truth"] = str(raw / "ground_truth.h5")
+    elif video:
+        model = ROOT / "resources" / "face_landmark.tflite"
+        if not model.is_file():
+            model = d / "face_landmark.tflite"
+            _main(["fetch-model", "--out", model])
+        opts["model"] = model
+    jobs = [(session, r["sweep"], d, video, opts) for r in rows]
     if threads > 1:
         import concurrent.futures as cf
         import multiprocessing as mp
@@ -199,14 +231,17 @@ def main(argv=None) -> int:
     ap.add_argument("--patterns", default="", help="comma-separated pattern ids (default all)")
     ap.add_argument("--no-labels", action="store_true", help="automatic segmentation")
     ap.add_argument("--video", action="store_true", help="simulate video and measure LipW")
+    ap.add_argument("--lipw-truth", action="store_true",
+                    help="video simulated, LipW from the true widths (no tracker)")
     ap.add_argument("--workdir", type=Path, default=None)
     ap.add_argument("--threads", type=int, default=2)
     a = ap.parse_args(argv)
     pats = [p for p in a.patterns.split(",") if p]
     with tempfile.TemporaryDirectory() as tmp:
         work = a.workdir or Path(tmp)
-        res = run_demo(work, pats, labels=not a.no_labels, video=a.video, threads=a.threads)
-        ev = evaluate(res)
+        res = run_demo(work, pats, labels=not a.no_labels, video=a.video, threads=a.threads,
+                       lipw_truth=a.lipw_truth)
+        ev = evaluate(res, renormalise_truth=bool(pats))
     print(f"patterns present: {ev['present']}, holes: {len(ev['holes'])}, "
           f"time {res['seconds']:.1f} s")
     for p, v in ev["rmse"].items():

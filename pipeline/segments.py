@@ -299,16 +299,43 @@ def closure_signal(coils_y_mm: dict, fs_hz: float, consonant: str | None = None,
     return jaw if other is None else jaw + other
 
 
+def activity_span(coils_y_mm: dict, fs_hz: float, lowpass_hz: float = 8.0,
+                  smooth_s: float = 0.1, threshold: float = 0.2):
+    """``(first, last)`` sample of the stretch where the articulators move: the summed,
+    per-coil scaled speed, smoothed over ``smooth_s``, above ``threshold`` of its maximum.
+    The rest before and after the chain is still, so its noise cannot pass for vowels."""
+    env = None
+    for y in coils_y_mm.values():
+        y = _fill(y) if y is not None else None
+        if y is None:
+            continue
+        v = np.abs(np.gradient(_lowpass(y, fs_hz, lowpass_hz))) * fs_hz
+        scale = np.percentile(v, 95)
+        if scale > 0:
+            env = v / scale if env is None else env + v / scale
+    if env is None:
+        return None
+    win = max(1, int(smooth_s * fs_hz))
+    env = np.convolve(env, np.ones(win) / win, mode="same")
+    on = np.nonzero(env >= threshold * env.max())[0]
+    return (int(on[0]), int(on[-1])) if len(on) else None
+
+
 def auto_landmarks(signal, fs_hz: float, n_syllables: int = N_SYLLABLES,
-                   min_separation_s: float = 0.08):
+                   min_separation_s: float = 0.08, span=None):
     """Sample indices ``(consonant_idx, vowel_idx)`` of the CV syllables of a closure signal:
-    vowels at the ``n_syllables`` most prominent minima (in time order), consonants at the
-    maxima between them (the first one before the first vowel, within one syllable period)."""
+    vowels at the ``n_syllables`` most prominent minima (in time order; inside ``span``
+    ``(first, last)`` when given), consonants at the maxima between them (the first one before
+    the first vowel, within one syllable period)."""
     from scipy.signal import find_peaks
 
     s = np.asarray(signal, dtype=float)
     dist = max(1, int(min_separation_s * fs_hz))
     vmin, props = find_peaks(-s, distance=dist, prominence=0.0)
+    if span is not None:
+        keep = (vmin >= span[0]) & (vmin <= span[1])
+        if keep.sum() >= n_syllables:
+            vmin, props = vmin[keep], {k: v[keep] for k, v in props.items()}
     if len(vmin) < n_syllables:
         raise DataError(f"automatic segmentation: expected {n_syllables} jaw/lip opening "
                         f"maxima (vowels), found {len(vmin)}")
@@ -335,7 +362,7 @@ def auto_segments(t_s, coils_y_mm: dict, fs_hz: float, pattern: str | None = Non
     if pattern:
         c, v = split_pattern(pattern)
     sig = closure_signal(coils_y_mm, fs_hz, c, lowpass_hz)
-    ci, vi = auto_landmarks(sig, fs_hz)
+    ci, vi = auto_landmarks(sig, fs_hz, span=activity_span(coils_y_mm, fs_hz, lowpass_hz))
     marks = np.empty(2 * len(ci))
     marks[0::2] = t[ci]
     marks[1::2] = t[vi]
