@@ -41,10 +41,14 @@ lipwidth:
 
 segments:
   auto_when_unlabelled: true
+  auto_lowpass_hz: 8.0            # closure signal of the automatic CVCVCVCV segmentation
 
 targets:
   syllable: 3
   velocity_smoothing_s: 0.02
+  flat_tolerance: 0.05            # share of the segment's speed range counted as minimum motion
+  core_fraction: 0.8              # minimum motion sought in the segment's central 80 %
+  lipw_core_fraction: 0.6         # LipW extreme sought in the segment's central 60 %
 
 fit:
   starts: 8

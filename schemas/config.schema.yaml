@@ -63,6 +63,7 @@ properties:
     default: {}
     properties:
       auto_when_unlabelled: {type: boolean, default: true}
+      auto_lowpass_hz: {type: number, exclusiveMinimum: 0, default: 8.0, description: "low-pass of the automatic segmentation's closure signal"}
   targets:
     type: object
     additionalProperties: true
@@ -70,6 +71,9 @@ properties:
     properties:
       syllable: {type: integer, minimum: 1, maximum: 4, default: 3}
       velocity_smoothing_s: {type: number, minimum: 0, default: 0.02}
+      flat_tolerance: {type: number, minimum: 0, maximum: 1, default: 0.05, description: "fraction of a segment's speed range above its minimum that still counts as minimum motion"}
+      core_fraction: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.8, description: central part of a segment searched for minimum motion}
+      lipw_core_fraction: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.6, description: central part of a segment searched for the LipW extreme}
   fit:
     type: object
     additionalProperties: true
