@@ -9,8 +9,9 @@ Order of work (docs/HEADMOTION.md):
 1. invalid samples become NaN; the rigidity check (nose-incisor distance against its median)
    masks samples beyond the tolerance and removes them from the references;
 2. NaN gaps up to ``max_gap_s`` are filled by pchip, longer ones stay NaN (and are reported);
-3. the references are low-passed (default 5 Hz), the transform applied, then every coil is
-   low-passed (default 20 Hz); zero-phase Butterworth, each run of finite samples on its own.
+3. the references are low-passed (default 5 Hz), the transform applied, then every other coil
+   is low-passed (default 20 Hz); zero-phase Butterworth, each run of finite samples on its
+   own. The references come out as their filtered selves (incisor at the origin).
 
 Angles in degrees in the public API (radians inside), positions in mm.
 """
@@ -293,7 +294,13 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
     angle_deg = own_angle if reference_angle_deg is None else float(reference_angle_deg)
 
     head, phi = rigid_transform(pos, nose, inc, np.radians(angle_deg))
-    head = lowpass(head, fs_hz, o["articulator_lowpass_hz"], order)
+    # the references define the frame: they come out as their own filtered positions (incisor
+    # at the origin, nose on the reference direction); only the other coils get the
+    # articulator filter
+    head[:, [i_n, i_i]] = rigid_transform(refs, nose, inc, np.radians(angle_deg))[0]
+    others = [j for j in range(pos.shape[1]) if j not in (i_n, i_i)]
+    if others:
+        head[:, others] = lowpass(head[:, others], fs_hz, o["articulator_lowpass_hz"], order)
     valid = np.isfinite(head).all(axis=2) & ~bad[:, None]
     head[~valid] = np.nan
 
