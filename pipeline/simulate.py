@@ -338,17 +338,18 @@ def _sweep_seed(seed: int, speaker_index: int, sweep_index: int):
 
 def _simulate_and_write(job):
     """Worker: simulate one sweep and write its AG100 files, TextGrid and video."""
+    folder, row, entry, demo_cfg, model, seed_seq, video_seed = job
+    sim = simulate_sweep(row, model, demo_cfg, seed_seq)
+    return _write_sweep_files(folder, sim, entry, video_seed)
+
+
+def _write_sweep_files(folder, sim: dict, entry: dict, video_seed: int) -> dict:
+    """AG100 files, TextGrid and (when the entry has one and videosynth exists) the video."""
+    from pathlib import Path
+
     import numpy as np
 
     from pipeline.io.ag100 import write_ag100_sweep
-
-    folder, row, entry, demo_cfg, model, seed_seq, video_seed = job
-    sim = simulate_sweep(row, model, demo_cfg, seed_seq)
-    return _write_sweep_files(folder, sim, entry, demo_cfg, video_seed, write_ag100_sweep, np)
-
-
-def _write_sweep_files(folder, sim, entry, demo_cfg, video_seed, write_ag100_sweep, np):
-    from pathlib import Path
 
     folder = Path(folder)
     row = sim["row"]
@@ -379,11 +380,10 @@ def simulate_speaker(out_folder, speaker: str, demo_cfg: dict, threads: int = 1)
     videos when configured, ``session.yaml`` last, ``ground_truth.h5``). Returns a summary."""
     from pathlib import Path
 
-    import numpy as np
     import yaml
 
     from pipeline.atomic import write_text
-    from pipeline.io.ag100 import write_ag100_protocol, write_ag100_sweep
+    from pipeline.io.ag100 import write_ag100_protocol
 
     out = Path(out_folder)
     out.mkdir(parents=True, exist_ok=True)
@@ -404,8 +404,8 @@ def simulate_speaker(out_folder, speaker: str, demo_cfg: dict, threads: int = 1)
         # faults mutate simulated sweeps before writing: simulate everything first
         sims = [simulate_sweep(j[1], model, demo_cfg, j[5]) for j in jobs]
         sims = apply_faults(sims, demo_cfg, seed)
-        sims = [_write_sweep_files(out, s, entries[s["row"]["id"]], demo_cfg, j[6],
-                                   write_ag100_sweep, np) for s, j in zip(sims, jobs)]
+        sims = [_write_sweep_files(out, s, entries[s["row"]["id"]], j[6])
+                for s, j in zip(sims, jobs)]
     elif threads > 1 and len(jobs) > 1:
         import concurrent.futures as cf
         import multiprocessing as mp
