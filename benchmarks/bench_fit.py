@@ -38,9 +38,9 @@ def _init(db):
 
 def _lsq(args):
     p, starts = args
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     r = fit_least_squares(problem_from_db(_DB, p), starts=starts, seed=7)
-    return p, r.sse, time.perf_counter() - t
+    return p, r.sse, time.perf_counter() - t, time.process_time() - c
 
 
 def _rs(args):
@@ -71,7 +71,8 @@ def main(argv=None) -> int:
     with ProcessPoolExecutor(a.jobs, initializer=_init, initargs=(db,)) as ex:
         list(ex.map(_lsq, [(p, 1) for p in PARAMETERS]))  # warm-up: imports, first calls
         t = time.perf_counter()
-        lsq = {p: (s, dt) for p, s, dt in ex.map(_lsq, [(p, a.starts) for p in PARAMETERS])}
+        lsq = {p: (s, dt, cpu) for p, s, dt, cpu in
+               ex.map(_lsq, [(p, a.starts) for p in PARAMETERS])}
         t_lsq = time.perf_counter() - t
         # the random search gets factor x the least-squares wall time on the same processes
         per_param = a.factor * t_lsq * a.jobs / len(PARAMETERS)
@@ -79,15 +80,18 @@ def main(argv=None) -> int:
         rs = {p: (s, n) for p, s, n in ex.map(_rs, [(p, per_param) for p in PARAMETERS])}
         t_rs = time.perf_counter() - t
     print(f"{'param':12s} {'floor SSE':>10s} {'lsq SSE':>10s} {'seed SSE':>10s} "
-          f"{'seed/lsq':>9s} {'lsq s':>7s} {'seed evals':>10s}")
+          f"{'seed/lsq':>9s} {'lsq s':>7s} {'lsq cpu':>7s} {'seed evals':>10s}")
     for p in PARAMETERS:
         floor = float(sse(problem_from_db(db, p), truth[0][p], truth[1][p])) \
             if truth else float("nan")
         print(f"{p:12s} {floor:10.5f} {lsq[p][0]:10.5f} {rs[p][0]:10.5f} "
-              f"{rs[p][0] / lsq[p][0]:9.2f} {lsq[p][1]:7.3f} {rs[p][1]:10d}")
+              f"{rs[p][0] / lsq[p][0]:9.2f} {lsq[p][1]:7.3f} {lsq[p][2]:7.3f} {rs[p][1]:10d}")
     tot_l, tot_r = sum(v[0] for v in lsq.values()), sum(v[0] for v in rs.values())
     print(f"least squares, all six parameters ({a.starts} starts, {a.jobs} processes): "
           f"{t_lsq:.3f} s wall (goal <= 1 s: {'met' if t_lsq <= 1 else 'NOT met'})")
+    cpu = sum(v[2] for v in lsq.values())
+    print(f"  CPU time {cpu:.3f} s, i.e. {cpu / a.jobs:.3f} s wall on {a.jobs} idle cores; "
+          f"load average now {os.getloadavg()[0]:.1f} (another load slows the wall time)")
     print(f"random search: {t_rs:.1f} s wall = {t_rs / t_lsq:.0f} x the least-squares time")
     print(f"total SSE: least squares {tot_l:.5f}, random search {tot_r:.5f} "
           f"(ratio {tot_r / tot_l:.3f})")

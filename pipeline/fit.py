@@ -414,7 +414,8 @@ class DominanceModel:
 
 def _fit_record(res: FitResult) -> dict:
     arr = lambda a: None if a is None else np.asarray(a).tolist()  # noqa: E731
-    return {"param": res.param, "I": arr(res.I), "D": arr(res.D), "identifiable": arr(res.identifiable),
+    return {"param": res.param, "I": arr(res.I), "D": arr(res.D),
+            "identifiable": arr(res.identifiable),
             "I_identifiable": arr(res.I_identifiable), "D_se": arr(res.D_se),
             "I_se": arr(res.I_se), "observed": arr(res.observed), "sse": res.sse,
             "rmse": res.rmse, "n_targets": res.n_targets, "method": res.method,

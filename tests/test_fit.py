@@ -158,7 +158,8 @@ def test_fit_and_evaluate_steps(tmp_path, truth_db):
     assert m.params == PARAMETERS and m.meta["method"] == "least_squares"
     s = load_model(tmp_path / "dominance_seed.json")
     assert s.meta["method"] == "random_search"
-    r = subprocess.run(py + ["evaluate", "--db", str(dbp), "--model", str(tmp_path / "dominance.h5"),
+    r = subprocess.run(py + ["evaluate", "--db", str(dbp),
+                             "--model", str(tmp_path / "dominance.h5"),
                              "--seed-model", str(tmp_path / "dominance_seed.h5"),
                              "--out", str(tmp_path / "ev.csv"), "--json", str(tmp_path / "ev.json"),
                              "--plot", str(tmp_path / "ev.png"), "--threads", "2",

@@ -9,7 +9,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from pathlib import Path  # noqa: E402
 
-from pipeline.steps._common import add_options_argument, log, parse_options, setup_logging  # noqa: E402,E501
+from pipeline.steps._common import (add_options_argument, log, parse_options,  # noqa: E402
+                                    setup_logging)
 
 COLUMNS = ("param", "scheme", "model", "rmse", "rmse_C", "rmse_V", "n", "folds", "in_sample")
 
