@@ -100,6 +100,10 @@ def main(argv=None):
         for f in clips_frames:
             facemesh.track_frames(f, net)
 
+    def tracker_first_frames():
+        for f in clips_frames:
+            facemesh.track_frames(f[:1], net)
+
     def colour():
         for f, tr in zip(clips_frames, tracked):
             c = tr["corners_mesh_px"][0]
@@ -110,6 +114,10 @@ def main(argv=None):
 
     base = best_rate(forward_only, n, args.repeats)
     trk = best_rate(tracker, n, args.repeats)
+    # per-frame cost: a whole clip minus its first frame (face detection, crop settling)
+    first = len(clips_frames) / best_rate(tracker_first_frames, len(clips_frames), args.repeats)
+    per_frame = (n / trk - first) / (n - len(clips_frames))
+    trk_pf = 1.0 / per_frame
     col = best_rate(colour, n, args.repeats)
     nd = 250
     t = np.arange(nd) / 25.0
@@ -121,8 +129,9 @@ def main(argv=None):
 
     print(f"{'what':38s} {'frames/s/core':>14s} {'x baseline':>10s}  goal")
     print(f"{'model forward pass only (baseline)':38s} {base:14.0f} {1.0:10.2f}")
-    print(f"{'landmark tracker (crop+mesh+refine)':38s} {trk:14.0f} {trk / base:10.2f}  >= 200"
-          f"  {'met' if trk >= 200 else 'NOT met'}")
+    print(f"{'tracker per frame (crop+mesh+refine)':38s} {trk_pf:14.0f} {trk_pf / base:10.2f}"
+          f"  >= 200  {'met' if trk_pf >= 200 else 'NOT met'}")
+    print(f"{'tracker, whole clips (with detection)':38s} {trk:14.0f} {trk / base:10.2f}")
     print(f"{'colour fallback':38s} {col:14.0f} {col / base:10.2f}")
     print(f"{'demo video writing (videosynth)':38s} {syn:14.0f} {syn / base:10.2f}  >= 300"
           f"  {'met' if syn >= 300 else 'NOT met'}")

@@ -27,6 +27,7 @@ INPUT_PX = 192
 CORNER_LEFT, CORNER_RIGHT = 61, 291          # image-left and image-right mouth corners
 INNER_UPPER, INNER_LOWER = 13, 14            # mid inner upper lip, mid inner lower lip
 PRESENCE_MIN = 0.5
+DARK_QUANTILE = 0.1
 EDGE_LEVEL = 0.5                             # of the dark-to-skin contrast
 MAX_REFINE_SHIFT = 0.25                      # of the mesh width
 SETTLE_PASSES = 4                            # mesh passes on a fresh face box
@@ -143,10 +144,11 @@ def _crossing(u: np.ndarray, p: np.ndarray, level: float, start: int) -> float |
     return float(u[i - 1] + np.clip(frac, 0.0, 1.0) * (u[i] - u[i - 1]))
 
 
-def refine_corners(gray: np.ndarray, left_px, right_px, iterations: int = 3,
+def refine_corners(image: np.ndarray, left_px, right_px, iterations: int = 3,
                    start_px=None) -> tuple[np.ndarray, float]:
     """Refine two rough mouth corners from the image; returns ((2, 2) px, confidence 0..1).
 
+    ``image``: grey, or BGR (then only the mouth patch is converted).
     ``left_px``/``right_px``: rough corners (x, y) px, e.g. mesh points 61 and 291. The search
     windows are re-centred on the refined corners a few times, so that the result depends on
     the image and not on where the rough corners were. Where a corner cannot be refined (no
@@ -165,8 +167,11 @@ def refine_corners(gray: np.ndarray, left_px, right_px, iterations: int = 3,
     reach = (0.9 + MAX_REFINE_SHIFT) * w_rough
     lo = np.floor(rough.min(0) - reach).astype(int).clip(0)
     hi = np.ceil(rough.max(0) + reach).astype(int) + 1
-    hi = np.minimum(hi, [gray.shape[1], gray.shape[0]])
-    patch = gray[lo[1]:hi[1], lo[0]:hi[0]].astype(np.float32)
+    hi = np.minimum(hi, [image.shape[1], image.shape[0]])
+    patch = image[lo[1]:hi[1], lo[0]:hi[0]]
+    if patch.ndim == 3:
+        patch = cv2.cvtColor(patch, cv2.COLOR_BGR2GRAY)
+    patch = patch.astype(np.float32)
     patch = cv2.GaussianBlur(patch, (0, 0), 0.8)
     rough_p = rough - lo
     c = rough_p.copy() if start_px is None else np.asarray(start_px, float) - lo
@@ -183,7 +188,7 @@ def refine_corners(gray: np.ndarray, left_px, right_px, iterations: int = 3,
         if (norm > lim).any():
             conf *= 0.5
             c_new = rough_p + shift * np.minimum(1.0, lim / np.maximum(norm, 1e-9))[:, None]
-        done = np.abs(c_new - c).max() < 0.05
+        done = np.abs(c_new - c).max() < 0.1
         c = c_new
         if done:
             break
@@ -220,13 +225,15 @@ def _refine_once(patch: np.ndarray, left_px, right_px) -> tuple[np.ndarray, floa
         # outward coordinate: 0 at the centre, positive towards this corner
         u = np.arange(u_rough - 0.35 * width, u_rough + 0.3 * width, step)
         prof = _band_profile(patch, origin, sign * axis, normal, u, half_band)
-        inner = prof[(u > u_rough - 0.35 * width) & (u < u_rough - 0.12 * width)]
+        # dark: the darkest part of the mouth near the corner (the line between closed lips,
+        # or the shadow at the corner of an open smile whose middle is bright teeth)
+        inner = prof[u < u_rough + 0.05 * width]
         outer = prof[u > u_rough + 0.18 * width]
         if inner.size < 3 or outer.size < 3:
             out.append(rough)
             confs.append(0.0)
             continue
-        dark = _quantile(inner, 0.5)
+        dark = _quantile(inner, DARK_QUANTILE)
         skin = _quantile(outer, 0.9)
         contrast = skin - dark
         if contrast < 6.0:
@@ -337,7 +344,7 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto") -> dict:
     box = tuple(face_box) if face_box is not None else None
     colour_box = box
     for frame in frames:
-        gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        gray = None  # only face detection needs the whole frame in grey
         c = np.full((2, 2), np.nan)
         cm = np.full((2, 2), np.nan)
         cf, ap, pr, fm = 0.0, np.nan, 0.0, ""
@@ -345,6 +352,8 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto") -> dict:
             pts, pr = None, 0.0
             for _ in range(2):
                 if roi is None:
+                    if box is None and gray is None:
+                        gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
                     b = box if box is not None else detect_face(gray)
                     if b is None:
                         break
@@ -367,7 +376,7 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto") -> dict:
                 # start where the last frame's refinement sat relative to the mesh: the image
                 # changes little between frames, so one or two passes then suffice
                 start = cm + prev_offset if prev_offset is not None else None
-                c, q = refine_corners(gray, cm[0], cm[1], start_px=start)
+                c, q = refine_corners(frame, cm[0], cm[1], start_px=start)
                 prev_offset = c - cm if q > 0 else None
                 cf = pr * (0.5 + 0.5 * q)
                 ap = float(np.hypot(*(pts[INNER_LOWER] - pts[INNER_UPPER])))
@@ -378,6 +387,8 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto") -> dict:
                 roi = None
                 prev_offset = None
         if fm == "" and use_colour:
+            if colour_box is None and gray is None:
+                gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
             b = colour_box if colour_box is not None else detect_face(gray)
             if b is not None:
                 colour_box = b

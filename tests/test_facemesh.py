@@ -152,3 +152,16 @@ def test_no_face_gives_nan_corners(net):
     res = facemesh.track_frames(frames, net)
     assert not np.isfinite(res["corners_px"]).any()
     assert res["method"] == ""
+
+
+@pytest.mark.parametrize("factor", [0.9, 0.95, 1.05, 1.1])
+def test_stretched_astronaut_smile_within_2_percent(net, factor):
+    """The same stretch test on an open smile (teeth bright, corners dark, deep dimples)."""
+    skdata = pytest.importorskip("skimage.data")
+    frame = cv2.cvtColor(skdata.astronaut(), cv2.COLOR_RGB2BGR)
+    w0, c0 = _width(frame, net)
+    half = w0 / 2
+    st = videosynth.stretch_region(frame, c0.mean(0), factor, 1.25 * half * max(factor, 1),
+                                   2.2 * half, 0.6 * half, 1.3 * half)
+    w1, _ = _width(st, net)
+    assert abs(w1 / w0 / factor - 1) <= 0.02, (factor, w1 / w0)
