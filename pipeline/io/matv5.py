@@ -73,6 +73,12 @@ class _Reader:
         a = np.frombuffer(buf, dtype=dt, count=n // dt.itemsize, offset=d)
         return a, min(self.next_pos(t, n, d, small), end)
 
+    def ints(self, a: np.ndarray, where: str) -> list[int]:
+        """Values of an integer-typed element as Python ints (flags, sizes, lengths, names)."""
+        if a.dtype.kind not in "iu":
+            raise self.bad(where, "an integer data element", f"dtype {a.dtype}")
+        return [int(x) for x in a]
+
     def element(self, buf, pos, end, where, depth=0) -> tuple[str, object, int]:
         """(name, value, next position) of one miMATRIX / miCOMPRESSED element."""
         if depth > MAX_DEPTH:
@@ -99,12 +105,13 @@ class _Reader:
 
     def matrix(self, buf, pos, end, where, depth) -> tuple[str, object]:
         flags, pos = self.numeric(buf, pos, end, f"{where}: array flags")
+        flags = self.ints(flags, f"{where}: array flags")
         if len(flags) < 2:
             raise self.bad(f"{where}: array flags", "2 words", f"{len(flags)}")
-        cls, complex_, logical = int(flags[0]) & 0xFF, bool(flags[0] & 0x800), \
-            bool(flags[0] & 0x200)
+        word = flags[0] & 0xFFFFFFFF
+        cls, complex_, logical = word & 0xFF, bool(word & 0x800), bool(word & 0x200)
         dims, pos = self.numeric(buf, pos, end, f"{where}: dimensions")
-        dims = [int(x) for x in dims]
+        dims = self.ints(dims, f"{where}: dimensions")
         if len(dims) < 2 or any(x < 0 for x in dims):
             raise self.bad(f"{where}: dimensions", "two or more sizes >= 0", str(dims[:8]))
         count = 1
@@ -115,14 +122,15 @@ class _Reader:
             raise self.bad(f"{where}: dimensions", f"at most {end - pos} values (the bytes left)",
                            str(dims[:8]))
         nm, pos = self.numeric(buf, pos, end, f"{where}: array name")
-        name = bytes(nm.astype(np.uint8)).decode("latin-1") if nm.size else ""
+        name = bytes([x & 0xFF for x in self.ints(nm, f"{where}: array name")]).decode("latin-1")
         w = f"{where} {name!r}" if name else where
         if cls in MX_NUMERIC:
             re_, pos = self.numeric(buf, pos, end, f"{w}: real part")
             if re_.size != count:
                 raise self.bad(f"{w}: real part", f"{count} values (dimensions {dims})",
                                f"{re_.size}")
-            val = re_.astype(np.bool_ if logical else self.order + MX_NUMERIC[cls])
+            with np.errstate(all="ignore"):  # a value the class cannot hold wraps, as MATLAB's
+                val = re_.astype(np.bool_ if logical else self.order + MX_NUMERIC[cls])
             if complex_:
                 im, pos = self.numeric(buf, pos, end, f"{w}: imaginary part")
                 if im.size != count:
@@ -131,6 +139,8 @@ class _Reader:
             return name, val.reshape(dims, order="F")
         if cls == MX_CHAR:
             ch, pos = self.numeric(buf, pos, end, f"{w}: characters")
+            if ch.dtype.kind not in "iu":
+                raise self.bad(f"{w}: characters", "an integer data element", f"{ch.dtype}")
             if ch.dtype.itemsize == 1:  # miUTF8 / miINT8 / miUINT8
                 try:
                     text = bytes(ch.astype(np.uint8)).decode("utf-8")
@@ -155,15 +165,16 @@ class _Reader:
             return name, out.reshape(dims, order="F")
         if cls == MX_STRUCT:
             ln, pos = self.numeric(buf, pos, end, f"{w}: field name length")
-            if ln.size != 1 or not 0 < int(ln[0]) <= 4096:
-                raise self.bad(f"{w}: field name length", "one length in 1..4096",
-                               str(ln[:2].tolist()))
-            fl = int(ln[0])
+            ln = self.ints(ln, f"{w}: field name length")
+            if len(ln) != 1 or not 0 < ln[0] <= 4096:
+                raise self.bad(f"{w}: field name length", "one length in 1..4096", str(ln[:2]))
+            fl = ln[0]
             raw, pos = self.numeric(buf, pos, end, f"{w}: field names")
-            if raw.size % fl:
-                raise self.bad(f"{w}: field names", f"a multiple of {fl} bytes", f"{raw.size}")
-            names = [bytes(raw[i:i + fl].astype(np.uint8)).split(b"\0", 1)[0].decode("latin-1")
-                     for i in range(0, raw.size, fl)]
+            raw = bytes([x & 0xFF for x in self.ints(raw, f"{w}: field names")])
+            if len(raw) % fl:
+                raise self.bad(f"{w}: field names", f"a multiple of {fl} bytes", f"{len(raw)}")
+            names = [raw[i:i + fl].split(b"\0", 1)[0].decode("latin-1")
+                     for i in range(0, len(raw), fl)]
             if count * max(len(names), 1) > end - pos:
                 raise self.bad(f"{w}: struct", "field values that fit in the element",
                                f"{count} x {len(names)} fields")
