@@ -23,6 +23,18 @@ include: "rules/models.smk"
 include: "rules/report.smk"
 
 
+onstart:
+    start_job_server()
+
+
+onsuccess:
+    stop_job_server()
+
+
+onerror:
+    stop_job_server()
+
+
 rule all:
     input:
         final_outputs(),

@@ -1,3 +1,33 @@
-from pipeline.cli import main
+"""``python -m pipeline <step>``: through the workflow's fork server when one runs, else here."""
 
-raise SystemExit(main())
+import os
+import sys
+
+
+def _run(argv: list[str]) -> int:
+    if argv[:1] == ["serve"]:
+        import argparse
+
+        from pipeline.server import serve
+
+        p = argparse.ArgumentParser(prog="python -m pipeline serve",
+                                    description="fork server for the workflow's jobs")
+        p.add_argument("--socket", required=True)
+        p.add_argument("--parent", type=int, default=None, help="stop when this process ends")
+        p.add_argument("--idle-s", type=float, default=3600.0)
+        a = p.parse_args(argv[1:])
+        serve(a.socket, a.parent, a.idle_s)
+        return 0
+    path = os.environ.get("MASSY_PIPELINE_SERVER")
+    if path:
+        from pipeline.server import run_via_server
+
+        code = run_via_server(path, argv)
+        if code is not None:
+            return code
+    from pipeline.cli import main
+
+    return main(argv)
+
+
+raise SystemExit(_run(sys.argv[1:]))

@@ -1,6 +1,7 @@
 # Everything computed at parse time: config validation, speakers, sweep sheets, input functions.
 
 import json
+import os
 from pathlib import Path
 
 from snakemake.utils import validate
@@ -59,6 +60,23 @@ wildcard_constraints:
     sweep=_alternation([s for v in SWEEPS.values() for s in v]),
     param=_alternation(PARAMETERS),
     pattern=_alternation(PATTERN_IDS),
+
+
+_JOB_SERVER = {}
+
+
+def start_job_server():
+    """Imports once for all jobs of this run (pipeline/server.py); jobs fall back without it."""
+    if config["fork_server"] and os.name == "posix":
+        from pipeline.server import start
+
+        _JOB_SERVER["proc"], _ = start()
+
+
+def stop_job_server():
+    from pipeline.server import stop
+
+    stop(_JOB_SERVER.pop("proc", None))
 
 
 def opts(section):

@@ -9,6 +9,10 @@ properties:
     default: raw/demo
   derived: {type: string, default: derived}
   reports: {type: string, default: reports}
+  fork_server:
+    type: boolean
+    default: true
+    description: run jobs through one process that has the heavy modules imported (pipeline/server.py)
   demo:
     type: object
     additionalProperties: false

@@ -1,0 +1,218 @@
+"""A fork server that makes the workflow's ~1000 short jobs cheap.
+
+Each job of the workflow is ``python -m pipeline <step> ...``. Most of a short job's time is
+importing numpy, scipy, h5py, OpenCV and matplotlib. During a Snakemake run (``onstart`` in the
+Snakefile) one server process imports them once and listens on a private UNIX socket; a job's
+``python -m pipeline`` then only connects, hands over its argv, working directory, environment
+and its stdin/stdout/stderr file descriptors, and the server forks a child that already has
+everything imported. The child runs the same ``pipeline.cli.main`` as a direct call would and
+sends back the exit code.
+
+Nothing changes when there is no server: the client falls back to running the step itself
+(``MASSY_PIPELINE_SERVER`` unset, the socket gone, or a job on another machine of a cluster).
+The socket lives in a 0700 folder of its own; the server stops when the process that started it
+ends, or after ``idle_s`` without a job.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import struct
+import sys
+
+ENV = "MASSY_PIPELINE_SERVER"
+_HDR = struct.Struct("!I")
+
+PRELOAD = (
+    "numpy", "scipy.signal", "scipy.interpolate", "scipy.optimize", "scipy.ndimage",
+    "scipy.io", "h5py", "yaml", "jsonschema", "pandas", "cv2", "matplotlib",
+    "pipeline.cli", "pipeline.sweep", "pipeline.session", "pipeline.config",
+)
+
+
+def _recv_exact(conn, n: int) -> bytes:
+    buf = b""
+    while len(buf) < n:
+        chunk = conn.recv(n - len(buf))
+        if not chunk:
+            raise ConnectionError("connection closed")
+        buf += chunk
+    return buf
+
+
+# ------------------------------------------------------------------------------ client
+
+
+def run_via_server(path: str, argv: list[str]) -> int | None:
+    """Run ``argv`` in the server at ``path``; None when no server answers (run it yourself)."""
+    try:
+        conn = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        conn.connect(path)
+    except OSError:
+        return None
+    with conn:
+        req = json.dumps({"argv": argv, "cwd": os.getcwd(), "env": dict(os.environ)}).encode()
+        try:
+            socket.send_fds(conn, [_HDR.pack(len(req))], [0, 1, 2])
+            conn.sendall(req)
+        except OSError:
+            return None  # nothing started yet: safe to run here instead
+        try:
+            (code,) = _HDR.unpack(_recv_exact(conn, _HDR.size))
+        except (OSError, ConnectionError):
+            sys.stderr.write("pipeline server: the job's process ended without an exit code\n")
+            return 1
+    return code - 256 if code > 255 else code
+
+
+# ------------------------------------------------------------------------------ server
+
+
+def _child(conn) -> None:
+    """In the forked child: take over the client's stdio, environment and cwd, run the step."""
+    import signal
+
+    signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    code = 1
+    try:
+        msg, fds, _flags, _addr = socket.recv_fds(conn, _HDR.size, 3)
+        (n,) = _HDR.unpack(msg if len(msg) == _HDR.size else msg + _recv_exact(conn, _HDR.size - len(msg)))
+        req = json.loads(_recv_exact(conn, n))
+        for target, fd in zip((0, 1, 2), fds):
+            os.dup2(fd, target)
+            os.close(fd)
+        os.chdir(req["cwd"])
+        os.environ.clear()
+        os.environ.update(req["env"])
+        os.environ.pop(ENV, None)  # a step that starts `python -m pipeline` runs it directly
+        sys.argv = ["python -m pipeline", *req["argv"]]
+        from pipeline.cli import main
+
+        try:
+            code = int(main(req["argv"]) or 0)
+        except SystemExit as e:
+            if isinstance(e.code, str):
+                sys.stderr.write(e.code + "\n")
+                code = 1
+            else:
+                code = int(e.code or 0)
+    except BaseException:  # a bug in the step: report it like a direct run would
+        import traceback
+
+        traceback.print_exc()
+        code = 1
+    finally:
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        except Exception:
+            pass
+        try:
+            conn.sendall(_HDR.pack(code & 0xFFFF))
+        except OSError:
+            pass
+        os._exit(code & 0xFF)
+
+
+def serve(path: str, parent_pid: int | None = None, idle_s: float = 3600.0,
+          preload=PRELOAD) -> None:
+    """Import ``preload``, then fork one child per connection until the parent is gone."""
+    import importlib
+    import signal
+
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    for mod in preload:
+        try:
+            importlib.import_module(mod)
+        except Exception:  # a missing optional module only costs speed
+            pass
+    signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # children are reaped by the kernel
+
+    def _terminate(signum, frame):
+        raise SystemExit(0)
+
+    signal.signal(signal.SIGTERM, _terminate)
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    if os.path.exists(path):
+        os.unlink(path)
+    sock.bind(path)
+    os.chmod(path, 0o600)
+    sock.listen(64)
+    sock.settimeout(1.0)
+    idle = 0.0
+    try:
+        while True:
+            if parent_pid and not _alive(parent_pid):
+                break
+            try:
+                conn, _ = sock.accept()
+            except socket.timeout:
+                idle += 1.0
+                if idle >= idle_s:
+                    break
+                continue
+            idle = 0.0
+            sys.stdout.flush()
+            sys.stderr.flush()
+            pid = os.fork()
+            if pid == 0:
+                sock.close()
+                conn.settimeout(None)
+                _child(conn)
+            conn.close()
+    finally:
+        sock.close()
+        if os.path.exists(path):
+            os.unlink(path)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def start(parent_pid: int | None = None):
+    """Start a server in the background for this process; returns ``(Popen, socket path)``.
+
+    Sets ``MASSY_PIPELINE_SERVER`` in ``os.environ`` so that jobs started from here use it.
+    """
+    import subprocess
+    import tempfile
+    import time
+
+    folder = tempfile.mkdtemp(prefix="massy-srv-")
+    os.chmod(folder, 0o700)
+    path = os.path.join(folder, "s")
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline", "serve", "--socket", path,
+                             "--parent", str(parent_pid or os.getpid())],
+                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    # jobs that start before the server listens simply run themselves
+    for _ in range(100):
+        if os.path.exists(path) or proc.poll() is not None:
+            break
+        time.sleep(0.05)
+    os.environ[ENV] = path
+    return proc, path
+
+
+def stop(proc) -> None:
+    import shutil
+
+    path = os.environ.pop(ENV, None)
+    if proc is not None and proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=5)
+        except Exception:
+            proc.kill()
+    if path:
+        shutil.rmtree(os.path.dirname(path), ignore_errors=True)

@@ -1,0 +1,52 @@
+"""The fork server gives the same results and exit codes as a direct run, and falls back."""
+
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+from pipeline.server import ENV, run_via_server, start, stop
+
+
+@pytest.fixture(scope="module")
+def server():
+    proc, path = start()
+    for _ in range(200):  # wait until the preloading is done and it listens
+        if os.path.exists(path):
+            break
+        time.sleep(0.05)
+    yield path
+    stop(proc)
+
+
+def _run(args, env_path, tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != ENV}
+    if env_path:
+        env[ENV] = env_path
+    return subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True,
+                          text=True, env=env, cwd=tmp_path, timeout=120)
+
+
+def test_same_output_and_exit_code(server, tmp_path):
+    for args in (["--help"], ["no-such-step"], ["ingest", "--session", "missing.yaml",
+                                                 "--sweep", "x", "--out", "o.h5"]):
+        direct = _run(args, None, tmp_path)
+        served = _run(args, server, tmp_path)
+        assert served.returncode == direct.returncode, args
+        assert served.stdout == direct.stdout
+        assert direct.stderr.splitlines()[-1:] == served.stderr.splitlines()[-1:]
+
+
+def test_cwd_and_environment_are_the_clients(server, tmp_path):
+    (tmp_path / "session.yaml").write_text("speaker: [unclosed\n")
+    r = _run(["ingest", "--session", "session.yaml", "--sweep", "x", "--out", "o.h5"], server,
+             tmp_path)
+    assert r.returncode != 0 and "session.yaml" in r.stderr
+
+
+def test_falls_back_without_server(tmp_path):
+    assert run_via_server(str(tmp_path / "none"), ["--help"]) is None
+    r = _run(["--help"], str(tmp_path / "gone.sock"), tmp_path)
+    assert r.returncode == 0 and "MASSY" in r.stdout
