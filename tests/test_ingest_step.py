@@ -26,7 +26,7 @@ def _ag100_session(tmp_path):
                                        {"number": 2, "n_samples": 200, "start_s": 2,
                                         "comment": "t-i"}])
     doc = {"speaker": "spk1", "format": "ag100", "format_options": {"study": "DEMO"},
-           "channels": {1: "nose", 2: "upper_incisor", 3: "upper_lip", 4: "lower_lip",
+           "channels": {1: "nose", "2": "upper_incisor", 3: "upper_lip", 4: "lower_lip",
                         5: "jaw", 6: "tongue_tip", 7: "tongue_blade", 8: "tongue_dorsum"},
            "sweeps": [{"id": "s01", "number": 1, "pattern": "p-a"},
                       {"id": "s 02/odd", "number": 2}]}

@@ -195,6 +195,9 @@ def read_est_sweep(path, channel_map: dict | None = None, options: dict | None =
         raise InputError(path, f"channel {missing[0]!r}", "both _x and _y channels", "only one")
     n = len(fr["values"])
     names = list(coils)
+    if not names:
+        raise InputError(path, "channels", "coil channel pairs named <coil>_x and <coil>_y",
+                         f"{fr['names'][:8]}")
     pos = np.empty((n, len(names), 2))
     for k, b in enumerate(names):
         ix, iy = coils[b]

@@ -23,9 +23,11 @@ def run(args) -> int:
         inputs = [args.session] + sweep_inputs(session, entry, existing_only=True)
     except PipelineError:
         inputs = [args.session]  # a path that leaves the folder: the reader rejects it below
+    # channel keys may be YAML ints or strings: str keys keep the hash's JSON sortable
+    channels = {str(k): v for k, v in (session.doc.get("channels") or {}).items()}
     info = step_info("ingest", {"format": session.format,
                                 "format_options": session.doc.get("format_options", {}),
-                                "channels": session.doc.get("channels", {}),
+                                "channels": channels,
                                 "axes": session.doc.get("axes", {})}, inputs)
 
     def work():
