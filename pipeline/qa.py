@@ -41,6 +41,12 @@ RIGIDITY_YLIM_MM = 3.0
 FIGSIZE_IN = (16.0, 10.0)
 DPI = 100
 STAGES = ("headcorrect", "lipwidth", "segments", "parameters", "targets")
+#: Head-correction QC scalars written in the text panel (others are in the .qc.json).
+QC_SHOWN = ("n_masked_rigidity", "rigidity_dev_p95_mm", "rigidity_dev_max_mm", "gaps_filled",
+            "gaps_left", "gap_samples_left", "n_invalid_samples", "reference_angle_deg")
+#: The text panel's monospace line width and height at 7 pt in its 400 px column.
+TEXT_WIDTH_CHARS = 64
+TEXT_MAX_LINES = 30
 
 ROLE_COLOURS = {
     "nose": "#7f7f7f", "upper_incisor": "#000000", "upper_lip": "#d62728",
@@ -520,9 +526,10 @@ def _draw_lipwidth(ax, q: SweepQA | None, xlim):
     lw = q.lipwidth if q else None
     if lw is None:
         st = (q.status.get("lipwidth", {}) if q else {})
-        ax.text(0.5, 0.5, f"no lip width: {st.get('status', 'absent')}\n"
-                f"{str(st.get('reason', ''))[:90]}", transform=ax.transAxes, ha="center",
-                va="center", color="#a60", fontsize=8)
+        ax.text(0.5, 0.5, "\n".join(_wrap([f"no lip width: {st.get('status', 'absent')}",
+                                           str(st.get("reason", ""))], 60)[:6]),
+                transform=ax.transAxes, ha="center", va="center", color="#a60", fontsize=8)
+        ax.set_yticks([])
         return
     _shade_segments(ax, q.segments)
     t = np.asarray(lw.get("frame_t_s", []), float)
@@ -619,7 +626,7 @@ def _status_text(pattern: str, sweeps: list[SweepQA], chosen: int | None, notes:
         state = "ok" if s.usable else "rejected"
         lines.append(f"{mark} {s.name}: {state}")
         for pr in s.problems():
-            lines.append("    " + pr[:150])
+            lines.append("    " + pr[:400])
     q = sweeps[chosen] if chosen is not None else None
     if q is not None:
         a = _attrs_of(q.lipwidth)
@@ -634,12 +641,22 @@ def _status_text(pattern: str, sweeps: list[SweepQA], chosen: int | None, notes:
         src = _attrs_of(q.segments).get("source")
         if src:
             lines.append(f"segments: {src}")
-        scal = {k: v for k, v in q.qc.items() if not isinstance(v, np.ndarray)}
+        scal = [(k, q.qc[k]) for k in QC_SHOWN if isinstance(q.qc.get(k), (int, float))]
         if scal:
-            lines.append("head QC: " + ", ".join(f"{k}={v:.3g}" if isinstance(v, float) else
-                                                 f"{k}={v}" for k, v in list(scal.items())[:8])[:300])
+            lines.append("head QC: " + ", ".join(
+                f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in scal))
     lines += notes[:6] + missing
-    return "\n".join(lines)
+    return "\n".join(_wrap(lines))
+
+
+def _wrap(lines, width: int = TEXT_WIDTH_CHARS):
+    import textwrap
+
+    out = []
+    for ln in lines:
+        indent = " " * (len(ln) - len(ln.lstrip(" ")) + 2)
+        out += textwrap.wrap(ln, width, subsequent_indent=indent, break_long_words=True) or [""]
+    return out[:TEXT_MAX_LINES]
 
 
 def render_pattern_qa(pattern: str, sweeps: list[SweepQA], norm: dict | None, out_png,
@@ -730,7 +747,8 @@ def render_pattern_qa(pattern: str, sweeps: list[SweepQA], norm: dict | None, ou
               clip_on=True)
 
     with atomic_path(out_png, suffix=".tmp.png") as tmp:
-        fig.savefig(tmp, format="png", dpi=DPI, pil_kwargs={"compress_level": 3})
+        fig.savefig(tmp, format="png", dpi=DPI, pil_kwargs={"compress_level": 3},
+                    metadata={"Software": None})
     plt.close(fig)
     return {"pattern": pattern, "sweep": q.name if q is not None else "",
             "usable": chosen is not None, "notes": notes + missing}

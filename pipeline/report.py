@@ -70,7 +70,7 @@ def fig_to_data_uri(fig, dpi: int = 72) -> str:
     import matplotlib.pyplot as plt
 
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
+    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
     plt.close(fig)
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
 
@@ -291,17 +291,25 @@ def coverage_html(cov: dict, db=None, qa_links: dict | None = None) -> str:
     out.append(f"<p>{cov['n_sweeps']} sweeps; {cov['n_present']} of 135 patterns present, "
                f"{cov['n_rejected']} rejected, {cov['n_absent']} not recorded.</p>")
     if cov["rejections"]:
-        out.append(f"<h4>Rejected sweeps ({len(cov['rejections'])})</h4>")
+        by_stage = {}
+        for r in cov["rejections"]:
+            by_stage[r["stage"]] = by_stage.get(r["stage"], 0) + 1
+        out.append(f"<h4>Rejected sweeps ({len(cov['rejections'])}: "
+                   + ", ".join(f"{n} at {esc(s)}" for s, n in by_stage.items()) + ")</h4>")
         out.append(_table(["sweep", "pattern", "first rejecting stage", "reason"],
                           [[esc(r["sweep"]), esc(r["pattern"]), esc(r["stage"]),
                             esc(r["reason"])] for r in cov["rejections"]], "list"))
     else:
         out.append("<p>No sweep was rejected.</p>")
     if cov["warnings"]:
+        # many sweeps usually share one reason (no video at all): one row per reason
+        groups: dict = {}
+        for w in cov["warnings"]:
+            groups.setdefault(w["reason"], []).append(w["sweep"])
         out.append(f"<h4>Warnings: sweeps without lip width ({len(cov['warnings'])})</h4>")
-        out.append(_table(["sweep", "pattern", "reason"],
-                          [[esc(w["sweep"]), esc(w["pattern"]), esc(w["reason"])]
-                           for w in cov["warnings"]], "list"))
+        out.append(_table(["reason", "sweeps", "which"],
+                          [[esc(reason), str(len(sw)), esc(", ".join(sw))]
+                           for reason, sw in groups.items()], "list"))
     return "".join(out)
 
 
@@ -682,7 +690,7 @@ def pca_html(samples: dict) -> str:
         if np.isfinite(val):
             ax.text(j, i, f"{val:.2f}", ha="center", va="center", fontsize=8,
                     color="w" if abs(val) > 0.6 else "k")
-    ax.set_xticks(range(len(pnames)), pnames, fontsize=8)
+    ax.set_xticks(range(len(pnames)), pnames, fontsize=8, rotation=30, ha="right")
     ax.set_yticks(range(nshow), [f"PC{i + 1}" for i in range(nshow)])
     ax.set_title("Pearson r: components vs parameters")
     fig.colorbar(im, ax=ax, shrink=0.8)
@@ -700,7 +708,9 @@ def pca_html(samples: dict) -> str:
         col = np.abs(r[:, j])
         if np.isfinite(col).any():
             k = int(np.nanargmax(col))
+            # components are uncorrelated: R^2 over a set of them is the sum of their r^2
             best.append([esc(p), f"PC{k + 1}", fmt(r[k, j]),
+                         fmt(float(np.sqrt(np.nansum(r[:k95, j] ** 2)))),
                          fmt(float(np.sqrt(np.nansum(r[:, j] ** 2))))])
     cum = np.cumsum(ratio)
     return (f"<p>{res['n_used']} complete samples of {samples['n_sweeps']} sweeps "
@@ -709,10 +719,14 @@ def pca_html(samples: dict) -> str:
             + ", ".join(f"PC{i + 1} {ratio[i]:.1%}" for i in range(min(6, len(ratio))))
             + f"; {k95} components reach 95 % (cumulative after 6: {cum[min(5, len(cum) - 1)]:.1%}).</p>"
             + _img(uri, "PCA of the coil data")
-            + "<p>How well each parameter is carried by the components: the strongest component, "
-              "its r, and the multiple correlation over all components (components are "
-              "uncorrelated, so it is the root of the summed squares of r).</p>"
-            + _table(["parameter", "best component", "r", "multiple R"], best, "list"))
+            + f"<p>How well each parameter is carried by the components: the strongest "
+              f"component, its r, and the multiple correlation R with the first {k95} "
+              f"components (those reaching 95 %) and with all (the parameters are nearly linear "
+              f"in the coil coordinates, so R over all components is close to 1 by "
+              f"construction; R with the first few says whether the coil data's main "
+              f"dimensions are the seed's parameters).</p>"
+            + _table(["parameter", "best component", "r", f"R (first {k95})", "R (all)"], best,
+                     "list"))
 
 
 def lip_protrusion_html(samples: dict) -> str:
@@ -720,8 +734,12 @@ def lip_protrusion_html(samples: dict) -> str:
 
     tg = samples["targets"]
     ss = samples["samples"]
-    if tg["width_px"].size == 0 and ss["width_px"].size == 0:
-        return '<p class="missing">No lip width with head-corrected lip coils: no correlation.</p>'
+    n_pairs = int((np.isfinite(tg["width_px"]) & np.isfinite(tg["upper_lip_x"])).sum()
+                  + (np.isfinite(ss["width_px"]) & np.isfinite(ss["upper_lip_x"])).sum())
+    if n_pairs < 3:
+        return ('<p class="missing">No lip width (video) together with head-corrected lip coils '
+                'in any usable sweep: the correlation cannot be computed. See the lip width '
+                'warnings in the coverage section.</p>')
     ct = width_protrusion_correlation(tg["width_px"], tg["upper_lip_x"], tg["lower_lip_x"])
     cs = width_protrusion_correlation(ss["width_px"], ss["upper_lip_x"], ss["lower_lip_x"])
     rows = []
@@ -862,8 +880,23 @@ def demo_check(db_path, model_path, truth_path, headcorrect=(), lipwidth=()) -> 
                             "note": "no measured targets (LipW without video?)"}
             continue
         rmse = _rms(fin)
-        out["db"][p] = {"rmse": rmse, "max_abs": float(np.max(np.abs(fin))), "n": int(fin.size),
-                        "pass": bool(rmse <= TOL_DB_RMSE)}
+        # after the best affine map onto the truth: separates the target frames (this) from
+        # the normalisation anchors (the rest), whose extremes a pattern subset cannot reach
+        meas = np.concatenate([db.P_CV[p][m], db.P_VC[p][m]])
+        true = np.concatenate([tcv[m], tvc[m]])
+        ok = np.isfinite(meas) & np.isfinite(true)
+        aff = float("nan")
+        if ok.sum() >= 3 and np.ptp(meas[ok]) > 0:
+            a, b = np.polyfit(meas[ok], true[ok], 1)
+            aff = _rms(a * meas[ok] + b - true[ok])
+        out["db"][p] = {"rmse": rmse, "rmse_affine": aff, "max_abs": float(np.max(np.abs(fin))),
+                        "n": int(fin.size), "pass": bool(rmse <= TOL_DB_RMSE)}
+    n_present = int(db.present.sum())
+    out["n_patterns"] = n_present
+    if n_present < db.present.size:
+        out["notes"].append(f"{n_present} of {db.present.size} patterns: the normalisation's "
+                            "anchors come from this subset, so the direct DB RMSE is only "
+                            "comparable with the truth on the full corpus (see rmse_affine)")
     model = load_model_doc(model_path) if model_path else None
     for p in PARAMETERS:
         if not model or p not in model or p not in truth["dominance"]:
@@ -964,13 +997,18 @@ def demo_check_html(path) -> str:
     lw = doc.get("lipwidth", {})
     rows.append(["lip width: median |error| (px)", fmt(lw.get("median_abs_px"), 4),
                  f"&le; {fmt(doc['tolerances']['lipw_median_abs_px'])}", verdict(lw.get("pass"))])
+    for prm, d in doc.get("db", {}).items():
+        if d.get("rmse_affine") is not None:
+            rows[[r[0] for r in rows].index(f"pattern DB {esc(prm)}: RMSE vs true targets")][1] += \
+                f" (after affine map: {fmt(d.get('rmse_affine'), 4)})"
+    notes = "".join(f"<p class=\"missing\">{esc(n)}</p>" for n in doc.get("notes", []))
     dom = [[esc(k), fmt(v.get("I_rmse"), 4), fmt(v.get("D_rmse"), 4)]
            for k, v in doc.get("dominance", {}).items()]
     return (f"<p>Overall: <b>{'pass' if doc.get('pass') else 'FAIL'}</b> "
             f"({esc(p.name)}; head: {h.get('n_sweeps', 0)} sweeps, aligned median "
             f"{fmt(h.get('median_aligned_rms_mm'), 3)} mm; lip width: {lw.get('n_sweeps', 0)} "
             f"sweeps)</p>"
-            + _table(["check", "value", "tolerance", "result"], rows, "list")
+            + _table(["check", "value", "tolerance", "result"], rows, "list") + notes
             + "<p>Fitted dominance model vs the true one (RMSE over the 24 visemes; D is "
               "not identifiable where a viseme's dominance hardly changes the targets):</p>"
             + _table(["parameter", "I RMSE", "D RMSE"], dom, "list"))

@@ -46,6 +46,7 @@ rule lipwidth_qa:
     output:
         report(
             f"{REPORTS}/qa/{{speaker}}/lipwidth/{{sweep}}.png",
+            caption="../report/lipwidth_qa.rst",
             category="Lip width",
             subcategory="{speaker}",
         ),

@@ -52,6 +52,7 @@ rule evaluate:
         json=f"{DERIVED}/{{speaker}}/evaluation.json",
         png=report(
             f"{REPORTS}/figures/{{speaker}}/evaluation.png",
+            caption="../report/evaluation.rst",
             category="Evaluation",
             subcategory="{speaker}",
         ),

@@ -20,6 +20,7 @@ rule qa_pattern:
     output:
         report(
             f"{REPORTS}/qa/{{speaker}}/{{pattern}}.png",
+            caption="../report/qa_pattern.rst",
             category="QA per pattern",
             subcategory="{speaker}",
             labels={"speaker": "{speaker}", "pattern": "{pattern}"},
