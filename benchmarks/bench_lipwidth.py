@@ -71,8 +71,8 @@ def main(argv=None):
     else:
         t = np.arange(150) / 25.0
         with tempfile.TemporaryDirectory() as tmp:
-            videosynth.write_demo_video(Path(tmp) / "d.avi", t, np.sin(t), 0.5 + 0.5 * np.sin(2 * t),
-                                        np.sin(3 * t))
+            videosynth.write_demo_video(Path(tmp) / "d.avi", t, np.sin(t),
+                                        0.5 + 0.5 * np.sin(2 * t), np.sin(3 * t))
             clips_frames = [frames_of(Path(tmp) / "d.avi")]
         source = "a demo video"
     n = sum(len(f) for f in clips_frames)

@@ -89,8 +89,6 @@ def roi_from_mesh(pts_px: np.ndarray) -> tuple[float, float, float]:
 
 def detect_face(gray: np.ndarray):
     """The largest frontal face (x, y, w, h) px by OpenCV's Haar cascade, or None."""
-    import cv2
-
     cas = _cascade()
     min_side = max(24, min(gray.shape) // 8)
     faces = cas.detectMultiScale(gray, scaleFactor=1.1, minNeighbors=5,
@@ -268,9 +266,9 @@ def mouth_region(face_box) -> tuple[int, int, int, int]:
 def colour_corners(frame_bgr: np.ndarray, face_box) -> tuple[np.ndarray, float]:
     """Lip corners from a pseudo-hue lip map in the face box's mouth region: ((2,2) px, conf).
 
-    The lips are the reddest blob (R/(R+G), Otsu threshold); its leftmost and rightmost
-    columns give the corners. Confidence from the separation of lip and skin hue and the
-    blob's plausibility; 0 (and NaN corners) when nothing lip-like is found.
+    The lips are the reddest blob (R/(R+G), the top fifth of the region); its leftmost and
+    rightmost columns give the corners. Confidence from the separation of lip and skin hue;
+    0 (and NaN corners) when nothing lip-like is found.
     """
     import cv2
 
@@ -282,7 +280,7 @@ def colour_corners(frame_bgr: np.ndarray, face_box) -> tuple[np.ndarray, float]:
     if mx1 - mx0 < 8 or my1 - my0 < 6:
         return nan, 0.0
     roi = frame_bgr[my0:my1, mx0:mx1].astype(np.float32)
-    b, g, r = roi[..., 0], roi[..., 1], roi[..., 2]
+    g, r = roi[..., 1], roi[..., 2]
     hue = r / (r + g + 1.0)
     hue = cv2.GaussianBlur(hue, (0, 0), 1.0)
     lo, hi = np.percentile(hue, [2, 98])

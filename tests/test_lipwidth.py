@@ -11,7 +11,8 @@ cv2 = pytest.importorskip("cv2")
 
 from pipeline import lipwidth, videosynth  # noqa: E402
 from pipeline.cli import main  # noqa: E402
-from pipeline.sweep import Sweep, read_stage_h5, write_rejected, write_stage_h5, write_sweep  # noqa: E402,E501
+from pipeline.sweep import (Sweep, read_stage_h5, write_rejected, write_stage_h5,  # noqa: E402
+                            write_sweep)
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "resources" / "face_landmark.tflite"
