@@ -165,3 +165,15 @@ def test_segment_step_labels_auto_and_rejections(tmp_path):
     data, st = read_stage_h5(_run_segment(tmp_path, _session(tmp_path, None, kind="rest",
                                                              pattern="")))
     assert data["kind"] == ["pause"] and data["attrs"]["mode"] == "rest"
+
+
+def test_segment_step_reads_mview_phones_annotations(tmp_path):
+    session = _session(tmp_path, None)
+    from pipeline.sweep import read_sweep
+
+    sw, _ = read_sweep(tmp_path / "in.h5")
+    sw.annotations = {"PHONES": _chain("b a: b a b a b a".split())}
+    write_sweep(tmp_path / "in.h5", sw, "ingest")
+    data, st = read_stage_h5(_run_segment(tmp_path, session))
+    assert st["status"] == "ok" and data["attrs"]["source"] == "annotations"
+    assert data["attrs"]["pattern"] == "p-a" and data["phone"][2] == "a:"
