@@ -190,8 +190,14 @@ def plot(rows: list, path) -> None:
         for j, m in enumerate(models):
             vals = [next((r["rmse"] for r in rows if r["scheme"] == s and r["model"] == m
                           and r["param"] == p), np.nan) for p in PARAMETERS]
+            in_sample = s != "fitted" and any(r["in_sample"] for r in rows
+                                              if r["scheme"] == s and r["model"] == m)
             ax.bar(np.arange(len(PARAMETERS)) + (j - (len(models) - 1) / 2) * w, vals, w,
-                   label=m)
+                   label=m + (" (as fitted, in-sample)" if in_sample else ""),
+                   hatch="//" if in_sample else None)
+        top = max((r["rmse"] for r in rows if r["scheme"] == s and np.isfinite(r["rmse"])),
+                  default=1.0)
+        ax.set_ylim(0, 1.3 * top)  # room for the legend above the bars
         ax.set_xticks(np.arange(len(PARAMETERS)), PARAMETERS)
         ax.set_ylabel("RMSE (normalised)")
         title = {"kfold": "held-out patterns (k-fold)", "lovo": "leave one vowel out",
