@@ -121,13 +121,16 @@ def _tracks(n, seed=0):
 
 
 def make_case(tmp_path, video=True, n_frames=100, sweep_s=(0.5, 3.5), fps_session=FPS,
-              offset_s=0.0, aperture_lag_s=0.0, blank=False, video_name="s1.avi"):
+              offset_s=0.0, aperture_lag_s=0.0, blank=False, video_name="s1.avi",
+              video_bytes=None):
     """A session folder with one sweep: head-corrected sweep file and (optionally) a demo video
     whose first frame is at EMA time 0. Returns (session, sweep_file, gt_width_px, frame_t)."""
     t, lipw, ljawh, liph = _tracks(n_frames)
     gt = None
     if video:
-        if blank:
+        if video_bytes is not None:
+            (tmp_path / video_name).write_bytes(video_bytes)
+        elif blank:
             vw = cv2.VideoWriter(str(tmp_path / video_name), cv2.VideoWriter_fourcc(*"MJPG"),
                                  FPS, (360, 288))
             for _ in range(n_frames):
@@ -262,6 +265,28 @@ def test_disabled_and_upstream_rejected(tmp_path, model):
     write_rejected(sf, "headcorrect", "headcorrect: loose coil", name="s1", speaker="spk")
     _, st = run_step(session, sf, model, tmp_path / "lw2.h5")
     assert st["status"] == "rejected" and "loose coil" in st["reason"]
+
+
+GRID = ROOT.parent / "shared" / "data" / "real" / "video" / "grid"
+
+
+@pytest.mark.real
+def test_real_grid_clip_and_its_truncated_copy(tmp_path, model):
+    clip = GRID / "bbaf2n.mpg"
+    if not clip.is_file():
+        pytest.skip(f"GRID clip not found at {clip} (only present in the lab workspace)")
+    data = clip.read_bytes()
+    # a 2.9 s sweep filmed by the whole 3 s clip
+    session, sf, _, _ = make_case(tmp_path, sweep_s=(0.05, 2.95), video_bytes=data,
+                                  video_name="bbaf2n.mpg")
+    d, st = run_step(session, sf, model, tmp_path / "lw.h5")
+    assert st["status"] == "ok" and d["attrs"]["method"] == "mesh"
+    assert d["frame_t_s"].size == 75 and np.mean(d["valid"]) >= 0.98
+    assert 30 < d["attrs"]["neutral_width_px"] < 70
+    # MPEG-PS has no frame index: a cut file is simply a shorter video
+    (tmp_path / "bbaf2n.mpg").write_bytes(data[: int(0.6 * len(data))])
+    _, st = run_step(session, sf, model, tmp_path / "lw2.h5")
+    assert st["status"] == "missing" and "shorter than the sweep" in st["reason"], st
 
 
 # ---------------------------------------------------------------------------------------------
