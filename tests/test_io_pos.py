@@ -63,3 +63,12 @@ def test_bad_pos(tmp_path):
         read_pos_sweep(p)
     with pytest.raises(InputError, match="axes.x"):
         read_pos_sweep(write_pos(tmp_path / "d.pos", a), axes={"x": "+q"})
+
+
+def test_header_without_counts(tmp_path):
+    a = _data(10, ch=16)
+    p = write_pos(tmp_path / "h.pos", a)
+    p.write_bytes(p.read_bytes().replace(b"NumberOfChannels=16", b"Channels_unknown=16"))
+    with pytest.raises(InputError, match=r"h\.pos: header: expected a NumberOfChannels= line"):
+        read_pos_sweep(p)
+    assert read_pos_sweep(p, options={"n_channels": 16}).n_coils == 16

@@ -57,8 +57,9 @@ def read_pos_header(path: Path, data: bytes) -> tuple[dict, int]:
 def read_pos_sweep(path, channel_map: dict | None = None, options: dict | None = None,
                    axes: dict | None = None, name: str = "", speaker: str = "",
                    root=None) -> Sweep:
-    """Read a .pos file. Options: ``n_channels`` and ``sample_rate_hz`` (for header-less files;
-    defaults 12 and 200 Hz; a header's values win unless the option is given)."""
+    """Read a .pos file. Options ``n_channels`` and ``sample_rate_hz`` override the header's
+    values; header-less (AG500) files default to 12 channels at 200 Hz. A header without
+    them is an InputError unless the options give them."""
     path = require_file(path, "AG50x .pos")
     opts = dict(options or {})
     data = path.read_bytes()
@@ -67,12 +68,19 @@ def read_pos_sweep(path, channel_map: dict | None = None, options: dict | None =
         n_ch = check_count(opts["n_channels"], "n_channels option", path, 1, MAX_CHANNELS)
     elif "NumberOfChannels" in keys:
         n_ch = check_count(keys["NumberOfChannels"], "NumberOfChannels", path, 1, MAX_CHANNELS)
+    elif off:
+        # an AG501 header without the count: guessing from the size could pick a wrong divisor
+        raise InputError(path, "header", "a NumberOfChannels= line (or format_options."
+                         "n_channels)", "none")
     else:
         n_ch = AG500_CHANNELS
     if "sample_rate_hz" in opts:
         fs_hz = opt_float(opts, "sample_rate_hz", None, path, positive=True)
     elif "SamplingFrequencyHz" in keys:
         fs_hz = opt_float(keys, "SamplingFrequencyHz", None, path, positive=True)
+    elif off:
+        raise InputError(path, "header", "a SamplingFrequencyHz= line (or format_options."
+                         "sample_rate_hz)", "none")
     else:
         fs_hz = AG500_FS_HZ
     body = len(data) - off
