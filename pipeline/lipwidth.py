@@ -127,14 +127,17 @@ def lipw_extreme(t_s, width_px, seg_start_s: float, seg_end_s: float,
     """The extreme lip width inside a target segment: ``(value_px, time_s)`` of the frame
     farthest from ``neutral_px`` among the valid frames with seg_start <= t <= seg_end.
 
-    A segment shorter than a frame interval takes the valid frame nearest its middle; no valid
-    frame at all (or a NaN neutral) gives (NaN, NaN).
+    A segment shorter than a frame interval takes the valid frame nearest its middle (if it is
+    within half the segment plus one frame interval of it). A NaN ``neutral_px`` (no rest
+    frames) is replaced by the median valid width. No valid frame at all gives (NaN, NaN).
     """
     t = np.asarray(t_s, dtype=float)
     w = np.asarray(width_px, dtype=float)
     ok = np.isfinite(w) & np.isfinite(t)
-    if not ok.any() or not np.isfinite(neutral_px):
+    if not ok.any():
         return float("nan"), float("nan")
+    if not np.isfinite(neutral_px):
+        neutral_px = float(np.median(w[ok]))
     inside = ok & (t >= seg_start_s) & (t <= seg_end_s)
     if not inside.any():
         mid = 0.5 * (seg_start_s + seg_end_s)

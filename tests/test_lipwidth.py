@@ -79,6 +79,11 @@ def test_lipw_extreme_is_the_frame_farthest_from_neutral():
     w2 = w.copy()
     w2[:] = np.nan
     assert np.isnan(lipwidth.lipw_extreme(t, w2, 0.1, 0.4, 50.0)).all()
+    # no neutral known: the median width stands in for it
+    v, tt = lipwidth.lipw_extreme(t, w, 0.1, 0.4, float("nan"))
+    assert tt == pytest.approx(0.24, abs=0.021)
+    # a segment far from every frame has no value
+    assert np.isnan(lipwidth.lipw_extreme(t[:10], w[:10], 1.5, 1.52, 50.0)).all()
 
 
 def test_offset_check_finds_a_known_lag():
