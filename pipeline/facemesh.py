@@ -8,13 +8,14 @@ score drops.
 
 The mesh keeps the mouth close to an average shape, so it reports only about half of a real
 width change. Each corner is therefore refined from the image: along the line through the two
-mesh corners, the darkest value across a thin band (the dark line between the lips, or the
-mouth opening) is followed outwards until it rises to half-way between the mouth's dark level
-and the skin beyond the corner; that crossing, interpolated to sub-pixel, is the corner.
+mesh corners, the darkest value across a thin band (the dark line between the lips, the
+mouth opening, or the shadow at the corner of a smile) is followed outwards until it rises to
+half-way between the mouth's darkest level near the corner and the skin beyond it; that
+crossing, interpolated to sub-pixel, is the corner (docs/LIPWIDTH.md has the measurements).
 
 Without the model, or when no face is found by it, :func:`colour_corners` segments the lips by
-pseudo-hue (R/(R+G)) in the mouth region of the face box: less accurate (4-12 px on GRID clips,
-METHOD.md), and reported as method "colour".
+pseudo-hue (R/(R+G)) in the mouth region of the face box: less accurate (2-7 px median on the
+GRID clips against the refined mesh corners), and reported as method "colour".
 
 All coordinates are frame pixels (x right, y down), float.
 """
@@ -27,7 +28,7 @@ INPUT_PX = 192
 CORNER_LEFT, CORNER_RIGHT = 61, 291          # image-left and image-right mouth corners
 INNER_UPPER, INNER_LOWER = 13, 14            # mid inner upper lip, mid inner lower lip
 PRESENCE_MIN = 0.5
-DARK_QUANTILE = 0.1
+DARK_QUANTILE = 0.1                           # of the profile from the middle to the corner
 EDGE_LEVEL = 0.5                             # of the dark-to-skin contrast
 MAX_REFINE_SHIFT = 0.25                      # of the mesh width
 SETTLE_PASSES = 4                            # mesh passes on a fresh face box
