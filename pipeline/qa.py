@@ -568,7 +568,11 @@ def _thumbnails(q: SweepQA | None, max_n: int = 8):
     a = _attrs_of(q.lipwidth)
     fps, off = a.get("fps"), a.get("offset_s", 0.0)
     if not isinstance(fps, (int, float)) or not fps > 0:
-        return [], "no thumbnails: lip width file has no fps"
+        # no attrs: the frame times themselves give the rate and the first frame's time
+        ft = np.asarray(q.lipwidth.get("frame_t_s", []), float)
+        if len(ft) < 2 or not np.isfinite(ft[:2]).all() or not np.nanmedian(np.diff(ft)) > 0:
+            return [], "no thumbnails: lip width file has neither fps nor frame times"
+        fps, off = 1.0 / float(np.nanmedian(np.diff(ft))), float(ft[0])
     n = _target_rows(q.targets)
     tt = np.asarray(q.targets.get("time_LipW", np.full(n, np.nan)), float)
     if not np.isfinite(tt).any() and "seg_start_s" in q.targets:
@@ -730,7 +734,9 @@ def render_pattern_qa(pattern: str, sweeps: list[SweepQA], norm: dict | None, ou
     ax_th = fig.add_subplot(gs[8:12, 2])
     ax_th.set_axis_off()
     if thumbs:
-        mosaic, boxes = _mosaic([im for _, im in thumbs])
+        cols = min(4, len(thumbs))
+        cw = 640 // cols  # fewer thumbnails, larger ones
+        mosaic, boxes = _mosaic([im for _, im in thumbs], cols=cols, cell=(cw, int(cw * 0.62)))
         ax_th.imshow(mosaic, interpolation="antialiased")
         for (label, _), (x0, y0) in zip(thumbs, boxes):
             ax_th.text(x0 + 2, y0 + 2, label, fontsize=6, va="top", ha="left",

@@ -1118,8 +1118,12 @@ def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True) -> t
             for p, rel in qa_links.items():
                 uri = png_file_to_data_uri(qa_dir / f"{p}.png", max_width=240)
                 state = cov["grid"][p]
+                sweeps = [sw for sw, pat in patterns.items() if pat == p]
+                lw = " ".join(f'<a href="qa/{esc(speaker)}/lipwidth/{esc(sw)}.png">lip width '
+                              f'{esc(sw)}</a>' for sw in sweeps
+                              if (qa_dir / "lipwidth" / f"{sw}.png").is_file())
                 figs.append(f'<figure><a href="{esc(rel)}">{_img(uri, p, "thumb")}</a>'
-                            f'<figcaption>{esc(p)} ({esc(state)})</figcaption></figure>')
+                            f'<figcaption>{esc(p)} ({esc(state)}) {lw}</figcaption></figure>')
             parts.append('<div class="gallery">' + "".join(figs) + "</div>")
         else:
             parts.append('<p class="missing">No QA plots found.</p>')
