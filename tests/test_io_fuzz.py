@@ -1,5 +1,7 @@
 """Malformed input gives InputError and nothing else: mutated files for every reader."""
 
+import atexit
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -18,6 +20,7 @@ from pipeline.io.ssff import read_ssff_sweep, write_ssff
 
 RNG = np.random.default_rng(11)
 TMP = Path(tempfile.mkdtemp(prefix="massy-fuzz-"))
+atexit.register(shutil.rmtree, TMP, ignore_errors=True)
 NAMES = ["ui_x", "ui_y", "bn_x", "bn_y"]
 
 
