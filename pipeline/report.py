@@ -159,8 +159,9 @@ def first_rejection(stages: dict):
     return None
 
 
-def _patterns_from_sessions(statuses: dict) -> dict:
-    """sweep -> pattern from the session.yaml named in the ingest records' input hashes."""
+def _patterns_from_sessions(statuses: dict, derived=None) -> dict:
+    """sweep -> pattern from the session.yaml named in the records' input hashes (relative
+    paths are the workflow's: tried as given, then beside the derived folder)."""
     from pipeline.session import load_session, sweep_sheet
 
     seen, out = set(), {}
@@ -169,8 +170,11 @@ def _patterns_from_sessions(statuses: dict) -> dict:
             for p in (st.get("info") or {}).get("inputs", {}) or {}:
                 if str(p).endswith("session.yaml") and p not in seen:
                     seen.add(p)
+                    path = Path(p)
+                    if not path.is_file() and derived is not None and not path.is_absolute():
+                        path = Path(derived).resolve().parent / p
                     try:
-                        for r in sweep_sheet(load_session(p)):
+                        for r in sweep_sheet(load_session(path)):
                             if r.get("pattern"):
                                 out[r["sweep"]] = r["pattern"]
                     except Exception as e:  # a moved or changed session must not stop the report
@@ -187,6 +191,11 @@ def sweep_patterns(derived, speaker: str, statuses: dict, db=None, sessions=None
     out = {}
     base = Path(derived) / speaker
     for sw, stages in statuses.items():
+        pat = next((st.get("info", {}).get("pattern") for st in stages.values()
+                    if (st.get("info") or {}).get("pattern") in PATTERN_IDS), None)
+        if pat:
+            out[sw] = pat
+            continue
         for stage in ("targets", "segments"):
             if stages.get(stage, {}).get("status") == "ok":
                 try:
@@ -205,7 +214,8 @@ def sweep_patterns(derived, speaker: str, statuses: dict, db=None, sessions=None
                     out[s] = f"{CONSONANT_IDS[ci]}-{VOWEL_IDS[vi]}"
     rest = [s for s in statuses if s not in out]
     if rest:
-        from_sessions = sessions if sessions is not None else _patterns_from_sessions(statuses)
+        from_sessions = sessions if sessions is not None else \
+            _patterns_from_sessions(statuses, derived)
         by_len = sorted(PATTERN_IDS, key=len, reverse=True)
         for s in rest:
             if from_sessions.get(s) in PATTERN_IDS:

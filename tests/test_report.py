@@ -245,3 +245,36 @@ def test_model_loading_both_forms(built, tmp_path):
     m2 = load_model_doc(tmp_path / "m.h5")
     assert list(m2) == ["LJawH"] and np.allclose(m2["LJawH"]["I"], 0.5)
     assert load_model_doc(tmp_path / "absent.h5") is None
+
+
+def test_pattern_of_a_rejected_sweep_from_records_and_session(tmp_path):
+    """A sweep rejected at ingest has no data: its pattern comes from the record's info or
+    from the session file named in its input hashes (relative to the workflow folder)."""
+    import yaml
+
+    from pipeline.config import load_config
+    from pipeline.report import coverage, sweep_patterns, sweep_statuses
+    from pipeline.simulate import demo_sessions
+    from pipeline.sweep import write_rejected
+
+    cfg = load_config(ROOT / "config" / "config.yaml")
+    (rel, doc), = demo_sessions(dict(cfg["demo"], patterns=["l-er", "p-a"])).values()
+    for s in doc["sweeps"]:
+        s["id"] = {"l-er": "trial07", "p-a": "trial08"}.get(s["id"], s["id"])
+    sess = tmp_path / "raw" / "session.yaml"
+    sess.parent.mkdir()
+    sess.write_text(yaml.safe_dump(doc))
+    der = tmp_path / "derived"
+    stages = ("ingest", "headcorrect", "lipwidth", "segments", "parameters", "targets")
+    for st in stages:
+        write_rejected(der / "demo" / st / "trial07.h5", st, "ingest: truncated file",
+                       name="trial07", speaker="demo",
+                       info={"inputs": {"raw/session.yaml": "0" * 64}})
+        write_rejected(der / "demo" / st / "trial08.h5", st, "ingest: bad channel",
+                       name="trial08", speaker="demo", info={"pattern": "p-a"})
+    st = sweep_statuses(der, "demo")
+    pats = sweep_patterns(der, "demo", st)
+    assert pats == {"trial07": "l-er", "trial08": "p-a"}
+    cov = coverage(st, pats)
+    assert cov["grid"]["l-er"] == "rejected" and cov["grid"]["p-a"] == "rejected"
+    assert [r["stage"] for r in cov["rejections"]] == ["ingest", "ingest"]
