@@ -128,7 +128,11 @@ def measure(frames, sweep, net, video_opts: dict, opts: dict, model_reason: str 
         warnings.append(f"colour fallback in {k} of {n} frames")
     raw = lipwidth.corner_width_px(res["corners_px"])
     conf = res["confidence"]
-    valid = found & (conf >= float(opts["min_confidence"]))
+    # the two methods define the corner differently (end of the dark lip line, end of the red):
+    # frames of the minority method keep their raw width but are not valid, so that the
+    # smoothed track never mixes them
+    same = np.array([m == res["method"] for m in res["frame_method"]], dtype=bool)
+    valid = found & same & (conf >= float(opts["min_confidence"]))
     raw_valid = np.where(valid, raw, np.nan)
     width = lipwidth.smooth_width(raw_valid, opts["smoothing"], int(opts["smoothing_window"]))
     neutral = lipwidth.neutral_width_px(t, width, sweep_start, sweep_end, float(opts["rest_s"]))
