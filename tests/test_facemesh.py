@@ -165,3 +165,18 @@ def test_stretched_astronaut_smile_within_2_percent(net, factor):
                                    2.2 * half, 0.6 * half, 1.3 * half)
     w1, _ = _width(st, net)
     assert abs(w1 / w0 / factor - 1) <= 0.02, (factor, w1 / w0)
+
+
+def test_face_lost_and_found_again(net):
+    """Blank frames in the middle: no corners there, the face is found again after them."""
+    frames = [videosynth.render_frame(60.0 + (i % 5), 4.0, 2.0) for i in range(30)]
+    for i in (12, 13, 14):
+        frames[i] = np.full_like(frames[i], 128)
+    res = facemesh.track_frames(frames, net)
+    found = np.isfinite(res["corners_px"]).all(axis=(1, 2))
+    assert not found[12:15].any()
+    assert found[:12].all() and found[15:].all()
+    assert res["presence"][12:15].max() < facemesh.PRESENCE_MIN
+    w = lipwidth.corner_width_px(res["corners_px"])
+    truth = 60.0 + np.arange(30) % 5
+    assert np.nanmedian(np.abs(w - truth)) < 1.0
