@@ -54,30 +54,36 @@ def main() -> int:
 
         one(rows[0], root / "warm.png")
         bare(root / "warm_bare.png")
-        t_qa, t_bare = [], []
+        t_qa, t_bare, c_qa, c_bare = [], [], [], []
         for i in range(a.repeat):
             for r in rows:
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 one(r, root / f"qa_{i}_{r['pattern']}.png")
                 t_qa.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
+                c_qa.append(time.process_time() - c0)
+            t0, c0 = time.perf_counter(), time.process_time()
             bare(root / f"bare_{i}.png")
             t_bare.append(time.perf_counter() - t0)
+            c_bare.append(time.process_time() - c0)
         for r in rows:
             out = root / "reports" / "qa" / "demo" / f"{r['pattern']}.png"
             out.parent.mkdir(parents=True, exist_ok=True)
             one(r, out)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         build_report(root / "derived", root / "reports", ["demo"], out=root / "reports" / "index.html")
-        t_rep = time.perf_counter() - t0
+        t_rep, c_rep = time.perf_counter() - t0, time.process_time() - c0
     med = lambda x: sorted(x)[len(x) // 2]  # noqa: E731
-    print(f"cores: {os.cpu_count()}")
-    print(f"QA plot (load + render + save), median of {len(t_qa)}: {med(t_qa):.3f} s "
-          f"(max {max(t_qa):.3f} s)")
-    print(f"baseline bare 1600x1000 PNG, median of {len(t_bare)}: {med(t_bare):.3f} s")
-    print(f"ratio QA / baseline: {med(t_qa) / med(t_bare):.1f}")
-    print(f"135 QA plots, estimated serial: {135 * med(t_qa):.0f} s")
-    print(f"report on the 4-pattern fixture: {t_rep:.2f} s")
+    load = os.getloadavg()[0]
+    print(f"cores: {os.cpu_count()}, load average {load:.1f} (wall times suffer above the "
+          f"core count; CPU times do not)")
+    print(f"QA plot (load + render + save), median of {len(t_qa)}: wall {med(t_qa):.3f} s, "
+          f"CPU {med(c_qa):.3f} s (max wall {max(t_qa):.3f} s)")
+    print(f"baseline bare 1600x1000 PNG, median of {len(t_bare)}: wall {med(t_bare):.3f} s, "
+          f"CPU {med(c_bare):.3f} s")
+    print(f"ratio QA / baseline: wall {med(t_qa) / med(t_bare):.1f}, "
+          f"CPU {med(c_qa) / med(c_bare):.1f}")
+    print(f"135 QA plots, estimated serial CPU: {135 * med(c_qa):.0f} s")
+    print(f"report on the 4-pattern fixture: wall {t_rep:.2f} s, CPU {c_rep:.2f} s")
     return 0
 
 

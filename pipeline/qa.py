@@ -449,6 +449,9 @@ def _draw_coils(ax, q: SweepQA | None, limits, marks_t=()):
 
 def _draw_parameters(axes, q: SweepQA | None, norm: dict | None, xlim):
     """Six parameter rows; returns the list of notes (raw vs normalised per parameter)."""
+    from matplotlib.ticker import MaxNLocator
+
+    axes[0].xaxis.set_major_locator(MaxNLocator(6))  # shared by the six rows
     notes = []
     p = q.parameters if q else None
     t = np.asarray(p["t_s"], float) if p and "t_s" in p else None
@@ -477,9 +480,11 @@ def _draw_parameters(axes, q: SweepQA | None, norm: dict | None, xlim):
             lo, hi = PARAM_RANGE[param]
             pad = 0.1 * (hi - lo)
             ax.set_ylim(lo - pad, hi + pad)
+            ax.set_yticks([lo, (lo + hi) / 2, hi])  # few fixed ticks: cheap and comparable
             ax.axhline(0, color="#999", lw=0.4)
             ax.set_ylabel(param, fontsize=8)
         else:
+            ax.yaxis.set_major_locator(MaxNLocator(3))
             ax.set_ylabel(f"{param}\n(raw)", fontsize=8, color="#a60")
             notes.append(f"{param} raw (no normalisation)")
         if n_tg and f"time_{param}" in q.targets:
@@ -496,6 +501,7 @@ def _draw_parameters(axes, q: SweepQA | None, norm: dict | None, xlim):
 def _draw_rigidity(ax, q: SweepQA | None, xlim):
     ax.set_title("rigidity of the references: nose-incisor distance - median", fontsize=9)
     ax.set_ylim(-RIGIDITY_YLIM_MM, RIGIDITY_YLIM_MM)
+    ax.set_yticks([-RIGIDITY_YLIM_MM, -1, 0, 1, RIGIDITY_YLIM_MM])
     ax.set_xlim(*xlim)
     ax.set_ylabel("mm", fontsize=8)
     ax.tick_params(labelsize=7)
@@ -519,8 +525,11 @@ def _draw_rigidity(ax, q: SweepQA | None, xlim):
 
 
 def _draw_lipwidth(ax, q: SweepQA | None, xlim):
+    from matplotlib.ticker import MaxNLocator
+
     ax.set_title("lip width (video)", fontsize=9)
     ax.set_xlim(*xlim)
+    ax.yaxis.set_major_locator(MaxNLocator(4))
     ax.set_ylabel("px", fontsize=8)
     ax.tick_params(labelsize=7)
     lw = q.lipwidth if q else None

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.inventory import (CONSONANT_IDS, PARAM_RANGE, PARAMETERS, PATTERN_IDS, VISEME_IDS,
-                                VOWEL_IDS, VOWELS, split_pattern)
+                                VOWEL_IDS, VOWELS)
 
 log = logging.getLogger("pipeline.report")
 
