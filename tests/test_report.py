@@ -278,3 +278,20 @@ def test_pattern_of_a_rejected_sweep_from_records_and_session(tmp_path):
     cov = coverage(st, pats)
     assert cov["grid"]["l-er"] == "rejected" and cov["grid"]["p-a"] == "rejected"
     assert [r["stage"] for r in cov["rejections"]] == ["ingest", "ingest"]
+
+
+def test_predictions_agree_with_the_fit_module(built):
+    """The report's equation-2 predictions are the fit's own (same chains, same positions)."""
+    from pipeline.fit import predict, problem_from_db
+    from pipeline.patterndb import load_pattern_db
+    from pipeline.report import load_model_doc, predict_db
+
+    root, _, _, _ = built
+    d = root / "derived" / "demo"
+    db = load_pattern_db(d / "pattern_db.h5")
+    m = load_model_doc(d / "models" / "dominance_seed.h5")
+    for p in PARAMETERS:
+        y, t, _ = predict_db(db, m[p]["I"], m[p]["D"], p)
+        prob = problem_from_db(db, p)
+        assert np.allclose(y, prob.y)
+        assert np.allclose(t, predict(prob, m[p]["I"], m[p]["D"]), atol=1e-12)
