@@ -194,7 +194,8 @@ def _generic_normalise(param: str, raw, sec: dict):
     or named pairs (``raw_min``/``raw_max``, ``lo``/``hi``, ``neutral``)."""
     raw = np.asarray(raw, dtype=float)
     lo_n, hi_n = PARAM_RANGE[param]
-    for rk, nk in (("raw", "norm"), ("raw_anchors", "norm_anchors"), ("anchors_raw", "anchors_norm")):
+    for rk, nk in (("raw", "norm"), ("raw_anchors", "norm_anchors"),
+                   ("anchors_raw", "anchors_norm")):
         if rk in sec and nk in sec:
             xr = np.asarray(sec[rk], float)
             xn = np.asarray(sec[nk], float)
@@ -585,7 +586,8 @@ def _thumbnails(q: SweepQA | None, max_n: int = 8):
     n = _target_rows(q.targets)
     tt = np.asarray(q.targets.get("time_LipW", np.full(n, np.nan)), float)
     if not np.isfinite(tt).any() and "seg_start_s" in q.targets:
-        tt = (np.asarray(q.targets["seg_start_s"], float) + np.asarray(q.targets["seg_end_s"], float)) / 2
+        tt = (np.asarray(q.targets["seg_start_s"], float)
+              + np.asarray(q.targets["seg_end_s"], float)) / 2
     roles = list(q.targets.get("role", [""] * n))
     phones = list(q.targets.get("phone", [""] * n))
     keep = [j for j in range(min(n, len(tt))) if np.isfinite(tt[j])][:max_n]

@@ -61,8 +61,9 @@ def fmt(x, nd: int = 3) -> str:
     if isinstance(x, (int, np.integer)):
         return str(int(x))
     if isinstance(x, (float, np.floating)):
-        return "–" if not np.isfinite(x) else f"{x:.{nd}g}" if abs(x) >= 1e4 or (x and abs(x) < 1e-3) \
-            else f"{x:.{nd}f}"
+        if not np.isfinite(x):
+            return "–"
+        return f"{x:.{nd}g}" if abs(x) >= 1e4 or (x and abs(x) < 1e-3) else f"{x:.{nd}f}"
     return esc(x)
 
 
@@ -338,13 +339,17 @@ def normalisation_html(norm: dict | None) -> str:
             rows.append([esc(p), '<td class="missing" colspan="5">no mapping</td>'])
             continue
         anchors = m.get("raw_at", {})
-        a = ", ".join(f"{k}: {fmt(v)}" for k, v in sorted(anchors.items(), key=lambda kv: float(kv[0]))) \
-            if isinstance(anchors, dict) else esc(anchors)
+        if isinstance(anchors, dict):
+            a = ", ".join(f"{k}: {fmt(v)}" for k, v in
+                          sorted(anchors.items(), key=lambda kv: float(kv[0])))
+        else:
+            a = esc(anchors)
         set_by = m.get("set_by", {})
-        sb = ", ".join(f"{k}: {v}" for k, v in sorted(set_by.items())) if isinstance(set_by, dict) else ""
+        sb = ", ".join(f"{k}: {v}" for k, v in sorted(set_by.items())) \
+            if isinstance(set_by, dict) else ""
+        bad = "" if m.get("usable", True) else f' <b>unusable: {esc(m.get("reason", ""))}</b>'
         rows.append([esc(p), esc(m.get("scheme", "")), esc(m.get("units", "")), a,
-                     fmt(m.get("neutral")), esc(sb) + ("" if m.get("usable", True) else
-                                                       f' <b>unusable: {esc(m.get("reason", ""))}</b>')])
+                     fmt(m.get("neutral")), esc(sb) + bad])
     return _table(["parameter", "scheme", "raw units", "raw value at normalised anchor",
                    "neutral (raw)", "set by sweeps"], rows, "list")
 
@@ -563,7 +568,8 @@ def evaluation_html(derived, reports, speaker: str) -> str:
             mcol = cols.get("model")
             vcol = cols.get("rmse")
             if pcol and mcol and vcol:
-                idx = [pcol] + [c for c in df.columns if c.lower() in ("scheme", "cv", "fold_scheme")]
+                idx = [pcol] + [c for c in df.columns
+                                if c.lower() in ("scheme", "cv", "fold_scheme")]
                 try:
                     piv = df.pivot_table(index=idx, columns=mcol, values=vcol, aggfunc="mean")
                 except (ValueError, TypeError):
@@ -635,8 +641,9 @@ def gather_coil_samples(derived, speaker: str, statuses: dict, norm: dict | None
             vals = np.interp(t[sel], pt, raw, left=np.nan, right=np.nan)
             nv = normalise_values(p, vals, norm)
             P[p].append(nv if nv is not None else vals)
-        ul = sweep.coil("upper_lip")[:, 0] if sweep.has_role("upper_lip") else np.full(len(t), np.nan)
-        ll = sweep.coil("lower_lip")[:, 0] if sweep.has_role("lower_lip") else np.full(len(t), np.nan)
+        none = np.full(len(t), np.nan)
+        ul = sweep.coil("upper_lip")[:, 0] if sweep.has_role("upper_lip") else none
+        ll = sweep.coil("lower_lip")[:, 0] if sweep.has_role("lower_lip") else none
         if "LipW" in par and len(par["LipW"]) == len(pt):
             w = np.interp(t[sel], pt, np.asarray(par["LipW"], float), left=np.nan, right=np.nan)
             lw_s.append(w)
@@ -727,7 +734,8 @@ def pca_html(samples: dict) -> str:
             f"({len(samples['names'])} coordinates: {esc(', '.join(samples['names']))}); "
             f"covariance PCA in mm. Explained variance: "
             + ", ".join(f"PC{i + 1} {ratio[i]:.1%}" for i in range(min(6, len(ratio))))
-            + f"; {k95} components reach 95 % (cumulative after 6: {cum[min(5, len(cum) - 1)]:.1%}).</p>"
+            + f"; {k95} components reach 95 % "
+              f"(cumulative after 6: {cum[min(5, len(cum) - 1)]:.1%}).</p>"
             + _img(uri, "PCA of the coil data")
             + f"<p>How well each parameter is carried by the components: the strongest "
               f"component, its r, and the multiple correlation R with the first {k95} "
@@ -876,37 +884,44 @@ def demo_check(db_path, model_path, truth_path, headcorrect=(), lipwidth=()) -> 
                                                      "head_rms_mm": TOL_HEAD_RMS_MM,
                                                      "lipw_median_abs_px": TOL_LIPW_MEDIAN_PX},
            "db": {}, "dominance": {}, "head": {}, "lipwidth": {}, "notes": []}
-    db = load_pattern_db(db_path)
-    for p in PARAMETERS:
-        if p not in truth["targets"]:
-            out["db"][p] = {"rmse": None, "n": 0, "pass": None, "note": "no truth"}
-            continue
-        tcv, tvc = truth["targets"][p]
-        m = db.present
-        diff = np.concatenate([(db.P_CV[p] - tcv)[m], (db.P_VC[p] - tvc)[m]])
-        fin = diff[np.isfinite(diff)]
-        if fin.size == 0:
-            out["db"][p] = {"rmse": None, "n": 0, "pass": None,
-                            "note": "no measured targets (LipW without video?)"}
-            continue
-        rmse = _rms(fin)
-        # after the best affine map onto the truth: separates the target frames (this) from
-        # the normalisation anchors (the rest), whose extremes a pattern subset cannot reach
-        meas = np.concatenate([db.P_CV[p][m], db.P_VC[p][m]])
-        true = np.concatenate([tcv[m], tvc[m]])
-        ok = np.isfinite(meas) & np.isfinite(true)
-        aff = float("nan")
-        if ok.sum() >= 3 and np.ptp(meas[ok]) > 0:
-            a, b = np.polyfit(meas[ok], true[ok], 1)
-            aff = _rms(a * meas[ok] + b - true[ok])
-        out["db"][p] = {"rmse": rmse, "rmse_affine": aff, "max_abs": float(np.max(np.abs(fin))),
-                        "n": int(fin.size), "pass": bool(rmse <= TOL_DB_RMSE)}
-    n_present = int(db.present.sum())
-    out["n_patterns"] = n_present
-    if n_present < db.present.size:
-        out["notes"].append(f"{n_present} of {db.present.size} patterns: the normalisation's "
-                            "anchors come from this subset, so the direct DB RMSE is only "
-                            "comparable with the truth on the full corpus (see rmse_affine)")
+    try:
+        db = load_pattern_db(db_path)
+    except PipelineError as e:  # reported as a failed check, not a crashed job
+        db = None
+        out["notes"].append(f"pattern database unreadable: {e}")
+        out["db"] = {p: {"rmse": None, "n": 0, "pass": False, "note": str(e)} for p in PARAMETERS}
+    if db is not None:
+        for p in PARAMETERS:
+            if p not in truth["targets"]:
+                out["db"][p] = {"rmse": None, "n": 0, "pass": None, "note": "no truth"}
+                continue
+            tcv, tvc = truth["targets"][p]
+            m = db.present
+            diff = np.concatenate([(db.P_CV[p] - tcv)[m], (db.P_VC[p] - tvc)[m]])
+            fin = diff[np.isfinite(diff)]
+            if fin.size == 0:
+                out["db"][p] = {"rmse": None, "n": 0, "pass": None,
+                                "note": "no measured targets (LipW without video?)"}
+                continue
+            rmse = _rms(fin)
+            # after the best affine map onto the truth: separates the target frames (this) from
+            # the normalisation anchors (the rest), whose extremes a pattern subset cannot reach
+            meas = np.concatenate([db.P_CV[p][m], db.P_VC[p][m]])
+            true = np.concatenate([tcv[m], tvc[m]])
+            ok = np.isfinite(meas) & np.isfinite(true)
+            aff = float("nan")
+            if ok.sum() >= 3 and np.ptp(meas[ok]) > 0:
+                a, b = np.polyfit(meas[ok], true[ok], 1)
+                aff = _rms(a * meas[ok] + b - true[ok])
+            out["db"][p] = {"rmse": rmse, "rmse_affine": aff,
+                            "max_abs": float(np.max(np.abs(fin))), "n": int(fin.size),
+                            "pass": bool(rmse <= TOL_DB_RMSE)}
+        n_present = int(db.present.sum())
+        out["n_patterns"] = n_present
+        if n_present < db.present.size:
+            out["notes"].append(f"{n_present} of {db.present.size} patterns: the normalisation's "
+                                "anchors come from this subset, so the direct DB RMSE is only "
+                                "comparable with the truth on the full corpus (see rmse_affine)")
     model = load_model_doc(model_path) if model_path else None
     for p in PARAMETERS:
         if not model or p not in model or p not in truth["dominance"]:

@@ -1,4 +1,4 @@
-"""``python -m pipeline qa``: the QA figure of one pattern (all its sweeps; the first valid drawn)."""
+"""``python -m pipeline qa``: the QA figure of one pattern (its sweeps; the first valid drawn)."""
 
 from __future__ import annotations
 

@@ -18,7 +18,8 @@ def add_arguments(p):
     p.add_argument("--db", type=Path, help="--demo-check: pattern_db.h5")
     p.add_argument("--model", type=Path, help="--demo-check: models/dominance.h5")
     p.add_argument("--truth", type=Path, help="--demo-check: ground_truth.h5")
-    p.add_argument("--headcorrect", nargs="*", default=[], help="--demo-check: head-corrected sweeps")
+    p.add_argument("--headcorrect", nargs="*", default=[],
+                   help="--demo-check: head-corrected sweeps")
     p.add_argument("--lipwidth", nargs="*", default=[], help="--demo-check: lip width outputs")
     p.add_argument("--out", required=True, type=Path, help="index.html, or demo_check.json")
 
