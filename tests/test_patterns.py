@@ -99,8 +99,9 @@ def demo_run(tmp_path_factory):
         tg.write_text(text.replace('text = "O"', 'text = "qq"', 1))
 
     work = tmp_path_factory.mktemp("demo")
+    # LipW from the simulator's true per-frame widths: the tracker is the lipwidth tests' own
     res = mod.run_demo(work, FIXTURE, labels=True, video=False, threads=2,
-                       after_simulate=plant_fault)
+                       after_simulate=plant_fault, lipw_truth=True)
     return mod, res
 
 
@@ -109,7 +110,7 @@ def test_end_to_end_on_the_virtual_speaker(demo_run):
     ev = mod.evaluate(res, renormalise_truth=True)
     assert ev["present"] == len(FIXTURE) - 1
     assert "qq" in ev["holes"]["s-oh"] and "segments" in ev["holes"]["s-oh"]
-    for p in ("LJawH", "LipH", "TongueTipH", "TongueBackH", "LLipR"):
+    for p in ("LJawH", "LipH", "TongueTipH", "TongueBackH", "LLipR", "LipW"):
         assert ev["rmse"][p] <= 0.02, (p, ev["rmse"])
     assert ev["llipr_positive_visemes"] == ["f"]
     db = load_pattern_db(res["derived"] / "pattern_db.h5")
