@@ -215,3 +215,23 @@ def test_virtual_speaker_truth():
             assert {"p", "t", "k", "s", "sh", "ch", "x", "l"} <= flagged
         else:
             assert f.identifiable.sum() >= 18, p
+
+
+def test_evaluation_folds():
+    from pipeline.evaluate import kfold_masks, lovo_masks, without
+
+    present = np.ones((9, 15), bool)
+    present[0, 0] = False
+    folds = kfold_masks(present, 5, seed=1)
+    assert len(folds) == 5
+    total = np.sum(folds, axis=0)
+    assert np.array_equal(total, present.astype(int))  # every pattern held out exactly once
+    assert [f.sum() for f in folds] == [27, 27, 27, 27, 26]
+    assert np.array_equal(kfold_masks(present, 5, seed=1)[2], folds[2])
+    lovo = lovo_masks(present)
+    assert len(lovo) == 15 and lovo[0].sum() == 8 and np.all(lovo[3][:, 3])
+    I, D = truth()
+    db = db_from_model(I, D)
+    tr = without(db, lovo[3])
+    assert not tr.present[:, 3].any() and np.isnan(tr.P_CV["LipW"][:, 3]).all()
+    assert db.present.all()  # the original is untouched
