@@ -650,7 +650,7 @@ def _status_text(pattern: str, sweeps: list[SweepQA], chosen: int | None, notes:
                          f"offset {a.get('offset_s', '?')} s")
             oc = a.get("offset_check")
             if oc:
-                lines.append(f"  offset check: {json.dumps(oc, default=str)[:140]}")
+                lines.append(f"  offset check: {json.dumps(_rounded(oc), default=str)[:200]}")
             for w in (a.get("warnings") or [])[:4]:
                 lines.append(f"  warning: {str(w)[:140]}")
         src = _attrs_of(q.segments).get("source")
@@ -662,6 +662,17 @@ def _status_text(pattern: str, sweeps: list[SweepQA], chosen: int | None, notes:
                 f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in scal))
     lines += notes[:6] + missing
     return "\n".join(_wrap(lines))
+
+
+def _rounded(x, digits: int = 3):
+    """Floats in a JSON-able structure rounded to ``digits`` significant digits, for display."""
+    if isinstance(x, float):
+        return float(f"{x:.{digits}g}")
+    if isinstance(x, dict):
+        return {k: _rounded(v, digits) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_rounded(v, digits) for v in x]
+    return x
 
 
 def _wrap(lines, width: int = TEXT_WIDTH_CHARS):
