@@ -577,6 +577,16 @@ def evaluation_html(derived, reports, speaker: str) -> str:
             if piv is not None:
                 out.append("<p>RMSE (normalised units) per parameter and model on held-out "
                            "patterns:</p>")
+                icol = cols.get("in_sample")
+                if icol is not None:
+                    scol = cols.get("scheme")
+                    sch = df[scol] if scol else [""] * len(df)
+                    ins = sorted({f"{m} ({s})" if s else str(m)
+                                  for m, s, f in zip(df[mcol], sch, df[icol])
+                                  if str(f).lower() in ("true", "1")})
+                    if ins:
+                        out.append(f"<p>In-sample (not held out, evaluated as fitted): "
+                                   f"{esc(', '.join(ins))}.</p>")
                 out.append(piv.to_html(float_format=lambda v: f"{v:.4f}", classes="list",
                                        border=0))
             show = df if len(df) <= 300 else df.head(300)
