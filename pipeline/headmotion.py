@@ -19,6 +19,7 @@ Angles in degrees in the public API (radians inside), positions in mm.
 from __future__ import annotations
 
 import functools
+import warnings
 
 import numpy as np
 
@@ -31,6 +32,10 @@ DEFAULTS = {
     "rigidity_tolerance_mm": 1.0,
     "max_gap_s": 0.05,
     "reference_angle": "session_mean",
+    # issue 7 (docs/HARDENING.md): device faults found before the rigidity check
+    "spike_mm": 5.0,            # spikes: this far from the 5-sample median; lost-coil
+                                # codes: a frozen value entered or left by a larger jump
+    "slip_tolerance_mm": 1.5,   # lasting change of the nose-incisor distance = coil slip
 }
 PER_SWEEP = "per_sweep_mean"
 
@@ -169,6 +174,78 @@ def lowpass(x: np.ndarray, fs_hz: float, cutoff_hz: float, order: int = 4) -> np
 
 
 # ---------------------------------------------------------------------------------------------
+# device faults: spikes, dropouts that read as values, reference slip (issue 7)
+
+
+def find_spikes(pos_mm: np.ndarray, threshold_mm: float, width: int = 5) -> np.ndarray:
+    """(n, coils) mask of samples farther than ``threshold_mm`` from the median of the
+    ``width`` samples around them (a median/velocity criterion: a real articulator cannot
+    leave and come back within two samples). NaN samples are never spikes."""
+    x = np.asarray(pos_mm, float)
+    n = x.shape[0]
+    if threshold_mm <= 0 or n < width:
+        return np.zeros(x.shape[:2], bool)
+    h = width // 2
+    pad = np.concatenate([np.repeat(x[:1], h, 0), x, np.repeat(x[-1:], h, 0)])
+    win = np.lib.stride_tricks.sliding_window_view(pad, width, axis=0)  # (n, c, 2, w)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows: no spike
+        med = np.nanmedian(win, axis=-1) if np.isnan(win).any() else np.median(win, axis=-1)
+        dev = np.linalg.norm(x - med, axis=2)
+        return dev > threshold_mm
+
+
+def find_frozen(pos_mm: np.ndarray, jump_mm: float) -> list[tuple[int, int, int]]:
+    """Runs where a coil reads one exact position (both axes, 2+ samples; zeros included)
+    entered and left by jumps of more than ``jump_mm`` (one jump at a sweep end): the codes a device writes for a lost
+    coil (a constant value, zeros). ``[(coil, start, stop)]`` in samples. A coil frozen at its
+    last true position has no jump and is not found (docs/HARDENING.md)."""
+    x = np.asarray(pos_mm, float)
+    n = x.shape[0]
+    out = []
+    if n < 2 or jump_mm <= 0:
+        return out
+    same = np.all(x[1:] == x[:-1], axis=2)  # (n-1, c): sample k+1 repeats sample k
+    for c in range(x.shape[1]):
+        for a, b in nan_runs(same[:, c]):  # repeats a..b: the run covers samples a..b
+            b = b + 1
+            if not np.isfinite(x[a, c]).all():
+                continue
+            # a NaN neighbour (sentinel) neither confirms nor refutes a jump
+            jumps = [np.linalg.norm(x[a, c] - x[a - 1, c]) if a > 0 else np.nan,
+                     np.linalg.norm(x[b, c] - x[b - 1, c]) if b < n else np.nan]
+            known = [j for j in jumps if np.isfinite(j)]
+            if known and all(j > jump_mm for j in known):
+                out.append((c, int(a), int(b)))
+    return out
+
+
+def find_reference_slip(nose_mm, incisor_mm, fs_hz: float, tolerance_mm: float,
+                        window_s: float = 0.25):
+    """A lasting step of the nose-incisor distance: ``(sample, step_mm)`` of the largest
+    change of its running median (``window_s``) when that exceeds ``tolerance_mm``, else None.
+    Short excursions (spikes, a loose sample) do not move a running median."""
+    d = np.linalg.norm(reference_vector_mm(nose_mm, incisor_mm), axis=1)
+    ok = np.isfinite(d)
+    w = max(3, int(round(window_s * fs_hz)) | 1)
+    if tolerance_mm <= 0 or ok.sum() < 2 * w:
+        return None
+    from scipy.ndimage import median_filter
+
+    idx = np.flatnonzero(ok)
+    dd = d[ok]
+    m = median_filter(dd, size=w, mode="nearest")
+    h = w // 2
+    core = m[h:len(m) - h]  # away from the ends, where the window is lopsided
+    if core.size < 2 or float(core.max() - core.min()) <= tolerance_mm:
+        return None
+    # a running median keeps a step sharp: its largest one-sample change is the slip
+    k = h + int(np.argmax(np.abs(np.diff(core))))
+    step = float(np.median(dd[k + 1:k + 1 + w]) - np.median(dd[max(0, k + 1 - w):k + 1]))
+    return int(idx[k + 1]), step
+
+
+# ---------------------------------------------------------------------------------------------
 # reference frame
 
 
@@ -276,6 +353,28 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
     n = pos.shape[0]
     i_n, i_i = _check_references(roles, pos, name)
 
+    # device faults first (issue 7): lost-coil codes and spikes become gaps, a slipped
+    # reference coil rejects the sweep (its frame would change mid-sweep)
+    used = [j for j, r in enumerate(roles) if r != "other"]
+    repairs = []
+    for c, a, b in find_frozen(pos[:, used], float(o["spike_mm"])):
+        c = used[c]
+        kind = "zeros" if np.all(pos[a, c] == 0.0) else "constant"
+        pos[a:b, c] = np.nan
+        repairs.append({"coil": c, "role": roles[c], "kind": kind, "start_s": a / fs_hz,
+                        "end_s": b / fs_hz})
+    spikes = find_spikes(pos[:, used], float(o["spike_mm"]))
+    for k, j in zip(*np.nonzero(spikes)):
+        c = used[j]
+        pos[k, c] = np.nan
+        repairs.append({"coil": int(c), "role": roles[c], "kind": "spike",
+                        "start_s": k / fs_hz, "end_s": (k + 1) / fs_hz})
+    slip = find_reference_slip(pos[:, i_n], pos[:, i_i], fs_hz, float(o["slip_tolerance_mm"]))
+    if slip is not None:
+        raise DataError(f"sweep {name!r}: reference coil slipped at {slip[0] / fs_hz:.3f} s "
+                        f"(sample {slip[0]}): the nose-incisor distance changes by "
+                        f"{slip[1]:+.2f} mm and stays (tolerance {o['slip_tolerance_mm']} mm)")
+
     # rigidity on the raw references: a loose coil shows as a changing distance
     dev, bad, med = rigidity(pos[:, i_n], pos[:, i_i], o["rigidity_tolerance_mm"])
     pos[bad, i_n, :] = np.nan
@@ -332,6 +431,8 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
         "gaps_left_list": [{"coil": c, "role": roles[c], "start_s": a / fs_hz,
                             "end_s": b / fs_hz} for c, a, b in gaps["left"]],
         "n_invalid_samples": int((~valid).any(axis=1).sum()),
+        "repairs": repairs,  # lost-coil codes and spikes made gaps (then filled or left)
+        "n_spikes": int(spikes.sum()),
         "head_angle_range_deg": [float(np.nanmin(turn)), float(np.nanmax(turn))]
         if np.isfinite(turn).any() else [None, None],
         "filters": {"reference_lowpass_hz": float(o["reference_lowpass_hz"]),

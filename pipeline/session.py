@@ -112,6 +112,24 @@ def ag100_files(session: Session, entry: dict) -> dict[str, Path]:
     }
 
 
+def duplicate_of(session: Session, entry: dict) -> str | None:
+    """The id of an earlier sweep of the session that names the same recording (AG100 study
+    and number, or file) as ``entry``, else None: a copied session line (issue 7)."""
+    def key(e):
+        if session.format == "ag100":
+            study = e.get("study") or session.doc.get("format_options", {}).get("study")
+            return ("ag100", str(study), int(e["number"]))
+        return ("file", str(Path(e["file"])))
+
+    mine = key(entry)
+    for e in session.doc["sweeps"]:
+        if e is entry or e["id"] == entry["id"]:
+            return None
+        if key(e) == mine:
+            return e["id"]
+    return None
+
+
 def sweep_inputs(session: Session, entry: dict, existing_only: bool = True) -> list[Path]:
     """Raw files a sweep's ingest reads (for the workflow's input lists)."""
     if session.format == "ag100":

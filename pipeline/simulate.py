@@ -99,6 +99,10 @@ def demo_sessions(demo_cfg: dict) -> dict:
             "reference": {"bite_plate": "biteplate" if demo_cfg.get("bite_plate") else None},
             "sweeps": sweeps,
         }
+        if demo_cfg.get("faults"):  # issue 7: a duplicated sweep, an unsafe sweep name
+            from pipeline.faults import fault_session_doc, plan_faults
+
+            doc = fault_session_doc(doc, plan_faults(doc, int(demo_cfg.get("seed", 20031))))
         out[spk] = (f"{spk}/session.yaml", doc)
     return out
 
@@ -306,10 +310,15 @@ def simulate_sweep(row: dict, model: dict, demo_cfg: dict, seed_seq) -> dict:
 def apply_faults(sims: list[dict], demo_cfg: dict, seed: int) -> list[dict]:
     """Hook for the fault corpus: may mutate chosen simulated sweeps before they are written.
 
-    Not implemented yet (issue 7): with ``demo_cfg["faults"]`` false, or for now always,
-    the clean list is returned unchanged.
+    With ``demo_cfg["faults"]`` false the clean list is returned unchanged; else the signal
+    faults of ``pipeline.faults.plan_faults`` are applied (slip, dropouts, spikes).
     """
-    return sims
+    if not demo_cfg.get("faults"):
+        return sims
+    from pipeline.faults import apply_signal_faults, plan_faults
+
+    clean = next(iter(demo_sessions({**demo_cfg, "faults": False}).values()))[1]
+    return apply_signal_faults(sims, plan_faults(clean, seed))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -395,7 +404,9 @@ def simulate_speaker(out_folder, speaker: str, demo_cfg: dict, threads: int = 1)
     plan = sweep_plan(demo_cfg)
     model = ground_truth_model()
     seed = int(demo_cfg.get("seed", 20031))
-    entries = {e["id"]: e for e in doc["sweeps"]}
+    # the clean entries: the fault corpus renames or duplicates some in the session file only
+    clean_doc = demo_sessions({**demo_cfg, "faults": False})[speaker][1]
+    entries = {e["id"]: e for e in clean_doc["sweeps"]}
     jobs = [(str(out), row, entries[row["id"]], demo_cfg, model, _sweep_seed(seed, spk_index, k),
              seed * 1000 + spk_index * 100003 + k) for k, row in enumerate(plan)]
 
@@ -422,6 +433,10 @@ def simulate_speaker(out_folder, speaker: str, demo_cfg: dict, threads: int = 1)
                 for s in sims if s["row"]["study"] == study]
         write_ag100_protocol(out, study, recs, fs_hz=FS_HZ)
     write_ground_truth(out / "ground_truth.h5", model, sims, demo_cfg, speaker)
+    if faults:  # file faults (truncations, missing files...) and faults.json / FAULTS.md
+        from pipeline.faults import apply_faults as apply_file_faults, plan_faults
+
+        apply_file_faults(out, clean_doc, plan_faults(clean_doc, seed))
     write_text(out / "session.yaml", yaml.safe_dump(doc, sort_keys=False))
     return {"speaker": speaker, "n_sweeps": len(sims),
             "n_samples": int(sum(s["t_s"].shape[0] for s in sims)),

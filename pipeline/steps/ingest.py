@@ -34,6 +34,13 @@ def run(args) -> int:
         from pipeline.io import read_session_sweep
         from pipeline.sweep import write_sweep
 
+        from pipeline.errors import InputError
+        from pipeline.session import duplicate_of
+
+        other = duplicate_of(session, entry)
+        if other is not None:  # the same recording twice would count twice in the corpus
+            raise InputError(session.path, f"sweep {entry['id']!r}", "a recording of its own",
+                             f"the same raw files as sweep {other!r} (a duplicated entry)")
         sweep = read_session_sweep(session, entry)
         write_sweep(args.out, sweep, stage="ingest", info=info)
 
