@@ -1,0 +1,56 @@
+# Snakemake profile for a SLURM cluster (snakemake-executor-plugin-slurm 2.x):
+#   snakemake all --profile profiles/slurm
+# Every choice is explained in docs/CLUSTER.md.
+executor: slurm
+jobs: 50                     # SLURM jobs (plain or grouped) queued or running at once
+cores: 2                     # the widest job: CPUs of one group job (set to a node's cores)
+latency-wait: 60             # shared file systems may show a job's outputs late
+retries: 1                   # once more on a node failure or pre-emption
+keep-going: true
+rerun-incomplete: true
+printshellcmds: false
+show-failed-logs: true
+# Many small clusters (and the test cluster) run no slurmdbd: sacct would wait forever.
+slurm-status-command: squeue
+slurm-no-account: true
+slurm-init-seconds-before-status-checks: 8
+
+default-resources:
+  mem_mb: 1000
+  runtime: 10
+  # "" -> the cluster's default partition (sinfo's '*'); export MASSY_SLURM_PARTITION to choose
+  slurm_partition: "__import__('os').environ.get('MASSY_SLURM_PARTITION', '')"
+
+# Cluster-only overrides of the rules' own resources. A group job asks for the sum of its
+# layers' runtimes, so the per-sweep steps (1-3 s each) ask for little wall time here.
+set-resources:
+  ingest: {runtime: 2}
+  headcorrect: {runtime: 2}
+  segment: {runtime: 2}
+  parameters: {runtime: 2}
+  targets: {runtime: 2}
+  lipwidth_qa: {runtime: 3}
+  qa_pattern: {runtime: 3}
+  report: {mem_mb: 4000, runtime: 30}
+
+# Small jobs travel together. A group job runs its members one after the other (the plugin
+# starts the job's Snakemake with --jobs 1), each through srun and a fresh Snakemake (~3-8 s):
+# so a group is one sweep's chain of dependent steps, or a few independent small jobs.
+groups:
+  ingest: ingest             # not with headcorrect: the session reference sits between them
+  headcorrect: sweep
+  lipwidth: sweep
+  segment: sweep
+  parameters: sweep
+  targets: sweep
+  lipwidth_qa: sweep
+  normalise: db
+  pattern_db: db
+  qa_pattern: qa
+  merge_dominance: evaluate
+  evaluate: evaluate
+  demo_check: evaluate
+group-components:
+  ingest: 5                  # 5 sweeps' ingest jobs per SLURM job
+  sweep: 1                   # one sweep's headcorrect ... targets chain per SLURM job
+  qa: 5                      # 5 patterns' QA plots per SLURM job
