@@ -95,6 +95,10 @@ def read_input(reader: str, folder: Path, name: str):
         from pipeline.io.ssff import read_ssff_sweep
 
         return read_ssff_sweep(folder / "u")
+    if reader == "selftest-hang":  # the harness's own check: these must be caught
+        time.sleep(3600)
+    if reader == "selftest-memory":
+        return bytearray(64 << 30)
     raise ValueError(reader)
 
 
@@ -152,14 +156,17 @@ def _worker(conn, folder: str, memory_limit: int):
     if memory_limit:
         resource.setrlimit(resource.RLIMIT_AS, (memory_limit, memory_limit))
     folder = Path(folder)
+    dirty = None  # the file the previous input replaced
     while True:
         msg = conn.recv()
         if msg is None:
             return
         reader, name, data, family = msg
         for n, b in family.items():  # restore the family, then write the input
-            (folder / n).write_bytes(b)
+            if dirty is None or n == dirty or not (folder / n).exists():
+                (folder / n).write_bytes(b)
         (folder / name).write_bytes(data)
+        dirty = name
         try:
             sw = read_input(reader, folder, name)
             import numpy as np

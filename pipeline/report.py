@@ -268,6 +268,70 @@ def coverage(statuses: dict, patterns: dict, db=None) -> dict:
             "n_absent": sum(v == "absent" for v in grid.values())}
 
 
+def sweep_flags(derived, speaker: str) -> list[dict]:
+    """What was repaired or flagged in sweeps that were not rejected (issue 7): reader
+    warnings, head correction's repairs (spikes, lost-coil codes), filled and left gaps, lip
+    width warnings. ``[{"sweep", "stage", "what"}]``, one row per finding."""
+    import json
+
+    import h5py
+
+    rows = []
+    base = Path(derived) / speaker
+    for f in sorted((base / "headcorrect").glob("*.h5")):
+        if f.name.startswith("."):
+            continue
+        try:
+            with h5py.File(f, "r") as h:
+                if h.attrs.get("status") != "ok":
+                    continue
+                attrs = json.loads(h.attrs.get("attrs_json", "{}"))
+                qc = json.loads(h["qc"].attrs.get("qc_json", "{}")) if "qc" in h else {}
+        except (OSError, ValueError, KeyError):
+            continue
+        for w in attrs.get("warnings") or []:
+            rows.append({"sweep": f.stem, "stage": "ingest", "what": str(w)})
+        by = {}
+        for r in qc.get("repairs") or []:
+            by.setdefault((r["kind"], r["role"]), []).append(r)
+        for (kind, role), rs in by.items():
+            times = ", ".join(f"{r['start_s']:.3f}-{r['end_s']:.3f} s" for r in rs[:6])
+            what = {"spike": f"{len(rs)} spike(s) on {role} removed and filled",
+                    "zeros": f"{role} read (0, 0) (lost coil): masked",
+                    "constant": f"{role} frozen at a constant code (lost coil): masked"}.get(
+                        kind, f"{kind} on {role}")
+            rows.append({"sweep": f.stem, "stage": "headcorrect", "what": f"{what}: {times}"})
+        if qc.get("gaps_filled"):
+            rows.append({"sweep": f.stem, "stage": "headcorrect",
+                         "what": f"{qc['gaps_filled']} gap(s) filled "
+                                 f"({qc.get('gap_samples_filled', '?')} samples)"})
+        for g in qc.get("gaps_left_list") or []:
+            rows.append({"sweep": f.stem, "stage": "headcorrect",
+                         "what": f"gap left on {g['role']}: {g['start_s']:.3f}-"
+                                 f"{g['end_s']:.3f} s (longer than max_gap_s)"})
+    for f in sorted((base / "lipwidth").glob("*.h5")):
+        if f.name.startswith("."):
+            continue
+        try:
+            with h5py.File(f, "r") as h:
+                if h.attrs.get("status") != "ok":
+                    continue
+                attrs = json.loads(h.attrs.get("attrs_json", "{}"))
+        except (OSError, ValueError):
+            continue
+        for w in attrs.get("warnings") or []:
+            rows.append({"sweep": f.stem, "stage": "lipwidth", "what": str(w)})
+    return rows
+
+
+def sweep_flags_html(rows: list[dict]) -> str:
+    if not rows:
+        return "<p>Nothing was repaired or flagged in the sweeps kept.</p>"
+    return (f"<h4>Repaired or flagged, kept ({len(rows)})</h4>"
+            + _table(["sweep", "stage", "what"],
+                     [[esc(r["sweep"]), esc(r["stage"]), esc(r["what"])] for r in rows], "list"))
+
+
 def coverage_html(cov: dict, db=None, qa_links: dict | None = None) -> str:
     qa_links = qa_links or {}
     reasons = {}
@@ -1093,6 +1157,7 @@ def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True) -> t
 
     parts.append(f'<h3 id="cov-{esc(speaker)}">Corpus coverage</h3>')
     parts.append(coverage_html(cov, db, qa_links))
+    parts.append(sweep_flags_html(sweep_flags(derived, speaker)))
 
     norm = load_normalisation_doc(d / "normalisation.json")
     parts.append("<h3>Normalisation ranges</h3>")

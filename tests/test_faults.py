@@ -228,3 +228,113 @@ def test_signal_faults_are_found_in_the_written_sweeps(corpus):
     assert any(g["role"] == "tongue_tip" for g in c["gaps_left_list"])
     n = qc("dropout_nan")
     assert n["gaps_filled"] >= 1 and n["repairs"] == []
+
+
+# ---------------------------------------------------------------------------------------------
+# the whole workflow on the fault corpus
+
+
+def _h5_datasets(path):
+    import h5py
+
+    out = {}
+    with h5py.File(path, "r") as f:
+        def visit(name, obj):
+            if isinstance(obj, h5py.Dataset):
+                v = obj[()]
+                out[name] = repr(v.tolist()) if getattr(v, "dtype", None) is not None and \
+                    v.dtype.kind == "O" else np.asarray(v).tobytes()
+        f.visititems(visit)
+        out["@status"] = f.attrs.get("status")
+    return out
+
+
+@pytest.mark.slow
+def test_fault_corpus_builds_and_every_fault_gets_its_answer(tmp_path):
+    """``snakemake all`` on the fault corpus (no video: the video faults are checked in the
+    full run of docs/HARDENING.md); every fault once in the report with the right reason;
+    the targets of every unaffected sweep equal those of a clean run."""
+    import html
+    import re
+
+    import yaml
+
+    from test_hardening import copy_project, snakemake
+
+    from pipeline.report import coverage, sweep_flags, sweep_patterns, sweep_statuses
+    from pipeline.session import safe_sweep_id
+
+    def project(name, faults):
+        proj = copy_project(tmp_path / name)
+        cfg = proj / "faults.yaml"
+        cfg.write_text(yaml.safe_dump({
+            "demo": {**{k: v for k, v in CFG.items() if k != "enabled"}, "enabled": True,
+                     "folder": "raw/demo", "faults": faults},
+            "fit": {"random_search_seconds": 1, "starts": 2}}))
+        return proj, cfg
+
+    proj, cfg = project("faulty", True)
+    snakemake(proj, f"--configfile={cfg}", "all", timeout=900)
+    folder = proj / "raw" / "demo" / "demo"
+    plan = json.loads((folder / "faults.json").read_text())
+    assert (folder / "FAULTS.md").is_file()
+    d = proj / "derived"
+    statuses = sweep_statuses(d, "demo")
+    cov = coverage(statuses, sweep_patterns(d, "demo", statuses))
+    rejected = {r["sweep"]: r for r in cov["rejections"]}
+    flags = sweep_flags(d, "demo")
+    page = html.unescape((proj / "reports" / "index.html").read_text())
+
+    expect_rejected = {  # fault -> (stage, words of the reason)
+        "reference_slip": ("headcorrect", "reference coil slipped"),
+        "truncated_coordinates": ("ingest", "file size"),
+        "wrong_channel_count": ("ingest", r"(file size|sample count)"),
+        "textgrid_overlap": ("segments", "overlap"),
+        "textgrid_missing_segment": ("segments", "CVCVCVCV"),
+        "pattern_not_recorded": ("ingest", "no such file"),
+        "duplicated_sweep": ("ingest", "duplicated entry"),
+    }
+    expect_flag = {"dropout_nan": "gap(s) filled", "dropout_zeros": "read (0, 0)",
+                   "dropout_constant": "constant code", "spikes": "3 spike(s) on tongue_dorsum",
+                   "missing_tilt": "tilt file"}
+    faulted = set()
+    for f in plan:
+        sweep = f["sweep"]
+        ids = [safe_sweep_id(i) for i in F.faulted_id(plan, sweep)]
+        faulted.update(ids)
+        if f["fault"] in expect_rejected:
+            stage, words = expect_rejected[f["fault"]]
+            sid = ids[-1]  # the duplicate, not the original, is rejected
+            assert sid in rejected, (f, sorted(rejected))
+            assert rejected[sid]["stage"] == stage and re.search(words, rejected[sid]["reason"])
+            assert page.count(rejected[sid]["reason"][:60]) == 1
+            if f["fault"] == "duplicated_sweep":
+                assert ids[0] not in rejected
+        elif f["fault"] in expect_flag:
+            rows = [r for r in flags if r["sweep"] == ids[0] and expect_flag[f["fault"]] in r["what"]]
+            assert len(rows) == 1, (f, [r for r in flags if r["sweep"] == ids[0]])
+            assert ids[0] not in rejected
+        else:  # unsafe name: built like any other sweep
+            assert f["fault"] == "unsafe_name"
+            assert ids[0] not in rejected and statuses[ids[0]]["targets"]["status"] == "ok"
+    # nothing else rejected
+    assert set(rejected) <= faulted
+    assert (d / "demo" / "pattern_db.h5").is_file() and (d / "demo" / "models" /
+                                                        "dominance.h5").is_file()
+
+    # unaffected targets: equal to a clean corpus's, byte for byte
+    unaffected = {f["sweep"]: safe_sweep_id(F.faulted_id(plan, f["sweep"])[0]) for f in plan
+                  if f["fault"] in ("unsafe_name", "missing_tilt")}
+    touched = {f["sweep"] for f in plan}
+    clean_doc = _clean_doc()
+    for e in clean_doc["sweeps"]:
+        if e["id"] not in touched and e["kind"] == "pattern":
+            unaffected[e["id"]] = e["id"]
+    assert len(unaffected) >= 3
+    clean, ccfg = project("clean", False)
+    snakemake(clean, f"--configfile={ccfg}",
+              *[f"derived/demo/targets/{s}.h5" for s in unaffected], timeout=900)
+    for clean_id, faulty_id in unaffected.items():
+        want = _h5_datasets(clean / "derived" / "demo" / "targets" / f"{clean_id}.h5")
+        got = _h5_datasets(d / "demo" / "targets" / f"{faulty_id}.h5")
+        assert want["@status"] == "ok" and got == want, clean_id

@@ -152,7 +152,10 @@ def h5_content(path: Path) -> dict:
         out[name + "/@"] = repr(sorted(attrs.items()))
         if isinstance(obj, h5py.Dataset):
             v = obj[()]
-            out[name] = v.tobytes() if isinstance(v, np.ndarray) else repr(v)
+            if isinstance(v, np.ndarray):
+                out[name] = repr(v.tolist()) if v.dtype.kind == "O" else v.tobytes()
+            else:
+                out[name] = repr(v)
 
     with h5py.File(path, "r") as f:
         visit("", f)
@@ -182,6 +185,23 @@ def _can_run_as_nobody() -> bool:
                         "[sys.executable, '-c', 'import pipeline, snakemake'], check=True)"],
                        capture_output=True, cwd="/")
     return p.returncode == 0
+
+
+def _descendants(pid: int) -> list[int]:
+    """Pids of all processes below ``pid`` (from /proc)."""
+    children: dict = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    out, todo = [], [pid]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            out.append(c)
+            todo.append(c)
+    return out
 
 
 def _world_dir(prefix: str) -> Path:
@@ -368,9 +388,9 @@ def test_workflow_with_read_only_raw_changes_nothing_there(clean_run):
     probe = subprocess.run([sys.executable, "-c", f"open({str(raw / 'x')!r}, 'w')"], env=env,
                            capture_output=True, text=True)
     assert probe.returncode != 0 and "audit" in probe.stderr
-    if clean_run["user"] is None:
-        pytest.skip("ran as root without setpriv: permissions not enforced, audit hook and "
-                    "SHA-256 checked only")
+    # as root (no usable unprivileged user: the venv's interpreter may live under /root) the
+    # permissions are not enforced; the audit hook and the hashes still are
+    print("run as", "nobody" if clean_run["user"] else "root (audit hook + SHA-256)")
 
 
 @pytest.mark.slow
@@ -389,10 +409,17 @@ def test_kill_mid_job_then_rerun_gives_the_same_outputs(clean_run):
                 break
             time.sleep(0.05)
         assert run.poll() is None, "the run ended before it could be interrupted"
+        # everything this run started: Snakemake, its jobs, the fork server (its own session)
+        # and the jobs forked from it
+        victims = _descendants(run.pid)
         os.killpg(run.pid, signal.SIGKILL)
+        for pid in victims:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
         run.wait()
-        partial = outputs(proj)
-        assert "lab/pattern_db.h5" not in partial
+        assert not (proj / target).exists()
         # a killed Snakemake leaves its lock; the profile reruns incomplete jobs
         snakemake(proj, f"--configfile={cfg}", "--unlock")
         snakemake(proj, f"--configfile={cfg}", target)

@@ -262,6 +262,14 @@ def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None
     extra = {}
     t1, t2 = files.get("tilt_1_5"), files.get("tilt_6_10")
     tilt_paths = [p for p in (t1, t2)[:len(blocks)] if p is not None and Path(p).is_file()]
+    if tilt_paths and len(tilt_paths) != len(blocks):  # tilt is optional, half of it is odd
+        have = {Path(p).name for p in tilt_paths}
+        lost = [Path(p).name for p in (t1, t2)[:len(blocks)] if p is not None
+                and Path(p).name not in have]
+        attrs_warn = [f"tilt file {', '.join(lost) or 'of channels 6-10'} missing beside "
+                      f"{', '.join(sorted(have))}: tilt not read"]
+    else:
+        attrs_warn = []
     if len(tilt_paths) == len(blocks):
         tilts = []
         for p in tilt_paths:
@@ -274,7 +282,7 @@ def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None
         extra["tilt"] = np.concatenate(tilts, axis=1)
 
     fs_hz = lay["fs_hz"]
-    attrs = {}
+    attrs = {"warnings": attrs_warn} if attrs_warn else {}
     t0_s = 0.0
     if proto is not None:
         used.append(Path(prt))
