@@ -22,6 +22,11 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEAKER = "demo"
+STAGES = ("ingest", "headcorrect", "lipwidth", "segments", "parameters", "targets")
+
+
+def _per_sweep(files) -> list:
+    return [k for k in files if k.endswith(".h5") and k.split("/")[1] in STAGES]
 
 
 def _load_compare():
@@ -181,7 +186,7 @@ def test_every_output_identical_in_content(two_runs):
     bad = {k: v["differences"] for k, v in res["files"].items() if not v["content_equal"]}
     assert res["equal"], (bad, res["only_a"], res["only_b"])
     # only the wall-clock times differ, so all the per-sweep HDF5 files are bit for bit equal
-    per_sweep = [k for k in res["files"] if k.count("/") == 2 and k.endswith(".h5")]
+    per_sweep = _per_sweep(res["files"])
     assert per_sweep and all(res["files"][k]["bytes_equal"] for k in per_sweep)
 
 
@@ -189,7 +194,7 @@ def test_every_output_identical_in_content(two_runs):
 def test_per_sweep_outputs_record_provenance(two_runs):
     a, _ = two_runs
     rep = cmp.provenance_report(a / "derived")
-    per_sweep = {k: v for k, v in rep.items() if k.count("/") == 2 and k.endswith(".h5")}
+    per_sweep = {k: rep[k] for k in _per_sweep(rep)}
     assert per_sweep
     assert not {k: v for k, v in per_sweep.items() if v}
     with h5py.File(a / "derived" / SPEAKER / "targets" / "p-a.h5") as f:

@@ -70,6 +70,10 @@ def _cluster_skip_reason():
                if shutil.which(b) is None]
     if missing:
         return f"slurm-wlm/munge not installed ({', '.join(missing)}): apt-get install slurm-wlm munge"
+    import importlib.util
+
+    if importlib.util.find_spec("snakemake_executor_plugin_slurm") is None:
+        return "snakemake-executor-plugin-slurm not installed: pip install -e '.[cluster]'"
     if shutil.which("git") is None or not (ROOT / ".git").exists():
         return "needs a git checkout to snapshot the project"
     return None
