@@ -177,6 +177,21 @@ def lowpass(x: np.ndarray, fs_hz: float, cutoff_hz: float, order: int = 4) -> np
 # device faults: spikes, dropouts that read as values, reference slip (issue 7)
 
 
+def _median5(p0, p1, p2, p3, p4):
+    """Elementwise median of five arrays (a 7-exchange sorting network; NaN-free input)."""
+    def ex(a, b):
+        return np.minimum(a, b), np.maximum(a, b)
+
+    p0, p1 = ex(p0, p1)
+    p3, p4 = ex(p3, p4)
+    p0, p3 = ex(p0, p3)
+    p1, p4 = ex(p1, p4)
+    p1, p2 = ex(p1, p2)
+    p2, p3 = ex(p2, p3)
+    p1, p2 = ex(p1, p2)
+    return p2
+
+
 def find_spikes(pos_mm: np.ndarray, threshold_mm: float, width: int = 5) -> np.ndarray:
     """(n, coils) mask of samples farther than ``threshold_mm`` from the median of the
     ``width`` samples around them (a median/velocity criterion: a real articulator cannot
@@ -187,6 +202,11 @@ def find_spikes(pos_mm: np.ndarray, threshold_mm: float, width: int = 5) -> np.n
         return np.zeros(x.shape[:2], bool)
     h = width // 2
     pad = np.concatenate([np.repeat(x[:1], h, 0), x, np.repeat(x[-1:], h, 0)])
+    if width == 5 and not np.isnan(pad).any():
+        # the common case, about twice as fast as np.median over windows: a 5-input
+        # median network of elementwise min/max on shifted copies (same result)
+        med = _median5(*(pad[k:k + n] for k in range(5)))
+        return np.linalg.norm(x - med, axis=2) > threshold_mm
     win = np.lib.stride_tricks.sliding_window_view(pad, width, axis=0)  # (n, c, 2, w)
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows: no spike
@@ -206,17 +226,24 @@ def find_frozen(pos_mm: np.ndarray, jump_mm: float) -> list[tuple[int, int, int]
     if n < 2 or jump_mm <= 0:
         return out
     same = np.all(x[1:] == x[:-1], axis=2)  # (n-1, c): sample k+1 repeats sample k
-    for c in range(x.shape[1]):
-        for a, b in nan_runs(same[:, c]):  # repeats a..b: the run covers samples a..b
-            b = b + 1
-            if not np.isfinite(x[a, c]).all():
-                continue
-            # a NaN neighbour (sentinel) neither confirms nor refutes a jump
-            jumps = [np.linalg.norm(x[a, c] - x[a - 1, c]) if a > 0 else np.nan,
-                     np.linalg.norm(x[b, c] - x[b - 1, c]) if b < n else np.nan]
-            known = [j for j in jumps if np.isfinite(j)]
-            if known and all(j > jump_mm for j in known):
-                out.append((c, int(a), int(b)))
+    if not same.any():
+        return out
+    # runs of repeats of every coil at once (vectorised: quantised holds repeat often)
+    m = np.zeros((same.shape[1], n + 1), np.int8)
+    m[:, 1:n] = same.T
+    d = np.diff(m, axis=1)
+    cs, a = np.nonzero(d == 1)  # coil-major, so starts and ends pair up
+    b = np.nonzero(d == -1)[1] + 1  # the run covers samples a .. b-1
+    first = x[a, cs]
+    with np.errstate(invalid="ignore"):
+        # a NaN neighbour (sentinel) neither confirms nor refutes a jump
+        j0 = np.where(a > 0, np.linalg.norm(first - x[np.maximum(a - 1, 0), cs], axis=1), np.nan)
+        j1 = np.where(b < n, np.linalg.norm(x[b - 1, cs] - x[np.minimum(b, n - 1), cs], axis=1),
+                      np.nan)
+        k0, k1 = np.isfinite(j0), np.isfinite(j1)
+        ok = (np.isfinite(first).all(axis=1) & (k0 | k1) & (~k0 | (j0 > jump_mm))
+              & (~k1 | (j1 > jump_mm)))
+    out += [(int(c), int(s), int(e)) for c, s, e in zip(cs[ok], a[ok], b[ok])]
     return out
 
 
