@@ -29,7 +29,8 @@ CORNER_LEFT, CORNER_RIGHT = 61, 291          # image-left and image-right mouth 
 INNER_UPPER, INNER_LOWER = 13, 14            # mid inner upper lip, mid inner lower lip
 PRESENCE_MIN = 0.5
 DARK_QUANTILE = 0.1                           # of the profile from the middle to the corner
-EDGE_LEVEL = 0.5                             # of the dark-to-skin contrast
+EDGE_LEVEL = 0.4                             # of the dark-to-skin contrast
+CORNER_ZONE = 0.18                           # of the width: where the dark level is taken
 MAX_REFINE_SHIFT = 0.25                      # of the mesh width
 SETTLE_PASSES = 4                            # mesh passes on a fresh face box
 ROI_SCALE = 1.5                              # crop side / landmark extent, as MediaPipe does
@@ -226,7 +227,7 @@ def _refine_once(patch: np.ndarray, left_px, right_px) -> tuple[np.ndarray, floa
         prof = _band_profile(patch, origin, sign * axis, normal, u, half_band)
         # dark: the darkest part of the mouth near the corner (the line between closed lips,
         # or the shadow at the corner of an open smile whose middle is bright teeth)
-        inner = prof[u < u_rough + 0.05 * width]
+        inner = prof[(u > u_rough - CORNER_ZONE * width) & (u < u_rough + 0.05 * width)]
         outer = prof[u > u_rough + 0.18 * width]
         if inner.size < 3 or outer.size < 3:
             out.append(rough)

@@ -20,18 +20,23 @@ import numpy as np
 FRAME_W_PX, FRAME_H_PX = 360, 288
 FPS = 25.0
 #: crop of the 512x512 astronaut photo (x0, y0, width, height) scaled to the frame
-_CROP = (112, 23, 225, 180)
+_CROP = (129, 41, 190, 152)
 #: neutral mouth, frame px: centre and corner distance
 MOUTH_CX_PX, MOUTH_CY_PX = 178.0, 187.0
 NEUTRAL_WIDTH_PX = 66.0
 #: width factor at LipW = +1 (narrowest) and -1 (widest)
-NARROW_FACTOR, SPREAD_FACTOR = 0.75, 1.15
+NARROW_FACTOR, SPREAD_FACTOR = 0.60, 1.35
 #: lip heights at neutral, px
 UPPER_LIP_PX, LOWER_LIP_PX = 8.0, 10.0
+#: the commissure: taper length of the lips into a corner, and how far from each corner the
+#: mouth opening ends (the lips stay closed there), px and fraction of the width
+COMMISSURE_PX, CLOSED_CORNER = 6.0, 0.22
+#: half-thickness of the dark line between the lips and its taper into a corner, px
+LINE_HALF_PX, LINE_TAPER_PX = 0.9, 2.5
 #: ROI drawn per frame (x0, y0, x1, y1), px; holds the widest, most open mouth and the jaw drop
 _ROI = (96, 150, 262, 282)
 
-_LIP_BGR = np.array([92, 92, 170], np.float32)
+_LIP_BGR = np.array([112, 116, 186], np.float32)
 _DARK_BGR = np.array([38, 30, 52], np.float32)
 _TEETH_BGR = np.array([190, 200, 210], np.float32)
 
@@ -67,7 +72,7 @@ def base_face() -> np.ndarray:
                       interpolation=cv2.INTER_AREA)
     face = cv2.cvtColor(face, cv2.COLOR_RGB2BGR)
     mask = np.zeros(face.shape[:2], np.uint8)
-    cv2.ellipse(mask, (int(MOUTH_CX_PX), int(MOUTH_CY_PX) + 1), (44, 19), 0, 0, 360, 255, -1)
+    cv2.ellipse(mask, (int(MOUTH_CX_PX), int(MOUTH_CY_PX) + 1), (62, 20), 0, 0, 360, 255, -1)
     face = cv2.inpaint(face, mask, 5, cv2.INPAINT_TELEA)
     # inpainting leaves a flat patch; a blur of the patch alone keeps it from looking pasted
     soft = cv2.GaussianBlur(face, (0, 0), 3.0)
@@ -75,12 +80,22 @@ def base_face() -> np.ndarray:
     return (face * (1 - m) + soft * m).astype(np.uint8)
 
 
-def _lens(cx, cy, half_w, h_top, h_bot, n=48, power=0.6):
-    """Closed polygon (n,2) of a lens between two corners: top bulge h_top, bottom h_bot (px)."""
-    u = np.linspace(-1.0, 1.0, n)
-    prof = (1.0 - u ** 2) ** power
-    top = np.stack([cx + u * half_w, cy - h_top * prof], 1)
-    bot = np.stack([cx - u * half_w, cy + h_bot * prof[::-1]], 1)[1:-1]
+def _corner_taper(d_px, length_px):
+    """0 at a corner, 1 from ``length_px`` inwards: the lips meet in a commissure of fixed
+    shape (in px, whatever the width or opening), so the corner looks alike in every frame."""
+    return np.sqrt(np.clip(np.asarray(d_px, float) / length_px, 0.0, 1.0))
+
+
+def _lens(cx, cy, half_w, h_top, h_bot, n=64, power=0.6, taper_px=COMMISSURE_PX):
+    """Closed polygon (n,2) of a lens between two corners: top bulge h_top, bottom h_bot (px);
+    the body is (1-u^2)^power over the extended half-width, the last ``taper_px`` before each
+    corner a fixed square-root taper."""
+    x = half_w * np.sin(np.linspace(-np.pi / 2, np.pi / 2, n))  # denser near the corners
+    d = half_w - np.abs(x)
+    body = np.clip(1.0 - (x / (half_w + taper_px)) ** 2, 0.0, 1.0) ** power
+    prof = body * _corner_taper(d, taper_px)
+    top = np.stack([cx + x, cy - h_top * prof], 1)
+    bot = np.stack([cx - x, cy + h_bot * prof[::-1]], 1)[1:-1]
     return np.concatenate([top, bot])
 
 
@@ -98,7 +113,11 @@ def _fill(img, poly, colour, alpha=1.0, shift=4):
 
 def render_mouth(roi_bgr: np.ndarray, width_px: float, open_px: float, jaw_px: float,
                  origin_px=(0.0, 0.0)) -> np.ndarray:
-    """Draw a mouth into a float32 ROI; corners at (MOUTH_CX +- width/2, MOUTH_CY) in frame px."""
+    """Draw a mouth into a float32 ROI; corners at (MOUTH_CX +- width/2, MOUTH_CY) in frame px.
+
+    The opening (dark mouth, teeth) ends ``CLOSED_CORNER`` x width (+1 px) before each corner: there the
+    lips stay together and only the dark line between them runs on into the corner, as in a
+    real commissure. So the corners look the same whether the jaw is dropped or not."""
     cx = MOUTH_CX_PX - origin_px[0]
     cy = MOUTH_CY_PX - origin_px[1]
     half = width_px / 2.0
@@ -107,13 +126,16 @@ def render_mouth(roi_bgr: np.ndarray, width_px: float, open_px: float, jaw_px: f
     hu, hl = UPPER_LIP_PX * fuller, LOWER_LIP_PX * fuller
     a = open_px / 2.0
     _fill(roi_bgr, _lens(cx, cy, half, hu + a * 0.6, hl + a * 1.1, power=0.55), _LIP_BGR)
-    # the line between the lips: dark even when closed, running into both corners
-    inner_top = max(a * 0.6, 0.7)
-    inner_bot = max(a * 1.1, 0.7)
-    _fill(roi_bgr, _lens(cx, cy, half, inner_top, inner_bot, power=0.45), _DARK_BGR)
-    if open_px > 6:
-        _fill(roi_bgr, _lens(cx, cy - a * 0.6 + 1.5, half * 0.62, 0.0, min(4.0, a * 0.35),
-                             power=0.5), _TEETH_BGR, alpha=0.85)
+    # the line between the lips: the same thickness near the corners in every frame
+    _fill(roi_bgr, _lens(cx, cy, half, LINE_HALF_PX, LINE_HALF_PX, power=0.0,
+                         taper_px=LINE_TAPER_PX), _DARK_BGR)
+    inner = half - CLOSED_CORNER * width_px - 1.0
+    if a > 0.3 and inner > 4:
+        _fill(roi_bgr, _lens(cx, cy, inner, a * 0.6, a * 1.1, power=0.6,
+                             taper_px=min(6.0, inner)), _DARK_BGR)
+        if open_px > 6:
+            _fill(roi_bgr, _lens(cx, cy - a * 0.6 + 1.5, inner * 0.62, 0.0, min(4.0, a * 0.35),
+                                 power=0.5, taper_px=3.0), _TEETH_BGR, alpha=0.85)
     return roi_bgr
 
 
