@@ -202,11 +202,22 @@ def find_spikes(pos_mm: np.ndarray, threshold_mm: float, width: int = 5) -> np.n
         return np.zeros(x.shape[:2], bool)
     h = width // 2
     pad = np.concatenate([np.repeat(x[:1], h, 0), x, np.repeat(x[-1:], h, 0)])
-    if width == 5 and not np.isnan(pad).any():
-        # the common case, about twice as fast as np.median over windows: a 5-input
-        # median network of elementwise min/max on shifted copies (same result)
-        med = _median5(*(pad[k:k + n] for k in range(5)))
-        return np.linalg.norm(x - med, axis=2) > threshold_mm
+    if width == 5:
+        # the common case, much faster than np.median over windows: a 5-input median
+        # network of elementwise min/max on shifted copies (same result); only windows that
+        # hold a NaN take nanmedian
+        shifted = [pad[k:k + n] for k in range(5)]
+        med = _median5(*shifted)
+        nanwin = np.isnan(shifted[0])
+        for sh in shifted[1:]:
+            nanwin |= np.isnan(sh)
+        if nanwin.any():
+            win = np.lib.stride_tricks.sliding_window_view(pad, width, axis=0)
+            with np.errstate(invalid="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows: no spike
+                med[nanwin] = np.nanmedian(win[nanwin], axis=-1)
+        with np.errstate(invalid="ignore"):
+            return np.linalg.norm(x - med, axis=2) > threshold_mm
     win = np.lib.stride_tricks.sliding_window_view(pad, width, axis=0)  # (n, c, 2, w)
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows: no spike
