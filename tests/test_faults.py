@@ -307,7 +307,10 @@ def test_fault_corpus_builds_and_every_fault_gets_its_answer(tmp_path):
             sid = ids[-1]  # the duplicate, not the original, is rejected
             assert sid in rejected, (f, sorted(rejected))
             assert rejected[sid]["stage"] == stage and re.search(words, rejected[sid]["reason"])
-            assert page.count(rejected[sid]["reason"][:60]) == 1
+            table = page[page.index("<h4>Rejected sweeps"):]
+            table = table[:table.index("</table>")]
+            assert table.count(f"<tr><td>{sid}</td>") == 1
+            assert table.count(rejected[sid]["reason"][:60]) == 1
             if f["fault"] == "duplicated_sweep":
                 assert ids[0] not in rejected
         elif f["fault"] in expect_flag:

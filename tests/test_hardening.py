@@ -431,3 +431,12 @@ def test_kill_mid_job_then_rerun_gives_the_same_outputs(clean_run):
             assert got[k] == want[k], k
     finally:
         shutil.rmtree(base, ignore_errors=True)
+
+
+def test_a_killed_writers_temporary_is_removed_by_the_next_writer(tmp_path):
+    from pipeline.atomic import write_text
+
+    (tmp_path / ".out.h5.k1lled.tmp.h5").write_bytes(b"half")
+    (tmp_path / ".other.h5.k1lled.tmp.h5").write_bytes(b"half")
+    write_text(tmp_path / "out.h5", "whole")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".other.h5.k1lled.tmp.h5", "out.h5"]
