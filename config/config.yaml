@@ -32,7 +32,7 @@ headmotion:
 lipwidth:
   enabled: true
   method: auto                    # auto | mesh | colour
-  smoothing: savgol               # none | median | savgol
+  smoothing: none                 # none | median | savgol (a 5-frame window flattens short gestures)
   smoothing_window: 5
   offset_check: true              # cross-correlate lip aperture (video vs lip coils)
   min_confidence: 0.2

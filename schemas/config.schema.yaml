@@ -53,7 +53,7 @@ properties:
     properties:
       enabled: {type: boolean, default: true}
       method: {enum: [auto, mesh, colour], default: auto}
-      smoothing: {enum: [none, median, savgol], default: savgol}
+      smoothing: {enum: [none, median, savgol], default: none}
       smoothing_window: {type: integer, minimum: 1, default: 5}
       offset_check: {type: boolean, default: true}
       min_confidence: {type: number, minimum: 0, maximum: 1, default: 0.2, description: frames below it are not valid}

@@ -16,7 +16,7 @@ from pipeline.steps._common import (add_options_argument, add_sweep_arguments, l
                                     parse_options, setup_logging, step_info, upstream_rejected)
 
 STAGE = "lipwidth"
-DEFAULTS = {"enabled": True, "method": "auto", "smoothing": "savgol", "smoothing_window": 5,
+DEFAULTS = {"enabled": True, "method": "auto", "smoothing": "none", "smoothing_window": 5,
             "offset_check": True, "min_confidence": 0.2, "min_found_fraction": 0.5,
             "rest_s": 0.3, "fps_tolerance": 0.01, "max_uncovered_s": 0.2}
 
