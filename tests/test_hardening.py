@@ -440,3 +440,21 @@ def test_a_killed_writers_temporary_is_removed_by_the_next_writer(tmp_path):
     (tmp_path / ".other.h5.k1lled.tmp.h5").write_bytes(b"half")
     write_text(tmp_path / "out.h5", "whole")
     assert sorted(p.name for p in tmp_path.iterdir()) == [".other.h5.k1lled.tmp.h5", "out.h5"]
+
+
+def test_rules_quote_every_shell_placeholder_but_inventory_wildcards():
+    """File names reach shell commands only through {x:q}; unquoted are only wildcards whose
+    constraint is a fixed alphabet (parameters, pattern ids, schema-checked speakers)."""
+    allowed = {"PY", "threads", "wildcards.param", "wildcards.pattern", "wildcards.speaker"}
+    found, seen = [], 0
+    for p in sorted((ROOT / "rules").glob("*.smk")):
+        text = p.read_text()
+        for block in re.findall(r"shell:\n((?:\s+\".*\"\n?)+)", text):
+            for name in re.findall(r"(?<!\{)\{([^{}:]+)(:q)?\}(?!\})", block):
+                seen += 1
+                if not name[1] and name[0] not in allowed:
+                    found.append(f"{p.name}: {{{name[0]}}}")
+    assert found == [] and seen > 40
+    schema = yaml.safe_load((ROOT / "schemas" / "session.schema.yaml").read_text())
+    assert re.fullmatch(r"\^\[A-Za-z0-9\]\[A-Za-z0-9_.-\]\*\$",
+                        schema["properties"]["speaker"]["pattern"])
