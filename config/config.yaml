@@ -54,7 +54,8 @@ targets:
 
 fit:
   starts: 8
-  random_search_seconds: 30
+  random_search_iterations: 1000   # the seed's method as a baseline; an iteration budget is reproducible
+  random_search_seconds: null     # optional time budget on top
   seed: 7
 
 synthesis:

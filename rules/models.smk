@@ -15,7 +15,7 @@ rule fit_dominance:
     threads: 1
     resources:
         mem_mb=1000,
-        runtime=lambda wc: 5 + int(config["fit"]["random_search_seconds"] / 60) + 1,
+        runtime=lambda wc: 10 + int((config["fit"]["random_search_seconds"] or 0) / 60),
     shell:
         "{PY} fit-dominance --db {input:q} --param {wildcards.param} --out {output.lsq:q}"
         " --seed-out {output.seed:q} --options {params.options:q} > {log:q} 2>&1"

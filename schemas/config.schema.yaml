@@ -84,7 +84,16 @@ properties:
     default: {}
     properties:
       starts: {type: integer, minimum: 1, default: 8}
-      random_search_seconds: {type: number, minimum: 0, default: 30}
+      random_search_iterations:
+        type: [integer, "null"]
+        minimum: 0
+        default: 1000
+        description: the seed's random search (baseline) budget in iterations (reproducible)
+      random_search_seconds:
+        type: [number, "null"]
+        minimum: 0
+        default: null
+        description: optional time budget of the random search (stops at whichever comes first)
       seed: {type: integer, default: 7}
       ideal_margin: {type: number, minimum: 0, default: 0.25}
       eval_folds: {type: integer, minimum: 2, default: 5}

@@ -71,8 +71,13 @@ def run(args) -> int:
                             options=opts)
     log.info("%s least squares: SSE %.6g RMSE %.4g (%d starts, %.2f s)", args.param, lsq.sse,
              lsq.rmse, lsq.starts, lsq.time_s)
-    rs = fit_random_search(prob, seconds=float(opts.get("random_search_seconds", 30)),
-                           iterations=opts.get("random_search_iterations"), seed=seed,
+    # an iteration budget keeps the baseline reproducible; a time budget is optional
+    secs = opts.get("random_search_seconds")
+    iters = opts.get("random_search_iterations")
+    if secs is None and iters is None:
+        iters = 1000
+    rs = fit_random_search(prob, seconds=None if secs is None else float(secs),
+                           iterations=None if iters is None else int(iters), seed=seed,
                            margin=margin, options=opts)
     log.info("%s random search: SSE %.6g RMSE %.4g (%d iterations, %.2f s)", args.param,
              rs.sse, rs.rmse, rs.info["iterations"], rs.time_s)
