@@ -87,3 +87,34 @@ def test_tracker_measures_the_demo_width_within_1px(tmp_path, seed):
     assert np.nanmedian(np.abs(w - gt)) <= 1.0
     # it follows the width, not the average mouth: correlation with the truth
     assert np.corrcoef(w[np.isfinite(w)], gt[np.isfinite(w)])[0, 1] > 0.95
+
+
+def test_width_range_is_a_real_speakers():
+    """Rounded /u/ to spread /i/: 0.6 and 1.35 of neutral, the mouth inside the drawn region."""
+    narrow, wide = videosynth.ground_truth_width_px([1.0, -1.0])
+    assert narrow / videosynth.NEUTRAL_WIDTH_PX == pytest.approx(0.60)
+    assert wide / videosynth.NEUTRAL_WIDTH_PX == pytest.approx(1.35)
+    x0, _, x1, _ = videosynth._ROI
+    assert x0 + 25 < videosynth.MOUTH_CX_PX - wide / 2 and videosynth.MOUTH_CX_PX + wide / 2 < x1 - 25
+
+
+def test_tracker_error_does_not_depend_on_the_jaw(tmp_path):
+    """The bias that survives the normalisation: the same width, jaw closed or wide open, and
+    spread or rounded, must be measured alike (per side of neutral the error may be affine)."""
+    from pipeline.steps.fetch_model import ensure_model
+
+    try:
+        net = facemesh.load_net(ensure_model(MODEL))
+    except RuntimeError as e:
+        pytest.skip(f"face-landmark model cannot be fetched: {e}")
+    poses = [(lw, jaw, lh) for lw in (-1.0, 0.0, 0.6) for jaw, lh in ((0.0, 0.0), (0.8, -0.5))]
+    hold = 4
+    p = np.repeat(np.array(poses), hold, axis=0)
+    gt = videosynth.write_demo_video(tmp_path / "v.avi", np.arange(len(p)) / 25.0, p[:, 0],
+                                     p[:, 1], p[:, 2], seed=3)
+    frames, _ = _read(tmp_path / "v.avi")
+    w = lipwidth.corner_width_px(facemesh.track_frames(frames, net)["corners_px"])
+    err = (w - gt).reshape(len(poses), hold)[:, 2:].mean(axis=1).reshape(3, 2)
+    assert np.abs(err).max() <= 1.0, err
+    # jaw closed vs open at the same LipW: a few tenths of a px (it was ~1 px)
+    assert np.abs(err[:, 1] - err[:, 0]).max() <= 0.35, err
