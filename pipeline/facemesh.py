@@ -9,9 +9,10 @@ score drops.
 The mesh keeps the mouth close to an average shape, so it reports only about half of a real
 width change. Each corner is therefore refined from the image: along the line through the two
 mesh corners, the darkest value across a thin band (the dark line between the lips, the
-mouth opening, or the shadow at the corner of a smile) is followed outwards until it rises to
-half-way between the mouth's darkest level near the corner and the skin beyond it; that
-crossing, interpolated to sub-pixel, is the corner (docs/LIPWIDTH.md has the measurements).
+mouth opening, or the shadow at the corner of a smile) is followed outwards until it rises
+40 % of the way from the darkest level in the last part of the mouth before the corner to the
+skin beyond it; that crossing, interpolated to sub-pixel, is the corner (docs/LIPWIDTH.md has
+the measurements).
 
 Without the model, or when no face is found by it, :func:`colour_corners` segments the lips by
 pseudo-hue (R/(R+G)) in the mouth region of the face box: less accurate (2-7 px median on the
@@ -226,7 +227,8 @@ def _refine_once(patch: np.ndarray, left_px, right_px) -> tuple[np.ndarray, floa
         u = np.arange(u_rough - 0.35 * width, u_rough + 0.3 * width, step)
         prof = _band_profile(patch, origin, sign * axis, normal, u, half_band)
         # dark: the darkest part of the mouth near the corner (the line between closed lips,
-        # or the shadow at the corner of an open smile whose middle is bright teeth)
+        # or the shadow at the corner of an open smile whose middle is bright teeth); not the
+        # middle of an open mouth, whose depth would make the corner move with the jaw
         inner = prof[(u > u_rough - CORNER_ZONE * width) & (u < u_rough + 0.05 * width)]
         outer = prof[u > u_rough + 0.18 * width]
         if inner.size < 3 or outer.size < 3:

@@ -115,9 +115,9 @@ def render_mouth(roi_bgr: np.ndarray, width_px: float, open_px: float, jaw_px: f
                  origin_px=(0.0, 0.0)) -> np.ndarray:
     """Draw a mouth into a float32 ROI; corners at (MOUTH_CX +- width/2, MOUTH_CY) in frame px.
 
-    The opening (dark mouth, teeth) ends ``CLOSED_CORNER`` x width (+1 px) before each corner: there the
-    lips stay together and only the dark line between them runs on into the corner, as in a
-    real commissure. So the corners look the same whether the jaw is dropped or not."""
+    The opening (dark mouth, teeth) ends ``CLOSED_CORNER`` x width (+1 px) before each corner:
+    there the lips stay together and only the dark line between them runs on into the corner,
+    as in a real commissure. So the corners look the same whether the jaw is dropped or not."""
     cx = MOUTH_CX_PX - origin_px[0]
     cy = MOUTH_CY_PX - origin_px[1]
     half = width_px / 2.0

@@ -95,7 +95,8 @@ def test_width_range_is_a_real_speakers():
     assert narrow / videosynth.NEUTRAL_WIDTH_PX == pytest.approx(0.60)
     assert wide / videosynth.NEUTRAL_WIDTH_PX == pytest.approx(1.35)
     x0, _, x1, _ = videosynth._ROI
-    assert x0 + 25 < videosynth.MOUTH_CX_PX - wide / 2 and videosynth.MOUTH_CX_PX + wide / 2 < x1 - 25
+    cx = videosynth.MOUTH_CX_PX
+    assert x0 + 25 < cx - wide / 2 and cx + wide / 2 < x1 - 25
 
 
 def test_tracker_error_does_not_depend_on_the_jaw(tmp_path):
