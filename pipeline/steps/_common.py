@@ -39,6 +39,23 @@ def add_sweep_arguments(p):
     p.add_argument("--sweep", required=True, help="sweep id (the sheet's safe id)")
 
 
+_CODE_VERSION = []
+
+
+def code_version() -> str:
+    """Package version plus a hash of the package's sources, so that edits show."""
+    if not _CODE_VERSION:
+        import hashlib
+
+        root = Path(__file__).resolve().parents[1]
+        h = hashlib.sha256()
+        for f in sorted(root.rglob("*.py")):
+            h.update(str(f.relative_to(root)).encode())
+            h.update(f.read_bytes())
+        _CODE_VERSION.append(f"{__version__}+src.{h.hexdigest()[:12]}")
+    return _CODE_VERSION[0]
+
+
 def step_info(stage: str, options: dict | None = None, inputs: list | None = None) -> dict:
     """Provenance recorded in every output: code version, config hash, input hashes."""
     from pipeline.atomic import sha256_file
@@ -46,7 +63,7 @@ def step_info(stage: str, options: dict | None = None, inputs: list | None = Non
 
     return {
         "stage": stage,
-        "code_version": __version__,
+        "code_version": code_version(),
         "config_hash": config_hash(options or {}),
         "inputs": {str(p): sha256_file(p) for p in (inputs or []) if Path(p).is_file()},
     }

@@ -2,15 +2,10 @@
 
 from __future__ import annotations
 
-import os
+from pathlib import Path
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # small problems, one process per parameter
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-
-from pathlib import Path  # noqa: E402
-
-from pipeline.steps._common import (add_options_argument, log, parse_options,  # noqa: E402
-                                    setup_logging)
+from pipeline.steps._common import (add_options_argument, code_version, log, parse_options,
+                                    setup_logging, step_info)
 
 COLUMNS = ("param", "scheme", "model", "rmse", "rmse_C", "rmse_V", "n", "folds", "in_sample")
 
@@ -30,7 +25,6 @@ def run(args) -> int:
     import sys
     import time
 
-    from pipeline import __version__
     from pipeline.atomic import sha256_file, write_json, write_text
     from pipeline.errors import PipelineError
     from pipeline.evaluate import evaluate, fitted_rows, plot
@@ -65,7 +59,8 @@ def run(args) -> int:
         "rows": rows, "folds": k, "seed": seed, "starts": starts, "time_s": elapsed,
         "db": str(args.db), "db_sha256": sha256_file(args.db),
         "model": str(args.model), "seed_model": str(args.seed_model),
-        "code_version": __version__,
+        "code_version": code_version(),
+        "provenance": step_info("evaluate", opts, [args.db, args.model, args.seed_model]),
         "notes": "pattern: eq. 1 without the held-out patterns; dominance: refitted per fold; "
                  "seed: the random-search model as fitted on all patterns (in-sample); "
                  "baseline: each viseme's mean training target; fitted: in-sample RMSE of "

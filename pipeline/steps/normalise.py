@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pipeline.steps._common import log, setup_logging
+from pipeline.steps._common import log, setup_logging, step_info
 
 STAGE = "normalise"
 
@@ -50,7 +50,6 @@ def neutral_values(params: list[tuple[str, dict]], edge_s: float) -> dict:
 
 def run(args) -> int:
     setup_logging()
-    from pipeline import __version__
     from pipeline.atomic import sha256_file, write_json
     from pipeline.normalise import REST_EDGE_S, build_normalisation
     from pipeline.sweep import read_stage_h5
@@ -80,8 +79,9 @@ def run(args) -> int:
     doc["neutral_source"] = ("rest trials" if any(d["attrs"].get("kind") == "rest"
                                                   for _, d in params)
                              else f"first/last {REST_EDGE_S} s of every sweep")
-    doc["inputs"] = {str(p): sha256_file(p) for p in list(args.parameters) + list(args.targets)}
-    doc["code_version"] = __version__
+    doc["provenance"] = step_info("normalise", {}, list(args.parameters) + list(args.targets))
+    doc["inputs"] = doc["provenance"]["inputs"]
+    doc["code_version"] = doc["provenance"]["code_version"]
     for p, m in doc["parameters"].items():
         if not m["usable"]:
             log.warning("normalisation of %s unusable: %s", p, m.get("reason"))

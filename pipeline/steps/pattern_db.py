@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pipeline.steps._common import log, setup_logging
+from pipeline.steps._common import log, setup_logging, step_info
 
 STAGE = "pattern_db"
 
@@ -34,7 +34,6 @@ def read_target_records(paths) -> list[dict]:
 
 def run(args) -> int:
     setup_logging()
-    from pipeline import __version__
     from pipeline.atomic import sha256_file
     from pipeline.normalise import load_normalisation
     from pipeline.patterndb import save_pattern_db
@@ -44,9 +43,11 @@ def run(args) -> int:
     recs = read_target_records(args.targets)
     syl = next((int(r["attrs"]["syllable"]) for r in recs
                 if r["status"] == "ok" and "syllable" in r["attrs"]), 3)
+    prov = step_info("pattern_db", {"speaker": args.speaker},
+                     [args.normalisation] + list(args.targets))
     attrs = {"normalisation_sha256": sha256_file(args.normalisation),
-             "normalisation_file": str(args.normalisation), "code_version": __version__,
-             "n_target_files": len(recs)}
+             "normalisation_file": str(args.normalisation), "code_version": prov["code_version"],
+             "n_target_files": len(recs), "provenance": prov}
     db = build_pattern_db(args.speaker, recs, norm, syllable=syl, attrs=attrs)
     db.attrs.update(n_present=int(db.present.sum()), n_holes=len(db.holes))
     save_pattern_db(args.out, db)

@@ -35,6 +35,9 @@ def run(args) -> int:
             raise SystemExit(f"--demo-check needs --{' --'.join(missing)}")
         res = demo_check(args.db, args.model, args.truth,
                          [h for h in args.headcorrect if h], [w for w in args.lipwidth if w])
+        from pipeline.steps._common import step_info
+
+        res["provenance"] = step_info("demo_check", {}, [args.db, args.model, args.truth])
         write_json(args.out, res)
         log.info("demo check: pass=%s (db %s; head %s; lip width %s)", res["pass"],
                  {k: v.get("pass") for k, v in res["db"].items()}, res["head"].get("pass"),
