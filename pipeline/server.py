@@ -70,6 +70,22 @@ def run_via_server(path: str, argv: list[str]) -> int | None:
 # ------------------------------------------------------------------------------ server
 
 
+def _watch_client(conn) -> None:
+    """End this job's process group when the client goes away (Snakemake killed the job)."""
+    import signal
+    import threading
+
+    def watch():
+        try:
+            while conn.recv(1):
+                pass
+        except OSError:
+            pass
+        os.killpg(os.getpgid(0), signal.SIGKILL)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
 def _child(conn) -> None:
     """In the forked child: take over the client's stdio, environment and cwd, run the step."""
     import signal
@@ -84,6 +100,8 @@ def _child(conn) -> None:
         for target, fd in zip((0, 1, 2), fds):
             os.dup2(fd, target)
             os.close(fd)
+        os.setpgid(0, 0)  # the job and anything it starts form one group, ended together
+        _watch_client(conn)
         os.chdir(req["cwd"])
         os.environ.clear()
         os.environ.update(req["env"])

@@ -50,3 +50,33 @@ def test_falls_back_without_server(tmp_path):
     assert run_via_server(str(tmp_path / "none"), ["--help"]) is None
     r = _run(["--help"], str(tmp_path / "gone.sock"), tmp_path)
     assert r.returncode == 0 and "MASSY" in r.stdout
+
+
+def test_job_ends_when_its_client_is_killed(server, tmp_path):
+    """Snakemake kills a job's shell on interrupt: the forked job must not live on."""
+    import signal
+
+    env = {k: v for k, v in os.environ.items() if k != ENV}
+    env[ENV] = server
+    # synthesize waits on its stdin (our open pipe): a stand-in for a long job
+    p = subprocess.Popen([sys.executable, "-m", "pipeline", "synthesize", "--input", "-",
+                          "--model", "pattern", "--db", "none.h5", "--out", "o.csv"],
+                         stdin=subprocess.PIPE, env=env, cwd=tmp_path)
+    time.sleep(1.0)
+    before = _children_of_server(server)
+    assert before, "the job should be running in a child of the server"
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    for _ in range(50):
+        if not (_children_of_server(server) & before):
+            break
+        time.sleep(0.1)
+    assert not (_children_of_server(server) & before)
+
+
+def _children_of_server(path):
+    out = subprocess.run(["ps", "-eo", "pid,ppid,args"], capture_output=True, text=True).stdout
+    server_pids = {line.split()[0] for line in out.splitlines() if f"--socket {path}" in line
+                   and " serve " in line}
+    return {line.split()[0] for line in out.splitlines()[1:]
+            if line.split()[1] in server_pids}
