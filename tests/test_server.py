@@ -58,9 +58,9 @@ def test_job_ends_when_its_client_is_killed(server, tmp_path):
 
     env = {k: v for k, v in os.environ.items() if k != ENV}
     env[ENV] = server
-    # synthesize waits on its stdin (our open pipe): a stand-in for a long job
-    p = subprocess.Popen([sys.executable, "-m", "pipeline", "synthesize", "--input", "-",
-                          "--model", "pattern", "--db", "none.h5", "--out", "o.csv"],
+    # reading the session from stdin waits on our open pipe (our open pipe): a stand-in for a long job
+    p = subprocess.Popen([sys.executable, "-m", "pipeline", "ingest", "--session", "/dev/stdin",
+                          "--sweep", "x", "--out", "o.h5"],
                          stdin=subprocess.PIPE, env=env, cwd=tmp_path)
     time.sleep(1.0)
     before = _children_of_server(server)
