@@ -13,10 +13,12 @@ from pipeline.server import ENV, run_via_server, start, stop
 @pytest.fixture(scope="module")
 def server():
     proc, path = start()
-    for _ in range(200):  # wait until the preloading is done and it listens
+    for _ in range(1200):  # wait until the preloading is done and it listens
         if os.path.exists(path):
             break
         time.sleep(0.05)
+    else:
+        pytest.fail("the server did not listen within 60 s")
     yield path
     stop(proc)
 
@@ -58,7 +60,7 @@ def test_job_ends_when_its_client_is_killed(server, tmp_path):
 
     env = {k: v for k, v in os.environ.items() if k != ENV}
     env[ENV] = server
-    # reading the session from stdin waits on our open pipe (our open pipe): a stand-in for a long job
+    # reading the session from stdin waits on our open pipe (a stand-in for a long job)
     p = subprocess.Popen([sys.executable, "-m", "pipeline", "ingest", "--session", "/dev/stdin",
                           "--sweep", "x", "--out", "o.h5"],
                          stdin=subprocess.PIPE, env=env, cwd=tmp_path)
@@ -75,7 +77,7 @@ def test_job_ends_when_its_client_is_killed(server, tmp_path):
 
 
 def _children_of_server(path):
-    out = subprocess.run(["ps", "-eo", "pid,ppid,args"], capture_output=True, text=True).stdout
+    out = subprocess.run(["ps", "-ww", "-eo", "pid,ppid,args"], capture_output=True, text=True).stdout
     server_pids = {line.split()[0] for line in out.splitlines() if f"--socket {path}" in line
                    and " serve " in line}
     return {line.split()[0] for line in out.splitlines()[1:]
