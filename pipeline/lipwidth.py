@@ -12,6 +12,7 @@ import numpy as np
 
 REST_S = 0.3            # rest at each end of a sweep used for the neutral width
 MAX_GAP_FRAMES = 3      # gaps up to this long are bridged before smoothing
+MIN_OFFSET_CORR = 0.5   # below it the two apertures agree too little to judge the offset
 
 
 def frame_times_s(n_frames: int, fps: float, offset_s: float = 0.0) -> np.ndarray:
@@ -170,7 +171,8 @@ def offset_check(frame_t_s, video_aperture_px, ema_t_s, ema_aperture_mm, fps: fl
     configured frame times the EMA shows the same movement (the offset should be increased by
     it); ``ok`` is False when it exceeds one frame. Both signals are z-scored; the EMA one is
     interpolated at the shifted frame times. ``lag_s`` is NaN when too few frames overlap or
-    the mouth hardly moves.
+    the mouth hardly moves (correlation below ``MIN_OFFSET_CORR``: on the demo corpus a best
+    correlation of 0.3-0.5 came with lags of 3-10 frames at a correct offset).
     """
     tv = np.asarray(frame_t_s, dtype=float)
     av = np.asarray(video_aperture_px, dtype=float)
@@ -195,7 +197,7 @@ def offset_check(frame_t_s, video_aperture_px, ema_t_s, ema_aperture_mm, fps: fl
         r = float(np.corrcoef(a, e)[0, 1])
         if r > best[0]:
             best = (r, float(lag), int(sel.sum()))
-    if not np.isfinite(best[0]) or best[0] < 0.3:
+    if not np.isfinite(best[0]) or best[0] < MIN_OFFSET_CORR:
         result["corr"] = float(best[0]) if np.isfinite(best[0]) else float("nan")
         return result
     r, lag, n = best
