@@ -198,64 +198,62 @@ def find_spikes(pos_mm: np.ndarray, threshold_mm: float, width: int = 5) -> np.n
     leave and come back within two samples). NaN samples are never spikes."""
     x = np.asarray(pos_mm, float)
     n = x.shape[0]
+    out = np.zeros(x.shape[:2], bool)
     if threshold_mm <= 0 or n < width:
-        return np.zeros(x.shape[:2], bool)
+        return out
+    # only a sample that jumps more than half the threshold from a neighbour can be one: with
+    # both neighbours nearer, three of the five lie within that half and so does the median
+    with np.errstate(invalid="ignore"):
+        step = np.linalg.norm(np.diff(x, axis=0), axis=2)
+    step = np.where(np.isfinite(step), step, 0.0)
+    near = np.zeros(x.shape[:2], bool)
+    near[1:] |= step > 0.5 * threshold_mm
+    near[:-1] |= step > 0.5 * threshold_mm
+    ks, cs = np.nonzero(near)
+    if ks.size == 0:
+        return out
     h = width // 2
     pad = np.concatenate([np.repeat(x[:1], h, 0), x, np.repeat(x[-1:], h, 0)])
-    if width == 5:
-        # the common case, much faster than np.median over windows: a 5-input median
-        # network of elementwise min/max on shifted copies (same result); only windows that
-        # hold a NaN take nanmedian
-        shifted = [pad[k:k + n] for k in range(5)]
-        med = _median5(*shifted)
-        nanwin = np.isnan(shifted[0])
-        for sh in shifted[1:]:
-            nanwin |= np.isnan(sh)
-        if nanwin.any():
-            win = np.lib.stride_tricks.sliding_window_view(pad, width, axis=0)
-            with np.errstate(invalid="ignore"), warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows: no spike
-                med[nanwin] = np.nanmedian(win[nanwin], axis=-1)
-        with np.errstate(invalid="ignore"):
-            return np.linalg.norm(x - med, axis=2) > threshold_mm
-    win = np.lib.stride_tricks.sliding_window_view(pad, width, axis=0)  # (n, c, 2, w)
+    win = np.stack([pad[ks + j, cs] for j in range(width)], axis=-1)  # (m, 2, width)
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows: no spike
-        med = np.nanmedian(win, axis=-1) if np.isnan(win).any() else np.median(win, axis=-1)
-        dev = np.linalg.norm(x - med, axis=2)
-        return dev > threshold_mm
+        med = np.nanmedian(win, axis=-1)
+        dev = np.linalg.norm(x[ks, cs] - med, axis=1)
+    out[ks[dev > threshold_mm], cs[dev > threshold_mm]] = True
+    return out
 
 
 def find_frozen(pos_mm: np.ndarray, jump_mm: float) -> list[tuple[int, int, int]]:
     """Runs where a coil reads one exact position (both axes, 2+ samples; zeros included)
-    entered and left by jumps of more than ``jump_mm`` (one jump at a sweep end): the codes a device writes for a lost
-    coil (a constant value, zeros). ``[(coil, start, stop)]`` in samples. A coil frozen at its
-    last true position has no jump and is not found (docs/HARDENING.md)."""
+    entered and left by jumps of more than ``jump_mm`` (one jump at a sweep end): the codes
+    a device writes for a lost coil (a constant value, zeros). ``[(coil, start, stop)]`` in
+    samples. A coil frozen at its last true position has no jump and is not found
+    (docs/HARDENING.md)."""
     x = np.asarray(pos_mm, float)
     n = x.shape[0]
     out = []
     if n < 2 or jump_mm <= 0:
         return out
-    same = np.all(x[1:] == x[:-1], axis=2)  # (n-1, c): sample k+1 repeats sample k
-    if not same.any():
-        return out
-    # runs of repeats of every coil at once (vectorised: quantised holds repeat often)
-    m = np.zeros((same.shape[1], n + 1), np.int8)
-    m[:, 1:n] = same.T
-    d = np.diff(m, axis=1)
-    cs, a = np.nonzero(d == 1)  # coil-major, so starts and ends pair up
-    b = np.nonzero(d == -1)[1] + 1  # the run covers samples a .. b-1
-    first = x[a, cs]
+    d = np.diff(x, axis=0)
+    step = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)  # NaN next to NaN
     with np.errstate(invalid="ignore"):
-        # a NaN neighbour (sentinel) neither confirms nor refutes a jump
-        j0 = np.where(a > 0, np.linalg.norm(first - x[np.maximum(a - 1, 0), cs], axis=1), np.nan)
-        j1 = np.where(b < n, np.linalg.norm(x[b - 1, cs] - x[np.minimum(b, n - 1), cs], axis=1),
-                      np.nan)
-        k0, k1 = np.isfinite(j0), np.isfinite(j1)
-        ok = (np.isfinite(first).all(axis=1) & (k0 | k1) & (~k0 | (j0 > jump_mm))
-              & (~k1 | (j1 > jump_mm)))
-    out += [(int(c), int(s), int(e)) for c, s, e in zip(cs[ok], a[ok], b[ok])]
-    return out
+        if not (step > jump_mm).any():  # no jump at all: nothing to find (the usual case)
+            return out
+    same = np.all(d == 0.0, axis=2)  # (n-1, c): sample k+1 repeats sample k
+    # all coils at once: columns laid end to end, a False row between them
+    flat = np.vstack([same, np.zeros((1, same.shape[1]), bool)]).T.ravel()
+    runs = nan_runs(flat)
+    c, a = np.divmod(runs[:, 0], n)
+    b = runs[:, 1] - c * n + 1  # the run covers samples a..b-1
+    # a NaN neighbour (sentinel) neither confirms nor refutes a jump
+    jin = np.where(a > 0, step[np.maximum(a - 1, 0), c], np.nan)
+    jout = np.where(b < n, step[np.minimum(b - 1, n - 2), c], np.nan)
+    known_in, known_out = np.isfinite(jin), np.isfinite(jout)
+    with np.errstate(invalid="ignore"):
+        ok = (known_in | known_out) & (~known_in | (jin > jump_mm)) & \
+            (~known_out | (jout > jump_mm)) & np.isfinite(x[a, c]).all(axis=1)
+    out = [(int(ci), int(i), int(j)) for ci, i, j in zip(c[ok], a[ok], b[ok])]
+    return sorted(out)
 
 
 def find_reference_slip(nose_mm, incisor_mm, fs_hz: float, tolerance_mm: float,
@@ -268,12 +266,13 @@ def find_reference_slip(nose_mm, incisor_mm, fs_hz: float, tolerance_mm: float,
     w = max(3, int(round(window_s * fs_hz)) | 1)
     if tolerance_mm <= 0 or ok.sum() < 2 * w:
         return None
-    from scipy.ndimage import median_filter
-
     idx = np.flatnonzero(ok)
     dd = d[ok]
-    m = median_filter(dd, size=w, mode="nearest")
+    if float(dd.max() - dd.min()) <= tolerance_mm:  # a running median stays within the range
+        return None
     h = w // 2
+    padded = np.concatenate([np.full(h, dd[0]), dd, np.full(h, dd[-1])])
+    m = np.median(np.lib.stride_tricks.sliding_window_view(padded, w), axis=1)
     core = m[h:len(m) - h]  # away from the ends, where the window is lopsided
     if core.size < 2 or float(core.max() - core.min()) <= tolerance_mm:
         return None
