@@ -8,7 +8,9 @@ and may not leave it.
 
 from __future__ import annotations
 
+import functools
 import hashlib
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,14 +31,32 @@ def safe_sweep_id(raw_id: str) -> str:
     return f"{slug}~{hashlib.sha256(raw_id.encode()).hexdigest()[:8]}".replace("~", "_h")
 
 
+@functools.lru_cache(maxsize=64)
+def _resolved(folder: Path) -> Path:
+    return folder.resolve()
+
+
+def check_relative(rel: str, what: str, source) -> None:
+    """Refuse absolute paths and paths whose ``..`` parts leave the folder (lexically; links
+    are checked by :func:`resolve_inside` where a file is used)."""
+    if (Path(rel).is_absolute() or rel.startswith(("/", "\\")) or re.match(r"^[A-Za-z]:", rel)):
+        raise ConfigError(f"{source}: {what} {rel!r}: expected a path relative to the session "
+                          f"folder, found an absolute path")
+    norm = os.path.normpath(rel.replace("\\", "/"))
+    if norm == ".." or norm.startswith("../"):
+        raise ConfigError(f"{source}: {what} {rel!r}: expected a path inside the session "
+                          f"folder, found one that leaves it")
+
+
 def resolve_inside(folder: Path, rel: str, what: str, source) -> Path:
-    """``folder/rel``, refusing absolute paths and any path that leaves ``folder``."""
+    """``folder/rel``, refusing absolute paths and any path that leaves ``folder`` (also
+    through a symbolic link)."""
     p = Path(rel)
     if p.is_absolute() or rel.startswith(("/", "\\")) or re.match(r"^[A-Za-z]:", rel):
         raise ConfigError(f"{source}: {what} {rel!r}: expected a path relative to the session "
                           f"folder, found an absolute path")
     full = (folder / p).resolve()
-    if not full.is_relative_to(folder.resolve()):
+    if not full.is_relative_to(_resolved(Path(folder))):
         raise ConfigError(f"{source}: {what} {rel!r}: expected a path inside {folder}, "
                           f"found one that leaves it")
     return folder / p
@@ -87,11 +107,9 @@ def load_session(path) -> Session:
                                   f"format_options (the AG100 file prefix)")
         elif "file" not in s:
             raise ConfigError(f"{path}: sweeps[{i}] ({s['id']!r}): expected 'file'")
-        for key in ("file", "labels", "video"):
+        for key in ("file", "labels", "video", "study"):
             if key in s:
-                resolve_inside(path.parent, s[key], f"sweeps[{i}].{key}", path)
-        if "study" in s:
-            resolve_inside(path.parent, s["study"], f"sweeps[{i}].study", path)
+                check_relative(s[key], f"sweeps[{i}].{key}", path)
     return Session(path, doc)
 
 
