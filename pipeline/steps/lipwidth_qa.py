@@ -123,8 +123,10 @@ def run(args) -> int:
                 thumbs.append((thumbnail(frames[i], lw["corners_px"][i]), f"{lab} {tt:.2f}s"))
 
     ncol = max(1, len(thumbs))
-    fig = plt.figure(figsize=(max(8.0, 1.6 * ncol), 5.5), constrained_layout=True)
-    gs = fig.add_gridspec(2, ncol, height_ratios=[2.2, 1.0])
+    # fixed margins: a layout engine costs more than the rest of the figure
+    fig = plt.figure(figsize=(max(8.0, 1.6 * ncol), 5.5))
+    gs = fig.add_gridspec(2, ncol, height_ratios=[2.2, 1.0], left=0.08, right=0.98,
+                          top=0.93, bottom=0.04, hspace=0.35, wspace=0.05)
     ax = fig.add_subplot(gs[0, :])
     if lw is not None:
         t = np.asarray(lw["frame_t_s"], dtype=float)
@@ -145,7 +147,7 @@ def run(args) -> int:
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("EMA time (s)")
         ax.set_ylabel("corner distance (px)")
-        ax.legend(fontsize=7, loc="best")
+        ax.legend(fontsize=7, loc="upper right")
         if tg is None:
             ax.text(0.01, 0.02, f"targets {tg_note}", transform=ax.transAxes, fontsize=8,
                     color="C3")
