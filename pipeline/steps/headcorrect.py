@@ -67,7 +67,8 @@ def run(args) -> int:
     info = step_info(STAGE, opts, [args.sweep_file, args.reference])
     sweep, status = read_sweep(args.sweep_file)
     if sweep is None:
-        write_json(args.qc, {"status": status["status"], "reason": status["reason"]})
+        write_json(args.qc, {"status": status["status"], "reason": status["reason"],
+                             "provenance": info})
         return upstream_rejected(status, STAGE, args.out, info)
     reference = json.loads(Path(args.reference).read_text(encoding="utf-8"))
 
@@ -76,11 +77,11 @@ def run(args) -> int:
             corrected, qc = correct_sweep(sweep, reference, opts)
         except PipelineError as e:
             write_json(args.qc, {"status": "rejected", "name": sweep.name,
-                                 "reason": f"{STAGE}: {e}"})
+                                 "reason": f"{STAGE}: {e}", "provenance": info})
             raise
         write_sweep(args.out, corrected, STAGE, info=info, qc=qc)
         write_json(args.qc, {"status": "ok", "name": sweep.name, "speaker": sweep.speaker,
-                             **qc_scalars(qc)})
+                             **qc_scalars(qc), "provenance": info})
         log.info("%s: %d samples masked by rigidity, %d gaps filled, %d left", sweep.name,
                  qc["n_masked_rigidity"], qc["gaps_filled"], qc["gaps_left"])
 
