@@ -207,8 +207,6 @@ def test_per_sweep_outputs_record_provenance(two_runs):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="some aggregates record no config hash or no input hashes yet "
-                          "(see docs/REPRODUCIBILITY.md)", strict=False)
 def test_aggregates_record_provenance(two_runs):
     a, _ = two_runs
     rep = cmp.provenance_report(a / "derived")

@@ -47,7 +47,8 @@ def run(args) -> int:
                      [args.normalisation] + list(args.targets))
     attrs = {"normalisation_sha256": sha256_file(args.normalisation),
              "normalisation_file": str(args.normalisation), "code_version": prov["code_version"],
-             "n_target_files": len(recs), "provenance": prov}
+             "n_target_files": len(recs), "config_hash": prov["config_hash"],
+             "inputs": prov["inputs"]}
     db = build_pattern_db(args.speaker, recs, norm, syllable=syl, attrs=attrs)
     db.attrs.update(n_present=int(db.present.sum()), n_holes=len(db.holes))
     save_pattern_db(args.out, db)
