@@ -27,6 +27,7 @@ sys.path.insert(0, str(ROOT))
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
+from pipeline.video import decode_frames  # noqa: E402
 from pipeline import facemesh, videosynth  # noqa: E402
 from pipeline.steps.fetch_model import ensure_model  # noqa: E402
 
@@ -34,15 +35,7 @@ GRID = ROOT.parent / "shared" / "data" / "real" / "video" / "grid"
 
 
 def frames_of(path):
-    cap = cv2.VideoCapture(str(path))
-    out = []
-    while True:
-        ok, fr = cap.read()
-        if not ok:
-            break
-        out.append(fr)
-    cap.release()
-    return out
+    return decode_frames(path)[0]
 
 
 def best_rate(fn, n_frames, repeats):

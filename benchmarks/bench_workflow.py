@@ -73,7 +73,9 @@ def main():
         shutil.rmtree(work / d, ignore_errors=True)
     dt_full, log_full = sh(f"{snake} all", work)
     n_full = sum(jobs_run(log_full).values())
+    print(f"full rebuild        : {dt_full:7.1f} s  ({n_full} jobs)", flush=True)
     dt_noop, log_noop = sh(f"{snake} all", work)
+    print(f"no-op rerun         : {dt_noop:7.1f} s", flush=True)
 
     # change one raw sweep: rewrite one AG100 coordinate file with one sample altered
     raw = sorted((work / "raw" / "demo").rglob("*.0[0-9][0-9]"))
@@ -86,8 +88,9 @@ def main():
 
     dag = {}
     for n in (1, args.speakers):
-        cfg = f"--config demo='{{speakers: {n}}}'" if n > 1 else ""
-        dag[n], _ = sh(f"{snake} -n all {cfg} --quiet rules", work)
+        (work / f"speakers_{n}.yaml").write_text(f"demo:\n  speakers: {n}\n")
+        dag[n], _ = sh(f"{snake} -n all --configfile config/config.yaml speakers_{n}.yaml "
+                       f"--quiet rules", work)
 
     goals = {"full": 90.0, "noop": 3.0, "one": 15.0, "dag": 5.0}
     print(f"full rebuild        : {dt_full:7.1f} s  ({n_full} jobs)   goal {goals['full']:.0f} s"

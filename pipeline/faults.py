@@ -207,25 +207,10 @@ def _third_vowel(ivs) -> int:
 
 def _shift_video(path, frames_dropped: int) -> None:
     """Rewrite an MJPG video without its first frames (the video then starts late)."""
-    import cv2
+    from pipeline.video import decode_frames, write_mjpg
 
-    from pipeline.atomic import atomic_path
-
-    cap = cv2.VideoCapture(str(path))
-    fps = cap.get(cv2.CAP_PROP_FPS)
-    frames = []
-    while True:
-        ok, fr = cap.read()
-        if not ok:
-            break
-        frames.append(fr)
-    cap.release()
-    h, w = frames[0].shape[:2]
-    with atomic_path(path, suffix=".tmp.avi") as tmp:
-        vw = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"MJPG"), fps, (w, h))
-        for fr in frames[frames_dropped:]:
-            vw.write(fr)
-        vw.release()
+    frames, fps, _ = decode_frames(path)
+    write_mjpg(path, frames[frames_dropped:], fps)
 
 
 def apply_faults(folder, session_doc: dict, faults: list[dict]) -> None:
@@ -236,7 +221,7 @@ def apply_faults(folder, session_doc: dict, faults: list[dict]) -> None:
 
     import numpy as np
 
-    from pipeline.atomic import write_bytes, write_text
+    from pipeline.atomic import write_bytes
 
     folder = Path(folder)
     entries = {e["id"]: e for e in session_doc["sweeps"]}

@@ -10,7 +10,9 @@ def qa_inputs(wc):
         "segments": [f"{d}/segments/{s}.h5" for s in sweeps],
         "targets": [f"{d}/targets/{s}.h5" for s in sweeps],
         "lipwidth": [f"{d}/lipwidth/{s}.h5" for s in sweeps],
-        "normalisation": f"{d}/normalisation.json",
+        # ancient: a plot is redrawn when its own sweep changes, not every time another sweep
+        # moves the corpus normalisation (docs/WORKFLOW.md; --forcerun qa_pattern redraws all)
+        "normalisation": ancient(f"{d}/normalisation.json"),
     }
 
 

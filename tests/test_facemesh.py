@@ -7,6 +7,7 @@ import pytest
 
 cv2 = pytest.importorskip("cv2")
 
+from pipeline.video import decode_frames  # noqa: E402
 from pipeline import facemesh, lipwidth, videosynth  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,15 +36,7 @@ def _clips():
 
 
 def _frames(path):
-    cap = cv2.VideoCapture(str(path))
-    out = []
-    while True:
-        ok, fr = cap.read()
-        if not ok:
-            break
-        out.append(fr)
-    cap.release()
-    return out
+    return decode_frames(path)[0]
 
 
 @pytest.fixture(scope="module")

@@ -8,21 +8,14 @@ import pytest
 cv2 = pytest.importorskip("cv2")
 pytest.importorskip("skimage")
 
+from pipeline.video import decode_frames
 from pipeline import facemesh, lipwidth, videosynth  # noqa: E402
 
 MODEL = Path(__file__).resolve().parents[1] / "resources" / "face_landmark.tflite"
 
 
 def _read(path):
-    cap = cv2.VideoCapture(str(path))
-    fps = cap.get(cv2.CAP_PROP_FPS)
-    frames = []
-    while True:
-        ok, fr = cap.read()
-        if not ok:
-            break
-        frames.append(fr)
-    cap.release()
+    frames, fps, _ = decode_frames(path)
     return frames, fps
 
 

@@ -62,25 +62,12 @@ def load_model(path):
 def read_video(path, fps_expected: float, fps_tolerance: float = 0.01):
     """All frames (list of BGR uint8) and the container's frame rate; VideoMissing when the
     file is absent, unreadable, truncated or at another frame rate than the session's."""
-    import cv2
+    from pipeline.video import decode_frames
 
     p = Path(path)
     if not p.is_file():
         raise VideoMissing(f"{p}: video file not found")
-    cap = cv2.VideoCapture(str(p))
-    if not cap.isOpened():
-        raise VideoMissing(f"{p}: unreadable video (OpenCV cannot open it)")
-    try:
-        fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
-        claimed = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
-        frames = []
-        while True:
-            ok, fr = cap.read()
-            if not ok:
-                break
-            frames.append(fr)
-    finally:
-        cap.release()
+    frames, fps, claimed = decode_frames(p)
     if not frames:
         raise VideoMissing(f"{p}: unreadable video (no frame could be decoded)")
     if claimed > 0 and len(frames) < claimed - max(1, int(0.02 * claimed)):
