@@ -12,14 +12,24 @@ from pipeline.errors import ConfigError
 SCHEMA_DIR = Path(__file__).resolve().parents[1] / "schemas"
 
 
+def _safe_load(stream):
+    """``yaml.safe_load`` with libyaml's parser when present: the same safe constructor (no
+    Python tags), 8x faster on a 137-sweep session."""
+    import yaml
+
+    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)(stream)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
+
+
 def _load_yaml(path):
     import yaml
 
-    # the C loader is the same safe loader (no Python tags), 8x faster on a 137-sweep session
-    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
     try:
         with open(path, encoding="utf-8") as fh:
-            return yaml.load(fh, Loader=loader)  # noqa: S506 - a SafeLoader
+            return _safe_load(fh)
     except FileNotFoundError:
         raise ConfigError(f"{path}: file not found") from None
     except yaml.YAMLError as e:
