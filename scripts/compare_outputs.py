@@ -150,11 +150,31 @@ def output_files(root: Path, patterns=("**/*.h5", "**/*.json", "**/*.csv")) -> l
                    if p.is_file()})
 
 
+def _forgive_volatile_inputs(files: dict) -> None:
+    """A recorded input hash may differ only because that input differs in volatile keys
+    (a model file's wall time): such a difference is not one of content."""
+    def same_content(path_in_record: str) -> bool:
+        for rel, r in files.items():
+            if path_in_record.endswith("/" + rel) or path_in_record == rel:
+                return r["content_equal"]
+        return False
+
+    for _ in range(3):  # a chain of inputs settles in a few passes
+        for r in files.values():
+            if r["content_equal"]:
+                continue
+            rest = [d for d in r["differences"]
+                    if not ("/inputs/" in d and same_content(d.split("/inputs/", 1)[1]))]
+            if not rest and r["differences"]:
+                r["differences"], r["content_equal"] = [], True
+
+
 def compare_trees(dir_a, dir_b, digits: int | None = None) -> dict:
     """Every output of two trees: ``{"files": {rel: result}, "only_a", "only_b", "equal"}``."""
     dir_a, dir_b = Path(dir_a), Path(dir_b)
     fa, fb = set(output_files(dir_a)), set(output_files(dir_b))
     files = {rel: compare_file(dir_a / rel, dir_b / rel, digits) for rel in sorted(fa & fb)}
+    _forgive_volatile_inputs(files)
     only_a, only_b = sorted(fa - fb), sorted(fb - fa)
     equal = not only_a and not only_b and all(r["content_equal"] for r in files.values())
     return {"files": files, "only_a": only_a, "only_b": only_b, "equal": equal,

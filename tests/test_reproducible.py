@@ -82,6 +82,21 @@ def test_json_volatile_keys_and_rounding(tmp_path):
     assert cmp.compare_file(a, b, digits=10)["content_equal"]
 
 
+def test_input_hash_of_a_file_that_differs_only_in_wall_time_is_no_difference(tmp_path):
+    import hashlib
+
+    for run, t in (("a", 1.0), ("b", 2.0)):
+        d = tmp_path / run / "spk"
+        d.mkdir(parents=True)
+        model = json.dumps({"I": [0.1], "time_s": t})
+        (d / "model.json").write_text(model)
+        sha = hashlib.sha256(model.encode()).hexdigest()
+        (d / "eval.json").write_text(json.dumps(
+            {"rmse": 0.2, "provenance": {"inputs": {"derived/spk/model.json": sha}}}))
+    res = cmp.compare_trees(tmp_path / "a", tmp_path / "b")
+    assert res["equal"], res["files"]
+
+
 def test_trees_report_missing_files(tmp_path):
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
