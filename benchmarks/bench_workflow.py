@@ -48,7 +48,7 @@ def copy_project(dst: Path):
 
 def jobs_run(log: str) -> dict:
     counts = {}
-    for m in re.finditer(r"^rule (\w+):", log, flags=re.M):
+    for m in re.finditer(r"^(?:local)?rule (\w+):", log, flags=re.M):
         counts[m.group(1)] = counts.get(m.group(1), 0) + 1
     return counts
 

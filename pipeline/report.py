@@ -947,6 +947,28 @@ def head_error_mm(sweep, truth_pos, truth_roles=None) -> dict:
     return {"rms_mm": rms, "rms_aligned_mm": aligned, "n": int(ok.sum())}
 
 
+
+def _with_truth(paths, read, truth: dict, key: str, per: dict, missing_note: str):
+    """``(name, data, truth entry)`` of each readable, usable output whose sweep has ``key``
+    in the ground truth; the others get a note in ``per``."""
+    from pipeline.errors import PipelineError
+
+    for path in paths:
+        try:
+            data, st = read(path)
+        except PipelineError as e:
+            per[Path(path).stem] = {"note": str(e)}
+            continue
+        name = st.get("name") or Path(path).stem
+        if data is None:
+            per[name] = {"note": f"{st['status']}: {st['reason']}"}
+            continue
+        t = truth["sweeps"].get(name) or truth["sweeps"].get(Path(path).stem)
+        if not t or key not in t:
+            per[name] = {"note": missing_note}
+            continue
+        yield name, data, t
+
 def demo_check(db_path, model_path, truth_path, headcorrect=(), lipwidth=()) -> dict:
     """Compare the pipeline's outputs with the virtual speaker's ground truth (issue 6)."""
     from pipeline.errors import PipelineError
@@ -1007,20 +1029,8 @@ def demo_check(db_path, model_path, truth_path, headcorrect=(), lipwidth=()) -> 
                                "I_max_abs": float(np.nanmax(np.abs(mi - ti))),
                                "D_max_abs": float(np.nanmax(np.abs(md - td)))}
     per, all_err = {}, []
-    for path in headcorrect:
-        try:
-            sweep, st = read_sweep(path)
-        except PipelineError as e:
-            per[Path(path).stem] = {"note": str(e)}
-            continue
-        name = st.get("name") or Path(path).stem
-        if sweep is None:
-            per[name] = {"note": f"{st['status']}: {st['reason']}"}
-            continue
-        t = truth["sweeps"].get(name) or truth["sweeps"].get(Path(path).stem)
-        if not t or "pos" not in t:
-            per[name] = {"note": "no truth for this sweep"}
-            continue
+    for name, sweep, t in _with_truth(headcorrect, read_sweep, truth, "pos", per,
+                                      "no truth for this sweep"):
         e = head_error_mm(sweep, t["pos"], t.get("roles"))
         per[name] = e
         if np.isfinite(e["rms_mm"]):
@@ -1036,20 +1046,8 @@ def demo_check(db_path, model_path, truth_path, headcorrect=(), lipwidth=()) -> 
     else:
         out["head"] = {"rms_mm": None, "pass": None, "n_sweeps": 0, "per_sweep": per}
     per, errs = {}, []
-    for path in lipwidth:
-        try:
-            data, st = read_stage_h5(path)
-        except PipelineError as e:
-            per[Path(path).stem] = {"note": str(e)}
-            continue
-        name = st.get("name") or Path(path).stem
-        if data is None:
-            per[name] = {"note": f"{st['status']}: {st['reason']}"}
-            continue
-        t = truth["sweeps"].get(name) or truth["sweeps"].get(Path(path).stem)
-        if not t or "lipw" not in t:
-            per[name] = {"note": "no true lip width for this sweep"}
-            continue
+    for name, data, t in _with_truth(lipwidth, read_stage_h5, truth, "lipw", per,
+                                     "no true lip width for this sweep"):
         w = np.asarray(data.get("width_px", []), float)
         v = np.asarray(data.get("valid", np.ones(len(w))), bool)
         tw = np.asarray(t["lipw"], float)

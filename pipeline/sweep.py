@@ -243,11 +243,7 @@ def read_stage_h5(path) -> tuple[dict | None, dict]:
     """
     import h5py
 
-    try:
-        f = h5py.File(path, "r")
-    except OSError as e:
-        raise InputError(path, "file", "an HDF5 stage file", str(e)) from None
-    with f:
+    with _open_h5(path, "an HDF5 stage file") as f:
         status = _status_from(f, path)
         if status["status"] != "ok":
             return None, status
@@ -263,13 +259,18 @@ def read_stage_h5(path) -> tuple[dict | None, dict]:
 
 def read_status(path) -> dict:
     """``{"status", "stage", "reason", "name", "speaker", "info"}`` of a sweep file."""
+    with _open_h5(path, "an HDF5 sweep file") as f:
+        return _status_from(f, path)
+
+
+def _open_h5(path, what: str):
+    """The file opened for reading; an InputError naming it when it is not HDF5."""
     import h5py
 
     try:
-        with h5py.File(path, "r") as f:
-            return _status_from(f, path)
+        return h5py.File(path, "r")
     except OSError as e:
-        raise InputError(path, "file", "an HDF5 sweep file", str(e)) from None
+        raise InputError(path, "file", what, str(e)) from None
 
 
 def _status_from(f, path) -> dict:
@@ -290,13 +291,7 @@ def read_sweep(path) -> tuple[Sweep | None, dict]:
 
     ``status["qc"]`` holds the stage's QC scalars and arrays when present.
     """
-    import h5py
-
-    try:
-        f = h5py.File(path, "r")
-    except OSError as e:
-        raise InputError(path, "file", "an HDF5 sweep file", str(e)) from None
-    with f:
+    with _open_h5(path, "an HDF5 sweep file") as f:
         status = _status_from(f, path)
         if status["status"] != "ok":
             return None, status
