@@ -135,6 +135,27 @@ def _child(conn) -> None:
         os._exit(code & 0xFF)
 
 
+def _warm_up() -> None:
+    """Pay once the first-use costs every plotting job would pay again (fonts, the Agg
+    renderer, PNG writing): about 0.1 s of each of the ~270 QA jobs."""
+    try:
+        import io
+
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(2, 2))
+        ax.plot([0, 1], [0, 1], label="a")
+        ax.set_title("warm-up")
+        ax.legend(loc="upper right")
+        fig.savefig(io.BytesIO(), format="png")
+        plt.close(fig)
+    except Exception:  # only speed is at stake
+        pass
+
+
 def serve(path: str, parent_pid: int | None = None, idle_s: float = 3600.0,
           preload=PRELOAD) -> None:
     """Import ``preload``, then fork one child per connection until the parent is gone."""
@@ -147,6 +168,7 @@ def serve(path: str, parent_pid: int | None = None, idle_s: float = 3600.0,
             importlib.import_module(mod)
         except Exception:  # a missing optional module only costs speed
             pass
+    _warm_up()
     signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # children are reaped by the kernel
 
     def _terminate(signum, frame):
