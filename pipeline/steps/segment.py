@@ -65,14 +65,14 @@ def segment_sweep(sweep, entry: dict, labels_path, annotations: dict, opts: dict
 
 def run(args) -> int:
     setup_logging()
-    from pipeline.session import load_session, sweep_sheet
+    from pipeline.session import load_session, resolve_inside
     from pipeline.sweep import read_status, read_sweep, write_stage_h5
 
     opts = parse_options(args)
     session = load_session(args.session)
     entry = session.sweep_entry(args.sweep)
-    row = next(r for r in sweep_sheet(session) if r["sweep"] == args.sweep)
-    labels = row["labels"]
+    labels = (str(resolve_inside(session.folder, entry["labels"], "labels", session.path))
+              if entry.get("labels") else None)
     info = step_info(STAGE, opts, [args.session, args.sweep_file, args.ingested]
                      + ([labels] if labels else []))
     info.update(pattern=entry.get("pattern", ""), kind=entry.get("kind", "pattern"))
