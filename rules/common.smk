@@ -15,7 +15,6 @@ DERIVED = config["derived"]
 REPORTS = config["reports"]
 DEMO = config["demo"]
 DEMO_MODE = bool(DEMO["enabled"]) and Path(config["raw"]) == Path(DEMO["folder"])
-PY = "python -m pipeline"
 
 
 def _demo_sessions():
@@ -138,3 +137,52 @@ def final_outputs():
         out += [f"{REPORTS}/qa/{spk}/{p}.png" for p in patterns_of(spk)]
     out.append(f"{REPORTS}/index.html")
     return out
+
+
+# input functions of the stage rules (kept here: .smk files of rules hold only rules)
+
+
+def reference_inputs(wc):
+    """The ingested sweeps that set the session's reference angle (bite plate or rest trials)."""
+    path, sess, rows = SESSIONS[wc.speaker]
+    bite = sess.doc.get("reference", {}).get("bite_plate")
+    kinds = ["bite_plate"] if config["headmotion"]["reference_angle"] == "bite_plate" else ["rest", "bite_plate"]
+    chosen = [r["sweep"] for r in rows if r["kind"] in kinds]
+    if bite:
+        from pipeline.session import safe_sweep_id
+
+        chosen = [safe_sweep_id(bite)]
+    return [f"{DERIVED}/{wc.speaker}/ingest/{s}.h5" for s in chosen]
+
+
+def qa_inputs(wc):
+    sweeps = sweeps_of_pattern(wc.speaker, wc.pattern)
+    d = f"{DERIVED}/{wc.speaker}"
+    return {
+        "headcorrect": [f"{d}/headcorrect/{s}.h5" for s in sweeps],
+        "parameters": [f"{d}/parameters/{s}.h5" for s in sweeps],
+        "segments": [f"{d}/segments/{s}.h5" for s in sweeps],
+        "targets": [f"{d}/targets/{s}.h5" for s in sweeps],
+        "lipwidth": [f"{d}/lipwidth/{s}.h5" for s in sweeps],
+        # ancient: a plot is redrawn when its own sweep changes, not every time another sweep
+        # moves the corpus normalisation (docs/WORKFLOW.md; --forcerun qa_pattern redraws all)
+        "normalisation": ancient(f"{d}/normalisation.json"),
+    }
+
+
+def report_inputs(wildcards):
+    d = DERIVED
+    inp = {
+        "qa": [f"{REPORTS}/qa/{s}/{p}.png" for s in SPEAKERS for p in patterns_of(s)],
+        "lipwidth_qa": [f"{REPORTS}/qa/{s}/lipwidth/{w}.png" for s in SPEAKERS for w in SWEEPS[s]],
+        "db": [f"{d}/{s}/pattern_db.h5" for s in SPEAKERS],
+        "normalisation": [f"{d}/{s}/normalisation.json" for s in SPEAKERS],
+        "model": [f"{d}/{s}/models/dominance.h5" for s in SPEAKERS],
+        "seed_model": [f"{d}/{s}/models/dominance_seed.h5" for s in SPEAKERS],
+        "evaluation": [f"{d}/{s}/evaluation.json" for s in SPEAKERS],
+        "stages": [f"{d}/{s}/{stage}/{w}.h5" for s in SPEAKERS for w in SWEEPS[s]
+                   for stage in ("ingest", "headcorrect", "lipwidth", "segments", "parameters", "targets")],
+    }
+    if DEMO_MODE:
+        inp["demo_check"] = [f"{d}/{s}/demo_check.json" for s in SPEAKERS]
+    return inp

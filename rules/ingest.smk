@@ -8,6 +8,8 @@ rule ingest:
         f"{DERIVED}/{{speaker}}/ingest/{{sweep}}.h5",
     params:
         session=session_file,
+    conda:
+        "../envs/pipeline.yaml"
     log:
         "logs/{speaker}/ingest/{sweep}.log",
     threads: 1
@@ -15,21 +17,8 @@ rule ingest:
         mem_mb=500,
         runtime=5,
     shell:
-        "{PY} ingest --session {params.session:q} --sweep {wildcards.sweep:q}"
+        "python -m pipeline ingest --session {params.session:q} --sweep {wildcards.sweep:q}"
         " --out {output:q} > {log:q} 2>&1"
-
-
-def reference_inputs(wc):
-    """The ingested sweeps that set the session's reference angle (bite plate or rest trials)."""
-    path, sess, rows = SESSIONS[wc.speaker]
-    bite = sess.doc.get("reference", {}).get("bite_plate")
-    kinds = ["bite_plate"] if config["headmotion"]["reference_angle"] == "bite_plate" else ["rest", "bite_plate"]
-    chosen = [r["sweep"] for r in rows if r["kind"] in kinds]
-    if bite:
-        from pipeline.session import safe_sweep_id
-
-        chosen = [safe_sweep_id(bite)]
-    return [f"{DERIVED}/{wc.speaker}/ingest/{s}.h5" for s in chosen]
 
 
 rule reference_frame:
@@ -39,6 +28,8 @@ rule reference_frame:
         f"{DERIVED}/{{speaker}}/reference.json",
     params:
         options=lambda wc: opts("headmotion"),
+    conda:
+        "../envs/pipeline.yaml"
     log:
         "logs/{speaker}/reference_frame.log",
     threads: 1
@@ -46,7 +37,7 @@ rule reference_frame:
         mem_mb=500,
         runtime=5,
     shell:
-        "{PY} headcorrect --reference-only --inputs {input:q} --out {output:q}"
+        "python -m pipeline headcorrect --reference-only --inputs {input:q} --out {output:q}"
         " --options {params.options:q} > {log:q} 2>&1"
 
 
@@ -59,6 +50,8 @@ rule headcorrect:
         qc=f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.qc.json",
     params:
         options=lambda wc: opts("headmotion"),
+    conda:
+        "../envs/pipeline.yaml"
     log:
         "logs/{speaker}/headcorrect/{sweep}.log",
     threads: 1
@@ -66,5 +59,5 @@ rule headcorrect:
         mem_mb=500,
         runtime=5,
     shell:
-        "{PY} headcorrect --sweep-file {input.sweep:q} --reference {input.reference:q}"
+        "python -m pipeline headcorrect --sweep-file {input.sweep:q} --reference {input.reference:q}"
         " --out {output.h5:q} --qc {output.qc:q} --options {params.options:q} > {log:q} 2>&1"

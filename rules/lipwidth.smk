@@ -6,6 +6,8 @@ MODEL_FILE = "resources/face_landmark.tflite"
 rule fetch_face_model:
     output:
         MODEL_FILE,
+    conda:
+        "../envs/pipeline.yaml"
     log:
         "logs/fetch_face_model.log",
     threads: 1
@@ -13,7 +15,7 @@ rule fetch_face_model:
         mem_mb=500,
         runtime=10,
     shell:
-        "{PY} fetch-model --out {output:q} > {log:q} 2>&1"
+        "python -m pipeline fetch-model --out {output:q} > {log:q} 2>&1"
 
 
 rule lipwidth:
@@ -26,6 +28,8 @@ rule lipwidth:
     params:
         session=session_file,
         options=lambda wc: opts("lipwidth"),
+    conda:
+        "../envs/pipeline.yaml"
     log:
         "logs/{speaker}/lipwidth/{sweep}.log",
     threads: 1
@@ -33,7 +37,7 @@ rule lipwidth:
         mem_mb=1000,
         runtime=10,
     shell:
-        "{PY} lipwidth --session {params.session:q} --sweep {wildcards.sweep:q}"
+        "python -m pipeline lipwidth --session {params.session:q} --sweep {wildcards.sweep:q}"
         " --sweep-file {input.sweep:q} --model {input.model:q} --out {output:q}"
         " --options {params.options:q} > {log:q} 2>&1"
 
@@ -52,6 +56,8 @@ rule lipwidth_qa:
         ),
     params:
         session=session_file,
+    conda:
+        "../envs/pipeline.yaml"
     log:
         "logs/{speaker}/lipwidth_qa/{sweep}.log",
     threads: 1
@@ -59,6 +65,6 @@ rule lipwidth_qa:
         mem_mb=1000,
         runtime=5,
     shell:
-        "{PY} lipwidth-qa --session {params.session:q} --sweep {wildcards.sweep:q}"
+        "python -m pipeline lipwidth-qa --session {params.session:q} --sweep {wildcards.sweep:q}"
         " --lipwidth {input.lipwidth:q} --targets {input.targets:q} --out {output:q}"
         " > {log:q} 2>&1"

@@ -10,6 +10,8 @@ rule fit_dominance:
         seed=f"{DERIVED}/{{speaker}}/models/fit/{{param}}.seed.h5",
     params:
         options=lambda wc: opts("fit"),
+    conda:
+        "../envs/pipeline.yaml"
     log:
         "logs/{speaker}/fit_dominance/{param}.log",
     threads: 1
@@ -17,7 +19,7 @@ rule fit_dominance:
         mem_mb=1000,
         runtime=lambda wc: 10 + int((config["fit"]["random_search_seconds"] or 0) / 60),
     shell:
-        "{PY} fit-dominance --db {input:q} --param {wildcards.param} --out {output.lsq:q}"
+        "python -m pipeline fit-dominance --db {input:q} --param {wildcards.param} --out {output.lsq:q}"
         " --seed-out {output.seed:q} --options {params.options:q} > {log:q} 2>&1"
 
 
@@ -30,6 +32,8 @@ rule merge_dominance:
         json=f"{DERIVED}/{{speaker}}/models/dominance.json",
         seed_h5=f"{DERIVED}/{{speaker}}/models/dominance_seed.h5",
         seed_json=f"{DERIVED}/{{speaker}}/models/dominance_seed.json",
+    conda:
+        "../envs/pipeline.yaml"
     log:
         "logs/{speaker}/merge_dominance.log",
     threads: 1
@@ -37,8 +41,8 @@ rule merge_dominance:
         mem_mb=500,
         runtime=5,
     shell:
-        "({PY} merge-dominance --inputs {input.lsq:q} --out {output.h5:q} --json {output.json:q}"
-        " && {PY} merge-dominance --inputs {input.seed:q} --out {output.seed_h5:q}"
+        "(python -m pipeline merge-dominance --inputs {input.lsq:q} --out {output.h5:q} --json {output.json:q}"
+        " && python -m pipeline merge-dominance --inputs {input.seed:q} --out {output.seed_h5:q}"
         " --json {output.seed_json:q}) > {log:q} 2>&1"
 
 
@@ -58,6 +62,8 @@ rule evaluate:
         ),
     params:
         options=lambda wc: opts("fit"),
+    conda:
+        "../envs/pipeline.yaml"
     log:
         "logs/{speaker}/evaluate.log",
     threads: 2
@@ -65,6 +71,6 @@ rule evaluate:
         mem_mb=2000,
         runtime=20,
     shell:
-        "{PY} evaluate --db {input.db:q} --model {input.model:q} --seed-model {input.seed_model:q}"
+        "python -m pipeline evaluate --db {input.db:q} --model {input.model:q} --seed-model {input.seed_model:q}"
         " --out {output.csv:q} --json {output.json:q} --plot {output.png:q}"
         " --threads {threads} --options {params.options:q} > {log:q} 2>&1"

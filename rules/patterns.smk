@@ -7,6 +7,8 @@ rule normalise:
         targets=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/targets/{{sweep}}.h5", wc.speaker),
     output:
         f"{DERIVED}/{{speaker}}/normalisation.json",
+    conda:
+        "../envs/pipeline.yaml"
     log:
         "logs/{speaker}/normalise.log",
     threads: 1
@@ -14,7 +16,7 @@ rule normalise:
         mem_mb=2000,
         runtime=10,
     shell:
-        "{PY} normalise --parameters {input.parameters:q} --targets {input.targets:q}"
+        "python -m pipeline normalise --parameters {input.parameters:q} --targets {input.targets:q}"
         " --out {output:q} > {log:q} 2>&1"
 
 
@@ -25,6 +27,8 @@ rule pattern_db:
     output:
         h5=f"{DERIVED}/{{speaker}}/pattern_db.h5",
         csv=f"{DERIVED}/{{speaker}}/pattern_db.csv",
+    conda:
+        "../envs/pipeline.yaml"
     log:
         "logs/{speaker}/pattern_db.log",
     threads: 1
@@ -32,6 +36,6 @@ rule pattern_db:
         mem_mb=2000,
         runtime=10,
     shell:
-        "{PY} pattern-db --speaker {wildcards.speaker:q} --targets {input.targets:q}"
+        "python -m pipeline pattern-db --speaker {wildcards.speaker:q} --targets {input.targets:q}"
         " --normalisation {input.normalisation:q} --out {output.h5:q} --csv {output.csv:q}"
         " > {log:q} 2>&1"

@@ -10,6 +10,8 @@ if DEMO_MODE:
         params:
             options=lambda wc: opts("demo"),
             folder=lambda wc, output: str(Path(output.session).parent),
+        conda:
+            "../envs/pipeline.yaml"
         log:
             f"logs/{{speaker}}/simulate.log",
         threads: 2
@@ -17,5 +19,5 @@ if DEMO_MODE:
             mem_mb=2000,
             runtime=30,
         shell:
-            "{PY} simulate --speaker {wildcards.speaker} --out {params.folder:q}"
+            "python -m pipeline simulate --speaker {wildcards.speaker} --out {params.folder:q}"
             " --threads {threads} --options {params.options:q} > {log:q} 2>&1"

@@ -11,6 +11,8 @@ rule segment:
     params:
         session=session_file,
         options=lambda wc: opts("segments"),
+    conda:
+        "../envs/pipeline.yaml"
     log:
         "logs/{speaker}/segment/{sweep}.log",
     threads: 1
@@ -18,7 +20,7 @@ rule segment:
         mem_mb=500,
         runtime=5,
     shell:
-        "{PY} segment --session {params.session:q} --sweep {wildcards.sweep:q}"
+        "python -m pipeline segment --session {params.session:q} --sweep {wildcards.sweep:q}"
         " --sweep-file {input.sweep:q} --ingested {input.ingested:q} --out {output:q}"
         " --options {params.options:q} > {log:q} 2>&1"
 
@@ -31,6 +33,8 @@ rule parameters:
         f"{DERIVED}/{{speaker}}/parameters/{{sweep}}.h5",
     params:
         session=session_file,
+    conda:
+        "../envs/pipeline.yaml"
     log:
         "logs/{speaker}/parameters/{sweep}.log",
     threads: 1
@@ -38,7 +42,7 @@ rule parameters:
         mem_mb=500,
         runtime=5,
     shell:
-        "{PY} parameters --session {params.session:q} --sweep {wildcards.sweep:q}"
+        "python -m pipeline parameters --session {params.session:q} --sweep {wildcards.sweep:q}"
         " --sweep-file {input.sweep:q} --lipwidth {input.lipwidth:q} --out {output:q}"
         " > {log:q} 2>&1"
 
@@ -51,6 +55,8 @@ rule targets:
         f"{DERIVED}/{{speaker}}/targets/{{sweep}}.h5",
     params:
         options=lambda wc: opts("targets"),
+    conda:
+        "../envs/pipeline.yaml"
     log:
         "logs/{speaker}/targets/{sweep}.log",
     threads: 1
@@ -58,5 +64,5 @@ rule targets:
         mem_mb=500,
         runtime=5,
     shell:
-        "{PY} targets --parameters {input.parameters:q} --segments {input.segments:q}"
+        "python -m pipeline targets --parameters {input.parameters:q} --segments {input.segments:q}"
         " --out {output:q} --options {params.options:q} > {log:q} 2>&1"
