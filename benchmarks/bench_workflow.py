@@ -12,6 +12,7 @@ Goals on 2 cores: <= 90 s, <= 3 s, <= 15 s, and <= 5 s for the 10-speaker DAG.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import shutil
@@ -24,9 +25,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def sh(cmd, cwd, check=True):
+def sh(cmd, cwd, check=True, env=None):
     t = time.perf_counter()
-    p = subprocess.run(cmd, cwd=cwd, shell=True, capture_output=True, text=True)
+    p = subprocess.run(cmd, cwd=cwd, shell=True, capture_output=True, text=True,
+                       env={**os.environ, **(env or {})})
     dt = time.perf_counter() - t
     if check and p.returncode != 0:
         sys.stderr.write(p.stdout[-4000:] + p.stderr[-4000:])
@@ -53,6 +55,23 @@ def jobs_run(log: str) -> dict:
     return counts
 
 
+def print_job_times(path: Path) -> None:
+    """Where the full rebuild's job time went, per step (recorded by the fork server)."""
+    if not path.exists():
+        print("  (no job times: the fork server was off)")
+        return
+    per = {}
+    for line in path.read_text().splitlines():
+        r = json.loads(line)
+        n, w, c = per.get(r["step"], (0, 0.0, 0.0))
+        per[r["step"]] = (n + 1, w + r["wall_s"], c + r["cpu_s"])
+    print(f"  {'step':<16}{'jobs':>6}{'wall s':>9}{'CPU s':>9}{'CPU s/job':>11}")
+    for step, (n, w, c) in sorted(per.items(), key=lambda kv: -kv[1][2]):
+        print(f"  {step:<16}{n:>6}{w:>9.1f}{c:>9.1f}{c / n:>11.3f}")
+    tot = [sum(v[i] for v in per.values()) for i in range(3)]
+    print(f"  {'all steps':<16}{tot[0]:>6}{tot[1]:>9.1f}{tot[2]:>9.1f}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--keep", type=Path, help="work in this folder and keep it")
@@ -71,9 +90,12 @@ def main():
 
     for d in ("derived", "reports", "logs"):
         shutil.rmtree(work / d, ignore_errors=True)
-    dt_full, log_full = sh(f"{snake} all", work)
+    times = work / "job_times.jsonl"
+    times.unlink(missing_ok=True)
+    dt_full, log_full = sh(f"{snake} all", work, env={"MASSY_JOB_TIMES": str(times)})
     n_full = sum(jobs_run(log_full).values())
     print(f"full rebuild        : {dt_full:7.1f} s  ({n_full} jobs)", flush=True)
+    print_job_times(times)
     dt_noop, log_noop = sh(f"{snake} all", work)
     print(f"no-op rerun         : {dt_noop:7.1f} s", flush=True)
 

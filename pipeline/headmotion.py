@@ -24,6 +24,7 @@ import warnings
 import numpy as np
 
 from pipeline.errors import DataError
+from pipeline.sweep import PLATE_ROLES, finite_xy
 
 DEFAULTS = {
     "reference_lowpass_hz": 5.0,
@@ -68,7 +69,7 @@ def fill_gaps(pos_mm: np.ndarray, fs_hz: float, max_gap_s: float, context: int =
     n = out.shape[0]
     max_n = int(np.floor(max_gap_s * fs_hz + 1e-9))
     filled, left = [], []
-    missing_all = ~np.isfinite(out).all(axis=2)
+    missing_all = ~finite_xy(out)
     coils = np.flatnonzero(missing_all.any(axis=0))
     if coils.size == 0:
         return out, {"filled": filled, "left": left}
@@ -239,7 +240,7 @@ def find_frozen(pos_mm: np.ndarray, jump_mm: float) -> list[tuple[int, int, int]
     with np.errstate(invalid="ignore"):
         if not (step > jump_mm).any():  # no jump at all: nothing to find (the usual case)
             return out
-    same = np.all(d == 0.0, axis=2)  # (n-1, c): sample k+1 repeats sample k
+    same = (d[..., 0] == 0.0) & (d[..., 1] == 0.0)  # (n-1, c): sample k+1 repeats sample k
     # all coils at once: columns laid end to end, a False row between them
     flat = np.vstack([same, np.zeros((1, same.shape[1]), bool)]).T.ravel()
     runs = nan_runs(flat)
@@ -251,7 +252,7 @@ def find_frozen(pos_mm: np.ndarray, jump_mm: float) -> list[tuple[int, int, int]
     known_in, known_out = np.isfinite(jin), np.isfinite(jout)
     with np.errstate(invalid="ignore"):
         ok = (known_in | known_out) & (~known_in | (jin > jump_mm)) & \
-            (~known_out | (jout > jump_mm)) & np.isfinite(x[a, c]).all(axis=1)
+            (~known_out | (jout > jump_mm)) & finite_xy(x[a, c])
     out = [(int(ci), int(i), int(j)) for ci, i, j in zip(c[ok], a[ok], b[ok])]
     return sorted(out)
 
@@ -317,7 +318,7 @@ def _check_references(roles, pos_mm, name: str):
                         f"(roles: {list(roles)}); head correction needs nose and upper_incisor")
     i_n, i_i = roles.index("nose"), roles.index("upper_incisor")
     for role, i in (("nose", i_n), ("upper_incisor", i_i)):
-        if not np.isfinite(pos_mm[:, i, :]).all(axis=1).any():
+        if not finite_xy(pos_mm[:, i, :]).any():
             raise DataError(f"sweep {name!r}: reference coil {role!r} (coil {i}) has no valid "
                             f"sample (all NaN or masked)")
     return i_n, i_i
@@ -329,34 +330,70 @@ def _masked_positions(sweep) -> np.ndarray:
     return pos
 
 
+def _plate_angles(sw, pos, keep) -> np.ndarray | None:
+    """Per-sample occlusal-plane direction (back -> front coil, rad) of a bite-plate trial, or
+    None when the sweep has no plate coils."""
+    if not all(r in sw.roles for r in PLATE_ROLES):
+        return None
+    f, b = pos[:, sw.roles.index("occlusal_front")], pos[:, sw.roles.index("occlusal_back")]
+    w = f - b
+    ok = keep & finite_xy(w) & (np.hypot(w[:, 0], w[:, 1]) > 1.0)
+    return np.where(ok, np.arctan2(w[:, 1], w[:, 0]), np.nan)
+
+
 def reference_from_sweeps(sweeps, options: dict | None = None) -> dict:
     """The session's reference (``reference.json`` content) from rest or bite-plate sweeps.
 
-    angle_deg: circular mean of the nose-root -> upper-incisor direction over all valid,
-    rigid samples of all sweeps; distance_mm: median nose-incisor distance. With no sweeps
-    the method is ``per_sweep_mean`` (each sweep then uses its own mean angle).
+    angle_deg: the nose-root -> upper-incisor direction that every sweep is turned to. Rest
+    trials (and a bite-plate trial without plate coils) give its circular mean over all valid,
+    rigid samples: the head's mean pose in the device frame. A bite-plate trial whose coils
+    have the roles ``occlusal_front`` and ``occlusal_back`` gives the occlusal plane for the
+    final rotation: the angle is chosen so that the plate's back -> front direction comes out
+    along +x (method ``bite_plate_occlusal``). distance_mm: median nose-incisor distance. With
+    no sweeps the method is ``per_sweep_mean`` (each sweep then uses its own mean angle).
     """
     o = options_with_defaults(options)
     method = "bite_plate" if o["reference_angle"] == "bite_plate" else "session_mean"
-    angles, dists, used = [], [], []
+    angles, dists, used, offsets = [], [], [], []
     for sw in sweeps:
         pos = _masked_positions(sw)
         i_n, i_i = _check_references(sw.roles, pos, sw.name)
         dev, bad, _ = rigidity(pos[:, i_n], pos[:, i_i], o["rigidity_tolerance_mm"])
         v = reference_vector_mm(pos[:, i_n], pos[:, i_i])
-        keep = np.isfinite(v).all(axis=1) & ~bad
-        angles.append(np.arctan2(v[keep, 1], v[keep, 0]))
+        keep = finite_xy(v) & ~bad
+        a = np.arctan2(v[:, 1], v[:, 0])
+        angles.append(a[keep])
         dists.append(np.hypot(v[keep, 0], v[keep, 1]))
-        used.append({"name": sw.name, "n_samples": int(keep.sum())})
+        u = {"name": sw.name, "n_samples": int(keep.sum())}
+        plate = _plate_angles(sw, pos, keep)
+        if plate is not None:
+            ok = np.isfinite(plate)
+            offsets.append(plate[ok] - a[ok])  # occlusal plane relative to nose -> incisor
+            u["n_plate_samples"] = int(ok.sum())
+        used.append(u)
     if not used or sum(u["n_samples"] for u in used) == 0:
         return {"method": PER_SWEEP, "angle_deg": None, "distance_mm": None, "sweeps": used,
                 "n_samples": 0}
     a = np.concatenate(angles)
     d = np.concatenate(dists)
-    return {"method": method, "angle_deg": circular_mean_deg(a),
-            "angle_sd_deg": float(np.degrees(np.std(np.angle(np.exp(1j * (a - np.radians(
-                circular_mean_deg(a)))))))),
-            "distance_mm": float(np.median(d)), "sweeps": used, "n_samples": int(a.size)}
+    mean = circular_mean_deg(a)
+    out = {"method": method, "angle_deg": mean,
+           "angle_sd_deg": float(np.degrees(np.std(np.angle(np.exp(1j * (a - np.radians(
+               mean))))))),
+           "distance_mm": float(np.median(d)), "sweeps": used, "n_samples": int(a.size)}
+    off = np.concatenate(offsets) if offsets else np.empty(0)
+    if off.size:
+        delta = circular_mean_deg(off)
+        # turned to -delta, the nose -> incisor line puts the occlusal plane at 0 deg
+        out.update({"method": "bite_plate_occlusal", "angle_deg": -delta,
+                    "occlusal_offset_deg": delta,
+                    "occlusal_offset_sd_deg": float(np.degrees(np.std(np.angle(np.exp(
+                        1j * (off - np.radians(delta))))))),
+                    "device_mean_angle_deg": mean, "n_plate_samples": int(off.size)})
+    elif method == "bite_plate":
+        out["note"] = ("no coils with roles occlusal_front and occlusal_back: the mean "
+                       "reference direction while the plate is held")
+    return out
 
 
 def rigid_transform(pos_mm: np.ndarray, nose_mm: np.ndarray, incisor_mm: np.ndarray,
@@ -392,7 +429,8 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
 
     # device faults first (issue 7): lost-coil codes and spikes become gaps, a slipped
     # reference coil rejects the sweep (its frame would change mid-sweep)
-    used = [j for j, r in enumerate(roles) if r != "other"]
+    # plate coils only matter in the bite-plate trial (the reference); elsewhere they read zeros
+    used = [j for j, r in enumerate(roles) if r != "other" and r not in PLATE_ROLES]
     repairs = []
     for c, a, b in find_frozen(pos[:, used], float(o["spike_mm"])):
         c = used[c]
@@ -421,7 +459,7 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
     order = int(o["filter_order"])
     refs = lowpass(pos[:, [i_n, i_i], :], fs_hz, o["reference_lowpass_hz"], order)
     nose, inc = refs[:, 0], refs[:, 1]
-    ok_ref = np.isfinite(refs).all(axis=(1, 2))
+    ok_ref = finite_xy(refs[:, 0]) & finite_xy(refs[:, 1])
     if not ok_ref.any():
         raise DataError(f"sweep {name!r}: no sample has both reference coils valid after "
                         f"rigidity masking and gap filling")
@@ -437,7 +475,7 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
     others = [j for j in range(pos.shape[1]) if j not in (i_n, i_i)]
     if others:
         head[:, others] = lowpass(head[:, others], fs_hz, o["articulator_lowpass_hz"], order)
-    valid = np.isfinite(head).all(axis=2) & ~bad[:, None]
+    valid = finite_xy(head) & ~bad[:, None]
     head[~valid] = np.nan
 
     absdev = np.sort(np.abs(dev[np.isfinite(dev)]))

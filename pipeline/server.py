@@ -21,8 +21,10 @@ import os
 import socket
 import struct
 import sys
+import time
 
 ENV = "MASSY_PIPELINE_SERVER"
+TIMES_ENV = "MASSY_JOB_TIMES"  # a file: one JSON line per job (step, wall s, CPU s), for benchmarks
 _HDR = struct.Struct("!I")
 
 PRELOAD = (
@@ -109,6 +111,7 @@ def _child(conn) -> None:
         sys.argv = ["python -m pipeline", *req["argv"]]
         from pipeline.cli import main
 
+        t0 = time.perf_counter()
         try:
             code = int(main(req["argv"]) or 0)
         except SystemExit as e:
@@ -117,6 +120,7 @@ def _child(conn) -> None:
                 code = 1
             else:
                 code = int(e.code or 0)
+        _record_time(req["argv"], time.perf_counter() - t0)
     except BaseException:  # a bug in the step: report it like a direct run would
         import traceback
 
@@ -133,6 +137,22 @@ def _child(conn) -> None:
         except OSError:
             pass
         os._exit(code & 0xFF)
+
+
+def _record_time(argv: list[str], wall_s: float) -> None:
+    path = os.environ.get(TIMES_ENV)
+    if not path:
+        return
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    line = json.dumps({"step": argv[0] if argv else "", "wall_s": round(wall_s, 4),
+                       "cpu_s": round(ru.ru_utime + ru.ru_stime, 4)}) + "\n"
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, line.encode())  # one short O_APPEND write: lines of parallel jobs never mix
+    finally:
+        os.close(fd)
 
 
 def _warm_up() -> None:

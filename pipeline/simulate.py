@@ -29,6 +29,13 @@ CALIBRATION = {"lip_jaw": 1.06, "llipr_shift_cm": 2.0, "llipr_threshold_cm2": 1.
 #: AG100 channel -> role (channels 9 and 10 stay unused).
 CHANNELS = {"1": "nose", "2": "upper_incisor", "3": "upper_lip", "4": "lower_lip", "5": "jaw",
             "6": "tongue_tip", "7": "tongue_blade", "8": "tongue_dorsum"}
+#: bite-plate coils (demo with ``bite_plate: true``): AG100 channel -> role, read only in that trial
+PLATE_CHANNELS = {"9": "occlusal_front", "10": "occlusal_back"}
+#: the plate in the head-fixed frame: front coil (mm) and the back -> front direction (deg);
+#: anterior-down, as occlusal planes usually are, so the occlusal frame differs from this one
+PLATE_FRONT_MM = (4.0, -2.0)
+OCCLUSAL_PLANE_DEG = -8.0
+PLATE_LENGTH_MM = 32.0
 #: device position of the upper incisor at the reference pose (mm, helmet frame)
 DEVICE_OFFSET_MM = (60.0, -30.0)
 #: pivot of head rotations in the head-fixed frame (roughly the upper neck)
@@ -92,7 +99,7 @@ def demo_sessions(demo_cfg: dict) -> dict:
             "speaker": spk,
             "format": "ag100",
             "sample_rate_hz": FS_HZ,
-            "channels": dict(CHANNELS),
+            "channels": {**CHANNELS, **(PLATE_CHANNELS if demo_cfg.get("bite_plate") else {})},
             "format_options": {},
             "calibration": dict(CALIBRATION),
             "video": {"fps": VIDEO_FPS, "offset_s": VIDEO_OFFSET_S},
@@ -234,6 +241,16 @@ def _head_motion(rng, t_s, enabled: bool):
     return ang, trans
 
 
+def plate_coils_mm():
+    """Head-fixed positions (mm) of the bite plate's front and back coils."""
+    import math
+
+    a = math.radians(OCCLUSAL_PLANE_DEG)
+    front = (PLATE_FRONT_MM[0], PLATE_FRONT_MM[1])
+    back = (front[0] - PLATE_LENGTH_MM * math.cos(a), front[1] - PLATE_LENGTH_MM * math.sin(a))
+    return front, back
+
+
 def simulate_sweep(row: dict, model: dict, demo_cfg: dict, seed_seq) -> dict:
     """Truth and device data of one planned sweep (no I/O).
 
@@ -281,14 +298,18 @@ def simulate_sweep(row: dict, model: dict, demo_cfg: dict, seed_seq) -> dict:
     ang, trans = _head_motion(rng, t_s, moving)
     full = np.zeros((n, 10, 2))
     full[:, :8] = head
+    nc = 8
+    if row["kind"] == "bite_plate":  # the plate's coils sit on channels 9 and 10
+        full[:, 8], full[:, 9] = plate_coils_mm()
+        nc = 10
     dev = rotate_mm(full, ang, trans)
-    dev[:, 8:] = 0.0  # unused channels read as zeros
+    dev[:, nc:] = 0.0  # unused channels read as zeros
     noise = float(demo_cfg.get("noise_mm", 0.0) or 0.0)
     if noise > 0:
-        dev[:, :8] += noise * rng.standard_normal((n, 8, 2))
+        dev[:, :nc] += noise * rng.standard_normal((n, nc, 2))
     q = float(demo_cfg.get("quantisation_mm", 0.0) or 0.0)
     if q > 0:
-        dev[:, :8] = np.round(dev[:, :8] / q) * q
+        dev[:, :nc] = np.round(dev[:, :nc] / q) * q
     drops = []
     if demo_cfg.get("dropouts", True) and row["kind"] == "pattern" and rng.random() < 0.2:
         for _ in range(int(rng.integers(1, 3))):
@@ -463,6 +484,9 @@ def write_ground_truth(path, model: dict, sims: list[dict], demo_cfg: dict, spea
             f.attrs["geometry"] = json.dumps(Geometry().as_dict())
             f.attrs["fs_hz"] = FS_HZ
             f.attrs["coils"] = json.dumps(list(COILS))
+            if demo_cfg.get("bite_plate"):
+                # the occlusal frame is the head-fixed one turned by -this angle about the incisor
+                f.attrs["occlusal_plane_deg"] = OCCLUSAL_PLANE_DEG
             dom = f.create_group("dominance", track_order=True)
             tg = f.create_group("targets", track_order=True)
             for p, m in model.items():

@@ -32,9 +32,19 @@ ROLES = (
     "tongue_dorsum",
 )
 EXTRA_ROLES = ("velum", "lower_incisor", "lip_corner", "ear_left", "ear_right", "chin",
-               "tongue_lateral", "jaw_lateral", "other")
+               "tongue_lateral", "jaw_lateral", "occlusal_front", "occlusal_back", "other")
 ALL_ROLES = ROLES + EXTRA_ROLES
 REFERENCE_ROLES = ("nose", "upper_incisor")
+#: Coils on a bite plate: read in the bite-plate trial only (the occlusal plane), ignored elsewhere.
+PLATE_ROLES = ("occlusal_front", "occlusal_back")
+
+
+
+def finite_xy(a: np.ndarray) -> np.ndarray:
+    """``np.isfinite(a).all(axis=-1)`` for a last axis of (x, y); ten times faster, because a
+    NumPy reduction over an axis of length 2 pays its set-up cost per element."""
+    return np.isfinite(a[..., 0]) & np.isfinite(a[..., 1])
+
 
 FORMAT_NAME = "massy-sweep"
 FORMAT_VERSION = 1
@@ -80,7 +90,7 @@ class Sweep:
         if not (np.isfinite(self.fs_hz) and self.fs_hz > 0):
             raise ValueError(f"fs_hz must be positive, got {self.fs_hz}")
         if self.valid is None:
-            self.valid = np.isfinite(self.pos_mm).all(axis=2)
+            self.valid = finite_xy(self.pos_mm)
         else:
             self.valid = np.asarray(self.valid, dtype=bool)
             if self.valid.shape != (n, c):

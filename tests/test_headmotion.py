@@ -259,3 +259,52 @@ def test_step_rejects_all_nan_reference_and_passes_rejections_on(tmp_path):
     assert out.attrs["frame"] == "head"
     qc = json.loads((tmp_path / "hc_good.qc.json").read_text())
     assert qc["status"] == "ok" and "rigidity_dev_p99_mm" in qc
+
+
+@pytest.fixture(scope="module")
+def plate(tmp_path_factory):
+    return _corpus(tmp_path_factory, "plate", bite_plate=True)
+
+
+def test_bite_plate_occlusal_plane_rotation(plate):
+    """A bite-plate trial with plate coils gives the occlusal plane for the final rotation:
+    the plate comes out along +x, and every coil of every sweep equals the truth turned by
+    minus the plane's head-fixed angle (filters off for the articulators: within 0.05 mm)."""
+    from pipeline.simulate import OCCLUSAL_PLANE_DEG
+
+    sweeps, truth = plate
+    bp = sweeps["biteplate"]
+    assert {"occlusal_front", "occlusal_back"} <= set(bp.roles)
+    ref = H.reference_from_sweeps([bp], {"reference_angle": "bite_plate"})
+    assert ref["method"] == "bite_plate_occlusal"
+    assert truth["attrs"]["occlusal_plane_deg"] == OCCLUSAL_PLANE_DEG
+    nose = truth["sweeps"]["rest1"]["headfixed_pos_mm"][0, 0]
+    ref_head = np.degrees(np.arctan2(-nose[1], -nose[0]))  # nose -> incisor, head-fixed
+    assert ref["occlusal_offset_deg"] == pytest.approx(OCCLUSAL_PLANE_DEG - ref_head, abs=0.01)
+    assert ref["angle_deg"] == pytest.approx(ref_head - OCCLUSAL_PLANE_DEG, abs=0.01)
+
+    out, _ = H.correct_sweep(bp, ref, NO_ARTIC_FILTER)
+    f, b = out.pos_mm[:, bp.roles.index("occlusal_front")], out.pos_mm[:, bp.roles.index("occlusal_back")]
+    w = f - b
+    assert np.degrees(np.arctan2(w[:, 1], w[:, 0])) == pytest.approx(0.0, abs=0.02)
+
+    a = np.radians(-OCCLUSAL_PLANE_DEG)
+    rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    for sid in PATTERNS:
+        out, qc = H.correct_sweep(sweeps[sid], ref, NO_ARTIC_FILTER)
+        expected = truth["sweeps"][sid]["headfixed_pos_mm"] @ rot.T
+        assert np.abs(_head8(out) - expected).max() < 0.05
+        # the plate's channels read zeros outside its trial: not taken for lost coils
+        assert not [r for r in qc["repairs"] if r["role"].startswith("occlusal")]
+
+
+def test_bite_plate_without_plate_coils_uses_mean_direction(plate):
+    sweeps, _ = plate
+    bp = sweeps["biteplate"]
+    keep = [i for i, r in enumerate(bp.roles) if not r.startswith("occlusal")]
+    bare = bp.copy(pos_mm=bp.pos_mm[:, keep], valid=bp.valid[:, keep],
+                   roles=[bp.roles[i] for i in keep],
+                   coil_names=[bp.coil_names[i] for i in keep])
+    ref = H.reference_from_sweeps([bare], {"reference_angle": "bite_plate"})
+    assert ref["method"] == "bite_plate" and "occlusal_offset_deg" not in ref
+    assert "no coils with roles occlusal_front" in ref["note"]
