@@ -3,6 +3,11 @@
 Each step lives in ``pipeline/steps/<step>.py`` with ``add_arguments(parser)`` and
 ``run(args) -> int``; modules are imported only when their step runs, so that a job pays
 for the imports it needs and no more.
+
+``python -m pipeline A ... --then B ... --then C ...`` runs the steps A, B, C one after the
+other in one process and stops at the first that fails: one workflow job for a sweep's chain of
+cheap steps (each still reads and writes its own files), which saves a scheduler round and a
+process per step.
 """
 
 from __future__ import annotations
@@ -33,8 +38,34 @@ STEPS = {
 }
 
 
+THEN = "--then"
+
+
+def split_chain(argv: list[str]) -> list[list[str]]:
+    """``[A, ..., --then, B, ...]`` -> ``[[A, ...], [B, ...]]``."""
+    out = [[]]
+    for a in argv:
+        if a == THEN:
+            out.append([])
+        else:
+            out[-1].append(a)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if THEN in argv:
+        for part in split_chain(argv):
+            if not part:
+                raise SystemExit(f"python -m pipeline: a step is missing around {THEN}")
+            code = main_one(part)
+            if code:
+                return code
+        return 0
+    return main_one(argv)
+
+
+def main_one(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="python -m pipeline",
                                      description="MASSY articulation pipeline")
     sub = parser.add_subparsers(dest="step", metavar="<step>", required=True)

@@ -72,6 +72,11 @@ class Problem:
                                 if contiguous else rows))
         self.observed = np.zeros(NV, bool)
         self.observed[np.unique(self.chains)] = True
+        # every pattern chain [C, V] * 4 alternates two visemes: equation 2 then needs only the
+        # two dominances per row (the fast path of predict)
+        self.alternating = bool(R and L > 1 and S == 2 and
+                                (self.chains[:, 0::2] == self.slot_vis[:, :1]).all() and
+                                (self.chains[:, 1::2] == self.slot_vis[:, 1:2]).all())
 
     @property
     def n(self) -> int:
@@ -121,10 +126,44 @@ def _weights(prob: Problem, d: np.ndarray) -> np.ndarray:
     return W
 
 
+def _predict_alternating(prob: Problem, I: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """:func:`predict` for chains that alternate two visemes a (even positions) and b (odd):
+    the same sums as equation 2, on (..., R) arrays instead of (..., R, L). About ten times
+    faster; the seed's random search spends its time here."""
+    a, b = prob.slot_vis[:, 0], prob.slot_vis[:, 1]
+    da, db_ = D[..., a], D[..., b]
+    L = prob.chains.shape[1]
+    ab = L if prob.abort is None else int(prob.abort)
+    wa = np.zeros(da.shape)
+    wb = np.zeros(da.shape)
+    for n, rows in prob.groups:
+        dA, dB = da[..., rows], db_[..., rows]
+        sa = np.zeros(dA.shape)
+        sb = np.zeros(dA.shape)
+        dn = dA if n % 2 == 0 else dB
+        (sa if n % 2 == 0 else sb)[...] += dn
+        share = 0.5 * (1.0 - dn)
+        for step in (1, -1):
+            run = share
+            stop = min(L, n + ab + 1) if step == 1 else max(-1, n - ab - 1)
+            for m in range(n + step, stop, step):
+                if m != n + step:
+                    run = run * (1.0 - (dA if (m - step) % 2 == 0 else dB))
+                if m % 2 == 0:
+                    sa += run * dA
+                else:
+                    sb += run * dB
+        wa[..., rows] = sa
+        wb[..., rows] = sb
+    return (wa * I[..., a] + wb * I[..., b]) / (wa + wb)
+
+
 def predict(prob: Problem, I, D) -> np.ndarray:
     """Equation 2 targets (R,) of the problem's rows; I, D (24,) or batched (B, 24)."""
     I = np.asarray(I, float)
     D = np.asarray(D, float)
+    if prob.alternating and not np.iscomplexobj(D):
+        return _predict_alternating(prob, I, D)
     d = D[..., prob.chains]
     W = _weights(prob, d)
     return (W * I[..., prob.chains]).sum(axis=-1)

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 from pathlib import Path
 
 from snakemake.utils import validate
@@ -79,8 +80,14 @@ def stop_job_server():
 
 
 def opts(section):
-    """A config section as JSON, passed to steps as --options (changes re-run the rule)."""
-    return json.dumps(config.get(section, {}), sort_keys=True)
+    """A config section as JSON, passed to steps as --options (changes re-run the rule).
+
+    A constant string, not a function: Snakemake inspects a function's signature for every job.
+    It fills wildcards into string params, so a '{' that could read as one (only inside a JSON
+    string) is written as the JSON escape \\u007b.
+    """
+    text = json.dumps(config.get(section, {}), sort_keys=True)
+    return re.sub(r"\{(?=\s*[.\w])", r"\\u007b", text)
 
 
 def session_file(wc):
@@ -134,8 +141,7 @@ def final_outputs():
             f"{DERIVED}/{spk}/models/dominance_seed.h5",
             f"{DERIVED}/{spk}/evaluation.csv",
         ]
-        out += [f"{REPORTS}/qa/{spk}/{p}.png" for p in patterns_of(spk)]
-    out.append(f"{REPORTS}/index.html")
+    out.append(f"{REPORTS}/index.html")  # its inputs bring every QA plot
     return out
 
 
@@ -180,8 +186,9 @@ def report_inputs(wildcards):
         "model": [f"{d}/{s}/models/dominance.h5" for s in SPEAKERS],
         "seed_model": [f"{d}/{s}/models/dominance_seed.h5" for s in SPEAKERS],
         "evaluation": [f"{d}/{s}/evaluation.json" for s in SPEAKERS],
-        "stages": [f"{d}/{s}/{stage}/{w}.h5" for s in SPEAKERS for w in SWEEPS[s]
-                   for stage in ("ingest", "headcorrect", "lipwidth", "segments", "parameters", "targets")],
+        # a sweep's last stage: every earlier stage's file is upstream of it, and the report
+        # reads them all by their layout (one input per sweep instead of six: a cheaper DAG)
+        "stages": [f"{d}/{s}/targets/{w}.h5" for s in SPEAKERS for w in SWEEPS[s]],
     }
     if DEMO_MODE:
         inp["demo_check"] = [f"{d}/{s}/demo_check.json" for s in SPEAKERS]

@@ -27,7 +27,7 @@ rule reference_frame:
     output:
         f"{DERIVED}/{{speaker}}/reference.json",
     params:
-        options=lambda wc: opts("headmotion"),
+        options=opts("headmotion"),
     conda:
         "../envs/pipeline.yaml"
     log:
@@ -49,7 +49,7 @@ rule headcorrect:
         h5=f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.h5",
         qc=f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.qc.json",
     params:
-        options=lambda wc: opts("headmotion"),
+        options=opts("headmotion"),
     conda:
         "../envs/pipeline.yaml"
     log:

@@ -27,7 +27,7 @@ rule lipwidth:
         f"{DERIVED}/{{speaker}}/lipwidth/{{sweep}}.h5",
     params:
         session=session_file,
-        options=lambda wc: opts("lipwidth"),
+        options=opts("lipwidth"),
     conda:
         "../envs/pipeline.yaml"
     log:
@@ -41,30 +41,3 @@ rule lipwidth:
         " --sweep-file {input.sweep:q} --model {input.model:q} --out {output:q}"
         " --options {params.options:q} > {log:q} 2>&1"
 
-
-rule lipwidth_qa:
-    input:
-        video=video_input,
-        lipwidth=f"{DERIVED}/{{speaker}}/lipwidth/{{sweep}}.h5",
-        targets=f"{DERIVED}/{{speaker}}/targets/{{sweep}}.h5",
-    output:
-        report(
-            f"{REPORTS}/qa/{{speaker}}/lipwidth/{{sweep}}.png",
-            caption="../report/lipwidth_qa.rst",
-            category="Lip width",
-            subcategory="{speaker}",
-        ),
-    params:
-        session=session_file,
-    conda:
-        "../envs/pipeline.yaml"
-    log:
-        "logs/{speaker}/lipwidth_qa/{sweep}.log",
-    threads: 1
-    resources:
-        mem_mb=1000,
-        runtime=5,
-    shell:
-        "python -m pipeline lipwidth-qa --session {params.session:q} --sweep {wildcards.sweep:q}"
-        " --lipwidth {input.lipwidth:q} --targets {input.targets:q} --out {output:q}"
-        " > {log:q} 2>&1"

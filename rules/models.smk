@@ -9,7 +9,7 @@ rule fit_dominance:
         lsq=f"{DERIVED}/{{speaker}}/models/fit/{{param}}.lsq.h5",
         seed=f"{DERIVED}/{{speaker}}/models/fit/{{param}}.seed.h5",
     params:
-        options=lambda wc: opts("fit"),
+        options=opts("fit"),
     conda:
         "../envs/pipeline.yaml"
     log:
@@ -61,7 +61,7 @@ rule evaluate:
             subcategory="{speaker}",
         ),
     params:
-        options=lambda wc: opts("fit"),
+        options=opts("fit"),
     conda:
         "../envs/pipeline.yaml"
     log:

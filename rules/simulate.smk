@@ -8,7 +8,7 @@ if DEMO_MODE:
             session=f"{DEMO['folder']}/{{speaker}}/session.yaml",
             truth=f"{DEMO['folder']}/{{speaker}}/ground_truth.h5",
         params:
-            options=lambda wc: opts("demo"),
+            options=opts("demo"),
             folder=lambda wc, output: str(Path(output.session).parent),
         conda:
             "../envs/pipeline.yaml"

@@ -1,60 +1,30 @@
-# Per sweep: phone segments, motion parameters (eq. 3a-e), target frames (seed 4.1).
-
-
-rule segment:
-    input:
-        labels=labels_input,
-        sweep=f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.h5",
-        ingested=f"{DERIVED}/{{speaker}}/ingest/{{sweep}}.h5",
-    output:
-        f"{DERIVED}/{{speaker}}/segments/{{sweep}}.h5",
-    params:
-        session=session_file,
-        options=lambda wc: opts("segments"),
-    conda:
-        "../envs/pipeline.yaml"
-    log:
-        "logs/{speaker}/segment/{sweep}.log",
-    threads: 1
-    resources:
-        mem_mb=500,
-        runtime=5,
-    shell:
-        "python -m pipeline segment --session {params.session:q} --sweep {wildcards.sweep:q}"
-        " --sweep-file {input.sweep:q} --ingested {input.ingested:q} --out {output:q}"
-        " --options {params.options:q} > {log:q} 2>&1"
-
-
-rule parameters:
-    input:
-        sweep=f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.h5",
-        lipwidth=f"{DERIVED}/{{speaker}}/lipwidth/{{sweep}}.h5",
-    output:
-        f"{DERIVED}/{{speaker}}/parameters/{{sweep}}.h5",
-    params:
-        session=session_file,
-    conda:
-        "../envs/pipeline.yaml"
-    log:
-        "logs/{speaker}/parameters/{sweep}.log",
-    threads: 1
-    resources:
-        mem_mb=500,
-        runtime=5,
-    shell:
-        "python -m pipeline parameters --session {params.session:q} --sweep {wildcards.sweep:q}"
-        " --sweep-file {input.sweep:q} --lipwidth {input.lipwidth:q} --out {output:q}"
-        " > {log:q} 2>&1"
+# Per sweep, one job: phone segments -> motion parameters (eq. 3a-e) -> target frames
+# (seed 4.1) -> the lip-width QA figure. Four steps of the package, each reading and writing
+# its own files, chained in one process (`--then`): they take milliseconds each, and one job
+# instead of four saves Snakemake's per-job cost (docs/WORKFLOW.md).
 
 
 rule targets:
     input:
-        parameters=f"{DERIVED}/{{speaker}}/parameters/{{sweep}}.h5",
-        segments=f"{DERIVED}/{{speaker}}/segments/{{sweep}}.h5",
+        labels=labels_input,
+        video=video_input,
+        sweep=f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.h5",
+        ingested=f"{DERIVED}/{{speaker}}/ingest/{{sweep}}.h5",
+        lipwidth=f"{DERIVED}/{{speaker}}/lipwidth/{{sweep}}.h5",
     output:
-        f"{DERIVED}/{{speaker}}/targets/{{sweep}}.h5",
+        segments=f"{DERIVED}/{{speaker}}/segments/{{sweep}}.h5",
+        parameters=f"{DERIVED}/{{speaker}}/parameters/{{sweep}}.h5",
+        targets=f"{DERIVED}/{{speaker}}/targets/{{sweep}}.h5",
+        lipwidth_qa=report(
+            f"{REPORTS}/qa/{{speaker}}/lipwidth/{{sweep}}.png",
+            caption="../report/lipwidth_qa.rst",
+            category="Lip width",
+            subcategory="{speaker}",
+        ),
     params:
-        options=lambda wc: opts("targets"),
+        session=session_file,
+        segments=opts("segments"),
+        targets=opts("targets"),
     conda:
         "../envs/pipeline.yaml"
     log:
@@ -64,5 +34,13 @@ rule targets:
         mem_mb=500,
         runtime=5,
     shell:
-        "python -m pipeline targets --parameters {input.parameters:q} --segments {input.segments:q}"
-        " --out {output:q} --options {params.options:q} > {log:q} 2>&1"
+        "python -m pipeline segment --session {params.session:q} --sweep {wildcards.sweep:q}"
+        " --sweep-file {input.sweep:q} --ingested {input.ingested:q}"
+        " --out {output.segments:q} --options {params.segments:q}"
+        " --then parameters --session {params.session:q} --sweep {wildcards.sweep:q}"
+        " --sweep-file {input.sweep:q} --lipwidth {input.lipwidth:q} --out {output.parameters:q}"
+        " --then targets --parameters {output.parameters:q} --segments {output.segments:q}"
+        " --out {output.targets:q} --options {params.targets:q}"
+        " --then lipwidth-qa --session {params.session:q} --sweep {wildcards.sweep:q}"
+        " --lipwidth {input.lipwidth:q} --targets {output.targets:q} --out {output.lipwidth_qa:q}"
+        " > {log:q} 2>&1"

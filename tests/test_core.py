@@ -128,3 +128,23 @@ def test_cli_lists_steps(capsys):
     with pytest.raises(SystemExit):
         main(["--help"])
     assert "headcorrect" in capsys.readouterr().out
+
+
+def test_cli_chain_runs_steps_in_order_and_stops_at_failure(monkeypatch):
+    import pipeline.cli as cli
+
+    ran = []
+
+    def fake(argv):
+        ran.append(argv)
+        return 3 if argv[0] == "bad" else 0
+
+    monkeypatch.setattr(cli, "main_one", fake)
+    assert cli.split_chain(["a", "-x", "--then", "b", "--then", "c", "y"]) == \
+        [["a", "-x"], ["b"], ["c", "y"]]
+    assert cli.main(["a", "1", "--then", "b", "2"]) == 0 and ran == [["a", "1"], ["b", "2"]]
+    ran.clear()
+    assert cli.main(["a", "--then", "bad", "--then", "c"]) == 3
+    assert ran == [["a"], ["bad"]]  # c never ran
+    with pytest.raises(SystemExit, match="missing"):
+        cli.main(["a", "--then"])

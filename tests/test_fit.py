@@ -235,3 +235,29 @@ def test_evaluation_folds():
     tr = without(db, lovo[3])
     assert not tr.present[:, 3].any() and np.isnan(tr.P_CV["LipW"][:, 3]).all()
     assert db.present.all()  # the original is untouched
+
+
+@pytest.mark.parametrize("abort", [None, 1, 3])
+def test_alternating_fast_path_equals_general_equation_2(abort):
+    """Pattern chains alternate two visemes; predict's fast path gives equation 2's targets of
+    the general path (batched too) to rounding."""
+    from pipeline import fit as F
+    from pipeline.inventory import CONSONANT_IDS, VOWEL_IDS
+
+    rng = np.random.default_rng(3)
+    nc, nv = len(CONSONANT_IDS), len(VOWEL_IDS)
+    c, v = np.repeat(np.arange(nc), nv), np.tile(np.arange(nv), nc)
+    chains = np.empty((2 * c.size, 8), int)
+    chains[:, 0::2] = np.concatenate([c, c])[:, None]
+    chains[:, 1::2] = nc + np.concatenate([v, v])[:, None]
+    pos = np.concatenate([np.full(c.size, 4), np.full(c.size, 5)])
+    prob = F.Problem("LipH", chains, pos, rng.random(pos.size), abort)
+    assert prob.alternating
+    I, D = rng.random((5, 24)), rng.uniform(1e-3, 1.0, (5, 24))
+    fast = F.predict(prob, I, D)
+    prob.alternating = False
+    np.testing.assert_allclose(fast, F.predict(prob, I, D), rtol=0, atol=1e-12)
+    # a chain that does not alternate takes the general path
+    other = chains.copy()
+    other[0, 2] = 1
+    assert not F.Problem("LipH", other, pos, prob.y, abort).alternating

@@ -26,10 +26,7 @@ default-resources:
 set-resources:
   ingest: {runtime: 2}
   headcorrect: {runtime: 2}
-  segment: {runtime: 2}
-  parameters: {runtime: 2}
-  targets: {runtime: 2}
-  lipwidth_qa: {runtime: 3}
+  targets: {runtime: 3}
   qa_pattern: {runtime: 3}
   report: {mem_mb: 4000, runtime: 30}
 
@@ -40,10 +37,7 @@ groups:
   ingest: ingest             # not with headcorrect: the session reference sits between them
   headcorrect: sweep
   lipwidth: sweep
-  segment: sweep
-  parameters: sweep
   targets: sweep
-  lipwidth_qa: sweep
   normalise: db
   pattern_db: db
   qa_pattern: qa
