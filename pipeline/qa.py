@@ -47,6 +47,17 @@ QC_SHOWN = ("n_masked_rigidity", "rigidity_dev_p95_mm", "rigidity_dev_max_mm", "
 #: The text panel's monospace line width and height at 7 pt in its 400 px column.
 TEXT_WIDTH_CHARS = 64
 TEXT_MAX_LINES = 30
+#: Fixed panel boxes (x0, y0, w, h), px from the top left of the 1600 x 1000 figure: every
+#: pattern's figure has the same layout, and no layout engine runs.
+LAYOUT_PX = {
+    "coils": (72, 90, 390, 440),
+    "text": (72, 640, 440, 350),
+    "parameters": (545, 80, 510, 855),
+    "rigidity": (1130, 70, 454, 190),
+    "lipwidth": (1130, 345, 454, 190),
+    "thumbnails": (1130, 650, 454, 330),
+}
+PARAM_GAP_PX = 30
 
 ROLE_COLOURS = {
     "nose": "#7f7f7f", "upper_incisor": "#000000", "upper_lip": "#d62728",
@@ -352,11 +363,265 @@ def _arr(data: dict | None, key: str):
 
 
 # ---------------------------------------------------------------------------------------------
+# pixel canvas: matplotlib artists without Axes, text and images by PIL
+#
+# Measured here (matplotlib 3.11, Agg): an Axes costs ~10 ms to create and draw even without
+# ticks, a Text ~1 ms (glyph by glyph); a figure-level artist in pixel coordinates costs
+# ~0.3 ms and a PIL string ~0.06 ms. So panels are plain pixel boxes with their own data
+# transform, and every string is drawn by PIL on the rendered buffer.
+
+
+def _pt_px(size_pt: float) -> int:
+    return max(1, int(round(size_pt * DPI / 72.0)))
+
+
+_FONTS: dict = {}
+
+
+def _font(size_pt: float, bold: bool = False, mono: bool = False):
+    """PIL font of matplotlib's own DejaVu family (cached: paid once in the fork server)."""
+    key = (size_pt, bold, mono)
+    f = _FONTS.get(key)
+    if f is None:
+        from matplotlib import font_manager
+        from PIL import ImageFont
+
+        prop = font_manager.FontProperties(family="monospace" if mono else "sans-serif",
+                                           weight="bold" if bold else "normal")
+        f = _FONTS[key] = ImageFont.truetype(font_manager.findfont(prop), _pt_px(size_pt))
+    return f
+
+
+_RGB: dict = {}
+
+
+def _rgb(colour) -> tuple:
+    """Any matplotlib colour as PIL's (r, g, b)."""
+    c = _RGB.get(colour)
+    if c is None:
+        from matplotlib.colors import to_rgb
+
+        c = _RGB[colour] = tuple(int(round(255 * v)) for v in to_rgb(colour))
+    return c
+
+
+def nice_ticks(lo: float, hi: float, max_n: int = 7) -> np.ndarray:
+    """At most ``max_n`` ticks at a 1-2-2.5-5 step inside [lo, hi] (a fixed locator's input)."""
+    if not (np.isfinite(lo) and np.isfinite(hi)) or hi <= lo:
+        return np.array([lo]) if np.isfinite(lo) else np.array([])
+    raw = (hi - lo) / max(1, max_n - 1)
+    mag = 10.0 ** np.floor(np.log10(raw))
+    step = next(m * mag for m in (1, 2, 2.5, 5, 10) if m * mag >= raw * (1 - 1e-9))
+    ticks = np.arange(np.ceil(lo / step - 1e-9), np.floor(hi / step + 1e-9) + 1) * step
+    return ticks + 0.0  # no -0.0
+
+
+def tick_labels(ticks) -> list[str]:
+    """Same number of decimals on every tick of an axis."""
+    ticks = np.asarray(ticks, float)
+    if len(ticks) < 2:
+        return [f"{v:g}" for v in ticks]
+    step = float(np.min(np.diff(ticks)))
+    dec = 0
+    while dec < 4 and abs(step * 10 ** dec - round(step * 10 ** dec)) > 1e-6:
+        dec += 1
+    return [f"{v:.{dec}f}" for v in ticks]
+
+
+class Canvas:
+    """A ``w_px`` x ``h_px`` figure; positions are pixels from the top left."""
+
+    def __init__(self, w_px: int, h_px: int):
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        self.w, self.h = int(w_px), int(h_px)
+        self.fig = Figure(figsize=(self.w / DPI, self.h / DPI), dpi=DPI)
+        FigureCanvasAgg(self.fig)
+        self._texts = []  # (x, y, text, size_pt, colour, anchor, bold, mono, rotate)
+        self._images = []  # (x, y, RGB uint8 array)
+
+    def add(self, artist):
+        self.fig.add_artist(artist)
+        return artist
+
+    def text(self, x, y, s, size_pt=8.0, colour="k", anchor="la", bold=False, mono=False,
+             rotate=False):
+        """``anchor`` as PIL's (``la`` left/ascender, ``mm`` centre, ``rm``, ``ms`` ...);
+        ``rotate`` writes upwards, centred on (x, y)."""
+        if s:
+            self._texts.append((x, y, str(s), size_pt, colour, anchor, bold, mono, rotate))
+
+    def lines_of_text(self, x, y, lines, size_pt=7.0, colour="k", mono=True, spacing=1.2):
+        step = _pt_px(size_pt) * spacing
+        for i, ln in enumerate(lines):
+            self.text(x, y + i * step, ln, size_pt, colour, "la", mono=mono)
+
+    def image(self, x, y, rgb):
+        self._images.append((int(x), int(y), np.ascontiguousarray(rgb, dtype=np.uint8)))
+
+    def to_pil(self):
+        """Render the artists, then paste the images and write the strings."""
+        from PIL import Image, ImageDraw
+
+        self.fig.canvas.draw()
+        img = Image.frombuffer("RGBA", (self.w, self.h), self.fig.canvas.buffer_rgba(), "raw",
+                               "RGBA", 0, 1).convert("RGB")
+        for x, y, a in self._images:
+            img.paste(Image.fromarray(a[:, :, :3] if a.ndim == 3 else a), (x, y))
+        draw = ImageDraw.Draw(img)
+        for x, y, s, size, colour, anchor, bold, mono, rotate in self._texts:
+            font = _font(size, bold, mono)
+            if not rotate:
+                draw.text((x, y), s, font=font, fill=_rgb(colour), anchor=anchor)
+                continue
+            l, t, r, b = font.getbbox(s)
+            mask = Image.new("L", (r - l + 2, b - t + 2), 0)
+            ImageDraw.Draw(mask).text((1 - l, 1 - t), s, font=font, fill=255)
+            mask = mask.rotate(90, expand=True)
+            img.paste(Image.new("RGB", mask.size, _rgb(colour)),
+                      (int(x - mask.width / 2), int(y - mask.height / 2)), mask)
+        return img
+
+    def save(self, out_png):
+        """PNG at zlib level 1: a figure of flat colours barely compresses better at 6, and
+        level 1 encodes several times faster."""
+        from pipeline.atomic import atomic_path
+
+        img = self.to_pil()
+        with atomic_path(out_png, suffix=".tmp.png") as tmp:
+            img.save(tmp, format="png", compress_level=1)
+
+
+class Panel:
+    """A plot box at ``box = (x0, y0, w, h)`` px (top left) with data limits ``xlim``,
+    ``ylim``; artists are clipped to the box."""
+
+    def __init__(self, cv: Canvas, box, xlim, ylim):
+        from matplotlib.transforms import Bbox, BboxTransform
+
+        self.cv = cv
+        self.x0, self.y0, self.w, self.h = (float(v) for v in box)
+        self.xlim = tuple(float(v) for v in xlim)
+        self.ylim = tuple(float(v) for v in ylim)
+        if not self.xlim[1] > self.xlim[0]:
+            self.xlim = (self.xlim[0], self.xlim[0] + 1.0)
+        if not self.ylim[1] > self.ylim[0]:
+            self.ylim = (self.ylim[0] - 1.0, self.ylim[0] + 1.0)
+        # matplotlib's display y is upwards
+        self.box_mpl = Bbox.from_bounds(self.x0, cv.h - self.y0 - self.h, self.w, self.h)
+        self.tr = BboxTransform(Bbox([[self.xlim[0], self.ylim[0]],
+                                      [self.xlim[1], self.ylim[1]]]), self.box_mpl)
+
+    # coordinates
+    def px(self, x, y):
+        """Data -> canvas pixels (top left origin)."""
+        return (self.x0 + (x - self.xlim[0]) / (self.xlim[1] - self.xlim[0]) * self.w,
+                self.y0 + (self.ylim[1] - y) / (self.ylim[1] - self.ylim[0]) * self.h)
+
+    def frac(self, fx, fy):
+        """Box fraction (0, 0 bottom left) -> canvas pixels."""
+        return self.x0 + fx * self.w, self.y0 + (1 - fy) * self.h
+
+    # artists in data coordinates
+    def _clip(self, artist):
+        artist.set_clip_box(self.box_mpl)
+        return self.cv.add(artist)
+
+    def line(self, x, y, **kw):
+        from matplotlib.lines import Line2D
+
+        return self._clip(Line2D(np.asarray(x, float), np.asarray(y, float), transform=self.tr,
+                                 **kw))
+
+    def markers(self, x, y, marker="o", **kw):
+        return self.line(x, y, marker=marker, ls="none", **kw)
+
+    def segments(self, segs, **kw):
+        from matplotlib.collections import LineCollection
+
+        return self._clip(LineCollection(segs, transform=self.tr, **kw))
+
+    def vlines(self, xs, **kw):
+        lo, hi = self.ylim
+        return self.segments([((x, lo), (x, hi)) for x in xs], **kw)
+
+    def hline(self, y, **kw):
+        return self.line(self.xlim, (y, y), **kw)
+
+    def spans(self, starts, ends, colours, lo=None, hi=None, **kw):
+        """Full-height (or ``lo``..``hi``) bands [start, end): one PolyCollection."""
+        from matplotlib.collections import PolyCollection
+
+        lo = self.ylim[0] if lo is None else lo
+        hi = self.ylim[1] if hi is None else hi
+        polys = [((a, lo), (b, lo), (b, hi), (a, hi)) for a, b in zip(starts, ends)]
+        if not polys:
+            return None
+        return self._clip(PolyCollection(polys, transform=self.tr, facecolors=colours,
+                                         linewidths=0, **kw))
+
+    # text
+    def text(self, x, y, s, **kw):
+        self.cv.text(*self.px(x, y), s, **kw)
+
+    def text_frac(self, fx, fy, s, **kw):
+        self.cv.text(*self.frac(fx, fy), s, **kw)
+
+    def title(self, s, size_pt=9.0, pad_px=4, **kw):
+        self.cv.text(self.x0 + self.w / 2, self.y0 - pad_px, s, size_pt, anchor="md", **kw)
+
+    def xlabel(self, s, size_pt=8.0, offset_px=18, **kw):
+        """Below the tick labels (``offset_px`` from the box)."""
+        self.cv.text(self.x0 + self.w / 2, self.y0 + self.h + offset_px, s, size_pt,
+                     anchor="ma", **kw)
+
+    def ylabel(self, s, size_pt=8.0, offset_px=34, **kw):
+        self.cv.text(self.x0 - offset_px, self.y0 + self.h / 2, s, size_pt, rotate=True, **kw)
+
+    def frame(self, xticks=(), yticks=(), xlabels=True, ylabels=True, grid="", size_pt=7.0,
+              xtick_text=None, ytick_text=None):
+        """Box, outward ticks at fixed locations, their labels and an optional grid
+        (``"x"``, ``"y"``, ``"xy"``): two collections and a few strings."""
+        from matplotlib.collections import LineCollection
+        from matplotlib.transforms import IdentityTransform
+
+        b = self.box_mpl
+        xt = [v for v in np.asarray(xticks, float) if self.xlim[0] - 1e-9 <= v <= self.xlim[1] + 1e-9]
+        yt = [v for v in np.asarray(yticks, float) if self.ylim[0] - 1e-9 <= v <= self.ylim[1] + 1e-9]
+        xs = [self.tr.transform((v, self.ylim[0]))[0] for v in xt]
+        ys = [self.tr.transform((self.xlim[0], v))[1] for v in yt]
+        if grid:
+            g = ([((x, b.y0), (x, b.y1)) for x in xs] if "x" in grid else []) + \
+                ([((b.x0, y), (b.x1, y)) for y in ys] if "y" in grid else [])
+            if g:
+                self.cv.add(LineCollection(g, transform=IdentityTransform(), colors="#b0b0b0",
+                                           linewidths=0.3, alpha=0.5, zorder=0.5))
+        segs = [((b.x0, b.y0), (b.x1, b.y0), (b.x1, b.y1), (b.x0, b.y1), (b.x0, b.y0))]
+        segs += [((x, b.y0), (x, b.y0 - 3.5)) for x in xs]
+        segs += [((b.x0, y), (b.x0 - 3.5, y)) for y in ys]
+        self.cv.add(LineCollection(segs, transform=IdentityTransform(), colors="k",
+                                   linewidths=0.8, zorder=2.5))
+        if xlabels and xt:
+            for x, s in zip(xs, xtick_text or tick_labels(xt)):
+                self.cv.text(x, self.cv.h - b.y0 + 5, s, size_pt, anchor="ma")
+        if ylabels and yt:
+            for y, s in zip(ys, ytick_text or tick_labels(yt)):
+                self.cv.text(b.x0 - 5, self.cv.h - y, s, size_pt, anchor="rm")
+
+
+# ---------------------------------------------------------------------------------------------
 # drawing
 
 
-def _shade_segments(ax, seg: dict | None, label: bool = False):
-    """Segments as one bar collection per kind (cheap to draw), phones written above."""
+def _kind_rgba(kind: str):
+    from matplotlib.colors import to_rgba
+
+    return to_rgba(KIND_COLOURS[kind], 0.9 if kind in ("C", "V") else 0.6)
+
+
+def _shade_segments(p: Panel, seg: dict | None, label: bool = False):
+    """Segments as one band collection, phones written above (the target syllable bold)."""
     if not seg:
         return
     starts = np.asarray(seg.get("start_s", []), float)
@@ -364,26 +629,22 @@ def _shade_segments(ax, seg: dict | None, label: bool = False):
     kinds = list(seg.get("kind", [""] * len(starts)))
     phones = list(seg.get("phone", [""] * len(starts)))
     syl = np.asarray(seg.get("syllable", np.zeros(len(starts))), int)
-    by_kind: dict = {}
-    for i, (a, b) in enumerate(zip(starts, ends)):
-        k = kinds[i] if i < len(kinds) else ""
-        by_kind.setdefault(k if k in KIND_COLOURS else "other", []).append((a, b - a))
-    tr = ax.get_xaxis_transform()
-    for k, ranges in by_kind.items():
-        ax.broken_barh(ranges, (0, 1), transform=tr, color=KIND_COLOURS[k], lw=0, zorder=0,
-                       alpha=0.9 if k in ("C", "V") else 0.6)
+    n = min(len(starts), len(ends))
+    cols = [_kind_rgba(kinds[i] if i < len(kinds) and kinds[i] in KIND_COLOURS else "other")
+            for i in range(n)]
+    p.spans(starts[:n], ends[:n], cols, zorder=0.2)
     if label:
-        for i, (a, b) in enumerate(zip(starts, ends)):
-            if i >= len(phones):
-                break
-            target_syl = i < len(syl) and syl[i] > 0
-            ax.text((a + b) / 2, 1.02, phones[i] or kinds[i], transform=tr, ha="center",
-                    va="bottom", fontsize=8, fontweight="bold" if target_syl else "normal",
-                    clip_on=False)
+        for i in range(min(n, len(phones))):
+            mid = (starts[i] + ends[i]) / 2
+            if not p.xlim[0] <= mid <= p.xlim[1]:
+                continue
+            bold = bool(i < len(syl) and syl[i] > 0)
+            p.cv.text(p.px(mid, 0)[0], p.y0 - 2, phones[i] or kinds[i], 8.0, anchor="md",
+                      bold=bold)
 
 
-def _mark_targets(ax, times, values, roles):
-    """Target frames as dashed lines and circled values: one artist per role."""
+def _mark_targets(p: Panel, times, values, roles):
+    """Target frames as dashed lines and circled values: one collection and one line per role."""
     times = np.asarray(times, float)
     values = np.asarray(values, float)
     roles = np.asarray(list(roles) + [""] * max(0, len(times) - len(roles)))[:len(times)]
@@ -392,11 +653,10 @@ def _mark_targets(ax, times, values, roles):
         sel &= np.isfinite(times)
         if not sel.any():
             continue
-        ax.vlines(times[sel], 0, 1, transform=ax.get_xaxis_transform(), colors=col, lw=0.7,
-                  linestyles="--")
+        p.vlines(times[sel], colors=col, linewidths=0.7, linestyles="--", zorder=1.5)
         ok = sel & np.isfinite(values)
         if ok.any():
-            ax.plot(times[ok], values[ok], "o", ms=4, mfc="none", mec=col, mew=1.2, ls="none")
+            p.markers(times[ok], values[ok], "o", ms=4, mfc="none", mec=col, mew=1.2, zorder=3)
 
 
 def _target_rows(targets: dict | None) -> int:
@@ -408,66 +668,71 @@ def _target_rows(targets: dict | None) -> int:
     return 0
 
 
-def _draw_coils(ax, q: SweepQA | None, limits, marks_t=()):
+def _equal_box(box, limits):
+    """The largest box inside ``box`` with equal x and y scale for ``limits``, centred."""
+    x0, y0, w, h = box
+    (a, b), (c, d) = limits
+    s = min(w / (b - a), h / (d - c))
+    return x0 + (w - s * (b - a)) / 2, y0 + (h - s * (d - c)) / 2, s * (b - a), s * (d - c)
+
+
+def _draw_coils(cv: Canvas, box, q: SweepQA | None, limits, marks_t=()):
     (x0, x1), (y0, y1) = limits
-    ax.set_xlim(x0, x1)
-    ax.set_ylim(y0, y1)
-    ax.set_aspect("equal", adjustable="box")
-    ax.set_xlabel("x anterior (mm)")
-    ax.set_ylabel("y superior (mm)")
-    ax.set_title("coils after head correction (midsagittal)", fontsize=10)
-    ax.grid(True, lw=0.3, alpha=0.5)
+    p = Panel(cv, _equal_box(box, limits), (x0, x1), (y0, y1))
+    tx, ty = nice_ticks(x0, x1, 7), nice_ticks(y0, y1, 7)
+    p.frame(tx, ty, grid="xy", size_pt=8.0)
+    p.xlabel("x anterior (mm)", 9.0, offset_px=21)
+    p.ylabel("y superior (mm)", 9.0, offset_px=42)
+    p.title("coils after head correction (midsagittal)", 10.0)
     if q is None or q.sweep is None:
-        ax.text(0.5, 0.5, "no head-corrected sweep", transform=ax.transAxes, ha="center",
-                color="#b00")
+        p.text_frac(0.5, 0.5, "no head-corrected sweep", colour="#b00", anchor="mm", size_pt=10)
         return
     s = q.sweep
     clipped = False
+    segs, cols = [], []
     for c, role in enumerate(s.roles):
         xy = np.where(s.valid[:, c, None], s.pos_mm[:, c], np.nan)
         if not np.isfinite(xy).any():
             continue
         col = ROLE_COLOURS.get(role, "#9467bd")
-        ax.plot(xy[:, 0], xy[:, 1], lw=0.6, color=col, alpha=0.8)
+        segs.append(xy)
+        cols.append(col)
         m = np.nanmedian(xy, axis=0)
-        ax.plot(*m, "o", ms=3, color=col)
-        ax.annotate(role.replace("_", " "), m, xytext=(4, 4), textcoords="offset points",
-                    fontsize=7, color=col)
+        p.markers([m[0]], [m[1]], "o", ms=3, color=col, zorder=3)
+        mx, my = p.px(*m)
+        cv.text(mx + 4, my - 4, role.replace("_", " "), 7.0, colour=col, anchor="ls")
         if (np.nanmin(xy[:, 0]) < x0 or np.nanmax(xy[:, 0]) > x1 or np.nanmin(xy[:, 1]) < y0
                 or np.nanmax(xy[:, 1]) > y1):
             clipped = True
+    if segs:  # NaN (invalid samples) breaks a trace, as in a plain line
+        p.segments(segs, colors=cols, linewidths=0.6, alpha=0.8, zorder=2)
     if len(marks_t):
         idx = np.clip(np.rint((np.asarray(marks_t) - s.t0_s) * s.fs_hz).astype(int), 0,
                       s.n_samples - 1)
-        for c, role in enumerate(s.roles):
-            if role in ("nose", "upper_incisor"):
-                continue
-            ax.plot(s.pos_mm[idx, c, 0], s.pos_mm[idx, c, 1], "x", ms=4, color="k", mew=0.8)
+        keep = [c for c, role in enumerate(s.roles) if role not in ("nose", "upper_incisor")]
+        pts = s.pos_mm[idx][:, keep].reshape(-1, 2)
+        p.markers(pts[:, 0], pts[:, 1], "x", ms=4, color="k", mew=0.8, zorder=4)
     if clipped:
-        ax.text(0.01, 0.01, "some coil positions outside the fixed limits", fontsize=7,
-                color="#b00", transform=ax.transAxes)
+        p.text_frac(0.01, 0.01, "some coil positions outside the fixed limits", size_pt=7,
+                    colour="#b00", anchor="ld")
 
 
-def _draw_parameters(axes, q: SweepQA | None, norm: dict | None, xlim):
+def _draw_parameters(cv: Canvas, boxes, q: SweepQA | None, norm: dict | None, xlim):
     """Six parameter rows; returns the list of notes (raw vs normalised per parameter)."""
-    from matplotlib.ticker import MaxNLocator
-
-    axes[0].xaxis.set_major_locator(MaxNLocator(6))  # shared by the six rows
     notes = []
     p = q.parameters if q else None
     t = np.asarray(p["t_s"], float) if p and "t_s" in p else None
     n_tg = _target_rows(q.targets if q else None)
-    for ax, param in zip(axes, PARAMETERS):
-        _shade_segments(ax, q.segments if q else None, label=(ax is axes[0]))
-        ax.set_xlim(*xlim)
-        ax.grid(True, axis="y", lw=0.3, alpha=0.5)
-        ax.tick_params(labelsize=7)
+    xt = nice_ticks(*xlim, 7)
+    for k, (box, param) in enumerate(zip(boxes, PARAMETERS)):
         y = None if p is None else _arr(p, param)
         if t is None or y is None:
-            ax.set_ylabel(param, fontsize=8)
-            ax.text(0.5, 0.5, f"{param}: no data", transform=ax.transAxes, ha="center",
-                    va="center", color="#b00", fontsize=8)
-            ax.set_ylim(*PARAM_RANGE[param])
+            pn = Panel(cv, box, xlim, PARAM_RANGE[param])
+            _shade_segments(pn, q.segments if q else None, label=(k == 0))
+            lo, hi = PARAM_RANGE[param]
+            pn.frame(xt, [lo, (lo + hi) / 2, hi], xlabels=(k == len(boxes) - 1), grid="y")
+            pn.ylabel(param, 8.0)
+            pn.text_frac(0.5, 0.5, f"{param}: no data", colour="#b00", anchor="mm")
             continue
         y = np.asarray(y, float)
         valid = _arr(p, f"valid_{param}")
@@ -476,96 +741,134 @@ def _draw_parameters(axes, q: SweepQA | None, norm: dict | None, xlim):
         yn = normalise_values(param, y, norm)
         normalised = yn is not None and np.shape(yn) == np.shape(y)
         shown = yn if normalised else y
-        ax.plot(t, shown, lw=0.9, color="#333")
         if normalised:
             lo, hi = PARAM_RANGE[param]
             pad = 0.1 * (hi - lo)
-            ax.set_ylim(lo - pad, hi + pad)
-            ax.set_yticks([lo, (lo + hi) / 2, hi])  # few fixed ticks: cheap and comparable
-            ax.axhline(0, color="#999", lw=0.4)
-            ax.set_ylabel(param, fontsize=8)
+            ylim = (lo - pad, hi + pad)
+            yt = [lo, (lo + hi) / 2, hi]  # few fixed ticks: comparable across patterns
         else:
-            ax.yaxis.set_major_locator(MaxNLocator(3))
-            ax.set_ylabel(f"{param}\n(raw)", fontsize=8, color="#a60")
+            fin = shown[np.isfinite(shown)]
+            lo, hi = (float(fin.min()), float(fin.max())) if fin.size else (0.0, 1.0)
+            pad = max(0.05 * (hi - lo), 1e-6)
+            ylim = (lo - pad, hi + pad)
+            yt = nice_ticks(*ylim, 4)
             notes.append(f"{param} raw (no normalisation)")
+        pn = Panel(cv, box, xlim, ylim)
+        _shade_segments(pn, q.segments if q else None, label=(k == 0))
+        pn.frame(xt, yt, xlabels=(k == len(boxes) - 1), grid="y")
+        if normalised:
+            pn.hline(0, color="#999", lw=0.4, zorder=1)
+            pn.ylabel(param, 8.0)
+        else:
+            pn.ylabel(f"{param} (raw)", 8.0, colour="#a60")
+        pn.line(t, shown, lw=0.9, color="#333", zorder=2)
         if n_tg and f"time_{param}" in q.targets:
             tt = np.asarray(q.targets[f"time_{param}"], float)
             vv = np.asarray(q.targets.get(f"value_{param}", np.full(n_tg, np.nan)), float)
             if normalised:
                 vn = normalise_values(param, vv, norm)
                 vv = vn if vn is not None else vv
-            _mark_targets(ax, tt, vv, q.targets.get("role", [""] * n_tg))
-    axes[-1].set_xlabel("time (s, EMA time base)")
+            _mark_targets(pn, tt, vv, q.targets.get("role", [""] * n_tg))
+    last = boxes[-1]
+    cv.text(last[0] + last[2] / 2, last[1] + last[3] + 20, "time (s, EMA time base)", 10.0,
+            anchor="ma")
     return notes
 
 
-def _draw_rigidity(ax, q: SweepQA | None, xlim):
-    ax.set_title("rigidity of the references: nose-incisor distance - median", fontsize=9)
-    ax.set_ylim(-RIGIDITY_YLIM_MM, RIGIDITY_YLIM_MM)
-    ax.set_yticks([-RIGIDITY_YLIM_MM, -1, 0, 1, RIGIDITY_YLIM_MM])
-    ax.set_xlim(*xlim)
-    ax.set_ylabel("mm", fontsize=8)
-    ax.tick_params(labelsize=7)
+def _runs(mask):
+    """(start, end) index pairs of the True runs of ``mask`` (end exclusive)."""
+    d = np.diff(np.r_[0, mask.astype(np.int8), 0])
+    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+
+
+def _draw_rigidity(cv: Canvas, box, q: SweepQA | None, xlim):
+    p = Panel(cv, box, xlim, (-RIGIDITY_YLIM_MM, RIGIDITY_YLIM_MM))
+    p.frame(nice_ticks(*xlim, 7), [-RIGIDITY_YLIM_MM, -1, 0, 1, RIGIDITY_YLIM_MM])
+    p.title("rigidity of the references: nose-incisor distance - median", 9.0)
+    p.ylabel("mm", 8.0, offset_px=26)
     if q is None or q.sweep is None:
-        ax.text(0.5, 0.5, "no head-corrected sweep", transform=ax.transAxes, ha="center",
-                color="#b00")
+        p.text_frac(0.5, 0.5, "no head-corrected sweep", colour="#b00", anchor="mm")
         return None
     t, dev, masked, tol = rigidity_deviation_mm(q.sweep, q.qc)
-    ax.plot(t, np.clip(dev, -RIGIDITY_YLIM_MM, RIGIDITY_YLIM_MM), lw=0.8, color="#333")
-    for s in (-tol, tol):
-        ax.axhline(s, color="#c00", lw=0.8, ls="--")
-    if masked.any():
-        ax.fill_between(t, -RIGIDITY_YLIM_MM, RIGIDITY_YLIM_MM, where=masked, color="#f99",
-                        alpha=0.4, lw=0, step="mid")
+    if masked.any():  # step="mid": each masked sample covers half a sample either side
+        a, b = _runs(masked)
+        half = 0.5 / q.sweep.fs_hz
+        p.spans(t[a] - half, t[b - 1] + half, [(1.0, 0.6, 0.6, 0.4)] * len(a), zorder=0.3)
+    p.line(t, np.clip(dev, -RIGIDITY_YLIM_MM, RIGIDITY_YLIM_MM), lw=0.8, color="#333", zorder=2)
+    p.segments([((xlim[0], s), (xlim[1], s)) for s in (-tol, tol)], colors="#c00",
+               linewidths=0.8, linestyles="--", zorder=2)
     n_over = int(np.sum(np.abs(dev) > tol))
     mx = float(np.nanmax(np.abs(dev))) if np.isfinite(dev).any() else np.nan
-    ax.text(0.01, 0.97, f"tolerance +-{tol:g} mm; max |dev| {mx:.2f} mm; beyond {n_over}; "
-            f"masked {int(masked.sum())} of {len(t)}", transform=ax.transAxes, va="top",
-            fontsize=7)
+    p.text_frac(0.01, 0.97, f"tolerance +-{tol:g} mm; max |dev| {mx:.2f} mm; beyond {n_over}; "
+                f"masked {int(masked.sum())} of {len(t)}", size_pt=7.0, anchor="la")
     return n_over
 
 
-def _draw_lipwidth(ax, q: SweepQA | None, xlim):
-    from matplotlib.ticker import MaxNLocator
+def _legend(p: Panel, entries, size_pt=6.0):
+    """Line samples and names at the top right, right to left: [(name, line kwargs)]."""
+    x = p.x0 + p.w - 6
+    y = p.y0 + 9
+    for name, kw in reversed(entries):
+        w_txt = _font(size_pt).getlength(name)
+        p.cv.text(x, y, name, size_pt, anchor="rm")
+        x -= w_txt + 4
+        # the sample in data units at this pixel row
+        xa = p.xlim[0] + (x - 18 - p.x0) / p.w * (p.xlim[1] - p.xlim[0])
+        xb = p.xlim[0] + (x - p.x0) / p.w * (p.xlim[1] - p.xlim[0])
+        yd = p.ylim[1] - (y - p.y0) / p.h * (p.ylim[1] - p.ylim[0])
+        if kw.get("marker"):
+            p.markers([(xa + xb) / 2], [yd], zorder=4, **kw)
+        else:
+            p.line([xa, xb], [yd, yd], zorder=4, **kw)
+        x -= 18 + 12
 
-    ax.set_title("lip width (video)", fontsize=9)
-    ax.set_xlim(*xlim)
-    ax.yaxis.set_major_locator(MaxNLocator(4))
-    ax.set_ylabel("px", fontsize=8)
-    ax.tick_params(labelsize=7)
+
+def _draw_lipwidth(cv: Canvas, box, q: SweepQA | None, xlim):
     lw = q.lipwidth if q else None
-    if lw is None:
-        st = (q.status.get("lipwidth", {}) if q else {})
-        ax.text(0.5, 0.5, "\n".join(_wrap([f"no lip width: {st.get('status', 'absent')}",
-                                           str(st.get("reason", ""))], 60)[:6]),
-                transform=ax.transAxes, ha="center", va="center", color="#a60", fontsize=8)
-        ax.set_yticks([])
-        return
-    _shade_segments(ax, q.segments)
-    t = np.asarray(lw.get("frame_t_s", []), float)
-    w = np.asarray(lw.get("width_px", []), float)
-    if len(t) != len(w) or not len(t):
-        ax.text(0.5, 0.5, "lip width file has no frames", transform=ax.transAxes, ha="center")
-        return
-    valid = np.asarray(lw.get("valid", np.ones(len(t))), bool)
-    raw = lw.get("width_raw_px")
-    if raw is not None and len(raw) == len(t):
-        ax.plot(t, raw, lw=0.5, color="#bbb", label="raw")
-    ax.plot(t, np.where(valid, w, np.nan), lw=1.0, color="#333", label="smoothed")
-    if (~valid).any():
-        ax.plot(t[~valid], w[~valid], ".", ms=3, color="#c00", label="invalid")
-    neutral = _attrs_of(lw).get("neutral_width_px")
-    if isinstance(neutral, (int, float)) and np.isfinite(neutral):
-        ax.axhline(neutral, color="#999", lw=0.6, ls=":")
-    if q.targets and "time_LipW" in q.targets:
-        tt = np.asarray(q.targets["time_LipW"], float)
-        _mark_targets(ax, tt, np.full(len(tt), np.nan), q.targets.get("role", []))
-    fin = w[np.isfinite(w)]
+    t = np.asarray(lw.get("frame_t_s", []), float) if lw is not None else np.array([])
+    w = np.asarray(lw.get("width_px", []), float) if lw is not None else np.array([])
+    fin = w[np.isfinite(w)] if len(t) == len(w) else np.array([])
     if fin.size:
         lo, hi = np.percentile(fin, [0, 100])
         pad = max(2.0, 0.15 * (hi - lo))
-        ax.set_ylim(lo - pad, hi + pad)
-    ax.legend(fontsize=6, loc="upper right", ncol=3, frameon=False)
+        ylim = (lo - pad, hi + pad)
+    else:
+        ylim = (0.0, 1.0)
+    p = Panel(cv, box, xlim, ylim)
+    p.title("lip width (video)", 9.0)
+    p.ylabel("px", 8.0, offset_px=26)
+    if lw is None:
+        p.frame(nice_ticks(*xlim, 7), [])
+        st = (q.status.get("lipwidth", {}) if q else {})
+        msg = _wrap([f"no lip width: {st.get('status', 'absent')}",
+                     str(st.get("reason", ""))], 60)[:6]
+        cx, cy = p.frac(0.5, 0.5)
+        for i, ln in enumerate(msg):
+            cv.text(cx, cy + (i - (len(msg) - 1) / 2) * 13, ln, 8.0, colour="#a60", anchor="mm")
+        return
+    p.frame(nice_ticks(*xlim, 7), nice_ticks(*ylim, 5))
+    _shade_segments(p, q.segments)
+    if len(t) != len(w) or not len(t):
+        p.text_frac(0.5, 0.5, "lip width file has no frames", anchor="mm")
+        return
+    valid = np.asarray(lw.get("valid", np.ones(len(t))), bool)
+    raw = lw.get("width_raw_px")
+    legend = []
+    if raw is not None and len(raw) == len(t):
+        p.line(t, raw, lw=0.5, color="#bbb", zorder=1.8)
+        legend.append(("raw", {"lw": 0.5, "color": "#bbb"}))
+    p.line(t, np.where(valid, w, np.nan), lw=1.0, color="#333", zorder=2)
+    legend.append(("smoothed", {"lw": 1.0, "color": "#333"}))
+    if (~valid).any():
+        p.markers(t[~valid], w[~valid], ".", ms=3, color="#c00", zorder=3)
+        legend.append(("invalid", {"marker": ".", "ms": 3, "color": "#c00"}))
+    neutral = _attrs_of(lw).get("neutral_width_px")
+    if isinstance(neutral, (int, float)) and np.isfinite(neutral):
+        p.hline(neutral, color="#999", lw=0.6, ls=":", zorder=1.5)
+    if q.targets and "time_LipW" in q.targets:
+        tt = np.asarray(q.targets["time_LipW"], float)
+        _mark_targets(p, tt, np.full(len(tt), np.nan), q.targets.get("role", []))
+    _legend(p, legend)
 
 
 def _thumbnails(q: SweepQA | None, max_n: int = 8):
@@ -690,16 +993,9 @@ def render_pattern_qa(pattern: str, sweeps: list[SweepQA], norm: dict | None, ou
     """Draw the QA figure of ``pattern`` into ``out_png`` (written atomically).
 
     Plots the first usable sweep (or the first sweep with anything) and lists the others.
-    Returns a summary: chosen sweep, usable flag, notes.
+    Returns a summary: chosen sweep, usable flag, notes. Fixed pixel layout (no layout engine),
+    fixed ticks, strings and thumbnails by PIL: see the pixel canvas section.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.gridspec import GridSpec
-
-    from pipeline.atomic import atomic_path
-
     chosen = choose_sweep(sweeps)
     shown = chosen
     if shown is None:  # draw whatever the first sweep has
@@ -714,9 +1010,7 @@ def render_pattern_qa(pattern: str, sweeps: list[SweepQA], norm: dict | None, ou
     else:
         xlim = (0.0, 1.0)
 
-    fig = plt.figure(figsize=FIGSIZE_IN, dpi=DPI)
-    gs = GridSpec(12, 3, figure=fig, left=0.045, right=0.99, top=0.93, bottom=0.05,
-                  wspace=0.22, hspace=0.9, width_ratios=[1.0, 1.35, 1.15])
+    cv = Canvas(FIGSIZE_IN[0] * DPI, FIGSIZE_IN[1] * DPI)
     title = f"QA {pattern}"
     try:
         from pipeline.inventory import pattern_label
@@ -726,57 +1020,46 @@ def render_pattern_qa(pattern: str, sweeps: list[SweepQA], norm: dict | None, ou
         pass
     if q is not None:
         title += f"   sweep {q.name}" + ("" if chosen is not None else "  (NOT USABLE)")
-    fig.suptitle(title, fontsize=14, fontweight="bold",
-                 color="#000" if chosen is not None else "#b00")
+    cv.text(cv.w / 2, 24, title, 14.0, colour="#000" if chosen is not None else "#b00",
+            anchor="mm", bold=True)
 
     marks = []
     if q is not None and q.targets and "time_LJawH" in q.targets:
         marks = [t for t in np.asarray(q.targets["time_LJawH"], float) if np.isfinite(t)]
-    ax_c = fig.add_subplot(gs[0:7, 0])
-    _draw_coils(ax_c, q, limits, marks)
+    _draw_coils(cv, LAYOUT_PX["coils"], q, limits, marks)
 
-    axes_p = [fig.add_subplot(gs[2 * i:2 * i + 2, 1]) for i in range(6)]
-    for a in axes_p[1:]:
-        a.sharex(axes_p[0])
-    for a in axes_p[:-1]:
-        a.tick_params(labelbottom=False)
-    notes = _draw_parameters(axes_p, q, norm, xlim)
-    axes_p[0].set_title("parameters (normalised), segments: C orange, V blue; targets "
-                        "dashed", fontsize=9, pad=14)
+    x0, y0, w, h = LAYOUT_PX["parameters"]
+    row_h = (h - 5 * PARAM_GAP_PX) / 6
+    boxes = [(x0, y0 + i * (row_h + PARAM_GAP_PX), w, row_h) for i in range(6)]
+    notes = _draw_parameters(cv, boxes, q, norm, xlim)
+    cv.text(x0 + w / 2, y0 - 16, "parameters (normalised), segments: C orange, V blue; targets "
+            "dashed", 9.0, anchor="md")
 
-    ax_r = fig.add_subplot(gs[0:3, 2])
-    _draw_rigidity(ax_r, q, xlim)
-    ax_l = fig.add_subplot(gs[4:7, 2])
-    _draw_lipwidth(ax_l, q, xlim)
+    _draw_rigidity(cv, LAYOUT_PX["rigidity"], q, xlim)
+    _draw_lipwidth(cv, LAYOUT_PX["lipwidth"], q, xlim)
 
     thumbs, why = _thumbnails(q)
     missing = [why] if why else []
     if norm is None:
         missing.append("normalisation missing: parameters shown raw")
-    ax_th = fig.add_subplot(gs[8:12, 2])
-    ax_th.set_axis_off()
+    x0, y0, w, h = LAYOUT_PX["thumbnails"]
     if thumbs:
         cols = min(4, len(thumbs))
-        cw = 640 // cols  # fewer thumbnails, larger ones
+        cw = w // cols - 4  # fewer thumbnails, larger ones
         mosaic, boxes = _mosaic([im for _, im in thumbs], cols=cols, cell=(cw, int(cw * 0.62)))
-        ax_th.imshow(mosaic, interpolation="antialiased")
-        for (label, _), (x0, y0) in zip(thumbs, boxes):
-            ax_th.text(x0 + 2, y0 + 2, label, fontsize=6, va="top", ha="left",
-                       color="k", backgroundcolor=(1, 1, 1, 0.7))
-        ax_th.set_title("video at the LipW target frames", fontsize=9)
+        mosaic = mosaic[:h]
+        cv.image(x0, y0, mosaic)
+        for (label, _), (bx, by) in zip(thumbs, boxes):
+            cv.text(x0 + bx + 1, y0 + by + 1, label, 6.0, anchor="la")
+        cv.text(x0 + w / 2, y0 - 4, "video at the LipW target frames", 9.0, anchor="md")
     else:
-        ax_th.text(0, 0.5, why, fontsize=7, color="#a60", transform=ax_th.transAxes)
+        cv.text(x0, y0 + h / 2, why, 7.0, colour="#a60", anchor="lm")
 
-    ax_t = fig.add_subplot(gs[8:12, 0])
-    ax_t.set_axis_off()
+    x0, y0, _, _ = LAYOUT_PX["text"]
     text = _status_text(pattern, sweeps, chosen, notes, missing)
-    ax_t.text(0, 1, text, va="top", ha="left", family="monospace", fontsize=7,
-              transform=ax_t.transAxes, color="#000" if chosen is not None else "#b00",
-              clip_on=True)
+    cv.lines_of_text(x0, y0, text.split("\n"), 7.0,
+                     colour="#000" if chosen is not None else "#b00")
 
-    with atomic_path(out_png, suffix=".tmp.png") as tmp:
-        fig.savefig(tmp, format="png", dpi=DPI, pil_kwargs={"compress_level": 3},
-                    metadata={"Software": None})
-    plt.close(fig)
+    cv.save(out_png)
     return {"pattern": pattern, "sweep": q.name if q is not None else "",
             "usable": chosen is not None, "notes": notes + missing}

@@ -89,15 +89,92 @@ def thumbnail(frame_bgr, corners_px, size_px: int = 160):
     return cv2.cvtColor(crop, cv2.COLOR_BGR2RGB)
 
 
-def run(args) -> int:
-    setup_logging()
-    import matplotlib
+#: Layout, px: the track panel's box and the thumbnails' row (fixed: no layout engine).
+TRACK_BOX_PX = (70, 34, None, 290)  # width follows the figure
+THUMB_TOP_PX = 392
+HEIGHT_PX = 520
+MIN_WIDTH_PX = 720
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+
+def render(sweep: str, lw, lw_note: str, tg, tg_note: str, targets, thumbs, out) -> None:
+    """Draw the figure with the QA pixel canvas (figure-level artists, strings by PIL)."""
     import numpy as np
 
-    from pipeline.atomic import atomic_path
+    from pipeline.qa import Canvas, Panel, _font, nice_ticks
+
+    tw = max([im.shape[1] for im, _ in thumbs] or [0])
+    width = max(MIN_WIDTH_PX, 20 + len(thumbs) * (tw + 8))
+    cv = Canvas(width, HEIGHT_PX)
+    x0, y0, _, h = TRACK_BOX_PX
+    box = (x0, y0, width - x0 - 20, h)
+    if lw is not None:
+        t = np.asarray(lw["frame_t_s"], dtype=float)
+        w = np.asarray(lw["width_px"], dtype=float)
+        raw = np.asarray(lw["width_raw_px"], dtype=float)
+        a = lw["attrs"]
+        nw = a.get("neutral_width_px")
+        has_nw = nw is not None and np.isfinite(nw)
+        vals = np.r_[w, raw, [nw] if has_nw else []]
+        vals = vals[np.isfinite(vals)]
+        tf = t[np.isfinite(t)]
+        # data limits with 5 % margins, as matplotlib's autoscale would give
+        lo, hi = (vals.min(), vals.max()) if vals.size else (0.0, 1.0)
+        t0, t1 = (tf.min(), tf.max()) if tf.size else (0.0, 1.0)
+        pad_y, pad_t = 0.05 * (hi - lo) or 1.0, 0.05 * (t1 - t0) or 1.0
+        p = Panel(cv, box, (t0 - pad_t, t1 + pad_t), (lo - pad_y - 0.0, hi + 2 * pad_y))
+        p.frame(nice_ticks(*p.xlim, 8), nice_ticks(*p.ylim, 6), size_pt=8.0)
+        p.markers(t, raw, ".", ms=3, color="0.6", zorder=2)
+        p.line(t, w, lw=1.5, color="C0", zorder=2.5)
+        legend = [("raw", {"marker": ".", "ms": 3, "color": "0.6"}),
+                  (f"smoothed ({a.get('smoothing')})", {"lw": 1.5, "color": "C0"})]
+        if has_nw:
+            p.hline(nw, ls="--", color="C2", lw=1, zorder=2)
+            legend.append((f"neutral {nw:.1f} px", {"ls": "--", "color": "C2", "lw": 1}))
+        if targets:
+            ti = [int(np.argmin(np.abs(t - tt))) for tt, _ in targets]
+            p.markers(t[ti], w[ti], "v", ms=8, color="C3", zorder=3)
+            for (_, lab), i in zip(targets, ti):
+                x, y = p.px(t[i], w[i])
+                cv.text(x, y - 9, lab, 8.0, anchor="md")
+        title = f"{sweep}: lip width, method {a.get('method')}"
+        if a.get("warnings"):
+            title += f" ({len(a['warnings'])} warning(s): {a['warnings'][0][:60]})"
+        p.title(title, 9.0, pad_px=6)
+        p.xlabel("EMA time (s)", 9.0, offset_px=22)
+        p.ylabel("corner distance (px)", 9.0, offset_px=46)
+        # legend box at the top right: one sample line and name per row
+        lx, ly = box[0] + box[2] - 8, box[1] + 8
+        lw_px = max(_font(7.0).getlength(n) for n, _ in legend)
+        for k, (name, kw) in enumerate(legend):
+            yy = ly + 5 + k * 13
+            cv.text(lx - lw_px, yy, name, 7.0, anchor="lm")
+            xa = p.xlim[0] + (lx - lw_px - 28 - p.x0) / p.w * (p.xlim[1] - p.xlim[0])
+            xb = p.xlim[0] + (lx - lw_px - 6 - p.x0) / p.w * (p.xlim[1] - p.xlim[0])
+            yd = p.ylim[1] - (yy - p.y0) / p.h * (p.ylim[1] - p.ylim[0])
+            if kw.get("marker"):
+                p.markers([(xa + xb) / 2], [yd], zorder=4, **kw)
+            else:
+                p.line([xa, xb], [yd, yd], zorder=4, **kw)
+        if tg is None:
+            p.text_frac(0.01, 0.02, f"targets {tg_note}", size_pt=8.0, colour="C3", anchor="ld")
+    else:
+        cx, cy = box[0] + box[2] / 2, box[1] + box[3] / 2
+        cv.text(cx, cy - 8, f"{sweep}: no lip width", 10.0, anchor="mm")
+        cv.text(cx, cy + 8, lw_note[:150], 10.0, anchor="mm")
+    x = 10
+    for img, lab in thumbs:
+        cv.image(x, THUMB_TOP_PX, img)
+        cv.text(x + img.shape[1] / 2, THUMB_TOP_PX - 4, lab, 7.0, anchor="md")
+        x += tw + 8
+    if not thumbs:
+        cv.text(width / 2, THUMB_TOP_PX + 40, "no target thumbnails (no targets, no video or "
+                "no lip width)", 8.0, colour="0.4", anchor="mm")
+    cv.save(out)
+
+
+def run(args) -> int:
+    setup_logging()
+    import numpy as np
 
     lw, lw_note = _read(args.lipwidth)
     tg, tg_note = _read(args.targets)
@@ -121,51 +198,5 @@ def run(args) -> int:
         for (tt, lab), i in zip(targets[:MAX_THUMBS], idx):
             if i in frames:
                 thumbs.append((thumbnail(frames[i], lw["corners_px"][i]), f"{lab} {tt:.2f}s"))
-
-    ncol = max(1, len(thumbs))
-    # fixed margins: a layout engine costs more than the rest of the figure
-    fig = plt.figure(figsize=(max(8.0, 1.6 * ncol), 5.5))
-    gs = fig.add_gridspec(2, ncol, height_ratios=[2.2, 1.0], left=0.08, right=0.98,
-                          top=0.93, bottom=0.04, hspace=0.35, wspace=0.05)
-    ax = fig.add_subplot(gs[0, :])
-    if lw is not None:
-        t = np.asarray(lw["frame_t_s"], dtype=float)
-        a = lw["attrs"]
-        ax.plot(t, lw["width_raw_px"], ".", ms=3, color="0.6", label="raw")
-        ax.plot(t, lw["width_px"], "-", color="C0", label=f"smoothed ({a.get('smoothing')})")
-        nw = a.get("neutral_width_px")
-        if nw is not None and np.isfinite(nw):
-            ax.axhline(nw, ls="--", color="C2", lw=1, label=f"neutral {nw:.1f} px")
-        for tt, lab in targets:
-            i = int(np.argmin(np.abs(t - tt)))
-            ax.plot([t[i]], [lw["width_px"][i]], "v", color="C3", ms=8)
-            ax.annotate(lab, (t[i], lw["width_px"][i]), textcoords="offset points",
-                        xytext=(0, 8), ha="center", fontsize=8)
-        title = f"{args.sweep}: lip width, method {a.get('method')}"
-        if a.get("warnings"):
-            title += f" ({len(a['warnings'])} warning(s): {a['warnings'][0][:60]})"
-        ax.set_title(title, fontsize=9)
-        ax.set_xlabel("EMA time (s)")
-        ax.set_ylabel("corner distance (px)")
-        ax.legend(fontsize=7, loc="upper right")
-        if tg is None:
-            ax.text(0.01, 0.02, f"targets {tg_note}", transform=ax.transAxes, fontsize=8,
-                    color="C3")
-    else:
-        ax.axis("off")
-        ax.text(0.5, 0.5, f"{args.sweep}: no lip width\n{lw_note}", ha="center", va="center",
-                wrap=True, fontsize=10)
-    for k, (img, lab) in enumerate(thumbs):
-        axt = fig.add_subplot(gs[1, k])
-        axt.imshow(img)
-        axt.set_title(lab, fontsize=7)
-        axt.axis("off")
-    if not thumbs:
-        axt = fig.add_subplot(gs[1, :])
-        axt.axis("off")
-        axt.text(0.5, 0.5, "no target thumbnails (no targets, no video or no lip width)",
-                 ha="center", va="center", fontsize=8, color="0.4")
-    with atomic_path(args.out, suffix=".tmp.png") as tmp:
-        fig.savefig(tmp, dpi=90, format="png")
-    plt.close(fig)
+    render(args.sweep, lw, lw_note, tg, tg_note, targets, thumbs, args.out)
     return 0
