@@ -43,12 +43,22 @@ _CASCADE = "haarcascade_frontalface_default.xml"
 # the model
 
 
+_net_cache = {}
+
+
 def load_net(model_path):
-    """The face-mesh network from a ``face_landmark.tflite`` file (single-threaded dnn)."""
+    """The face-mesh network from a ``face_landmark.tflite`` file, read once per process
+    (per path, size and mtime: a re-fetched file is read again)."""
+    import os
+
     import cv2
 
-    net = cv2.dnn.readNetFromTFLite(str(model_path))
-    return net
+    st = os.stat(model_path)
+    key = (os.path.abspath(model_path), st.st_size, st.st_mtime_ns)
+    if key not in _net_cache:
+        _net_cache.clear()  # one model is ever in use; do not keep stale ones alive
+        _net_cache[key] = cv2.dnn.readNetFromTFLite(str(model_path))
+    return _net_cache[key]
 
 
 def sigmoid(x):
@@ -92,13 +102,22 @@ def roi_from_mesh(pts_px: np.ndarray) -> tuple[float, float, float]:
 
 def detect_face(gray: np.ndarray):
     """The largest frontal face (x, y, w, h) px by OpenCV's Haar cascade, or None."""
+    import cv2
+
     cas = _cascade()
     min_side = max(24, min(gray.shape) // 8)
-    faces = cas.detectMultiScale(gray, scaleFactor=1.1, minNeighbors=5,
-                                 minSize=(min_side, min_side))
+    # the cascade's window is 24 px: detect on a copy scaled so that the smallest face asked
+    # for is one window (a quarter to half of the work at 360x288); the box only seeds the
+    # crop, which then settles on the mesh, so a px of rounding does not matter
+    scale = min(1.0, 24.0 / min_side)
+    small = gray if scale == 1.0 else cv2.resize(gray, None, fx=scale, fy=scale,
+                                                 interpolation=cv2.INTER_AREA)
+    side = max(24, int(round(min_side * scale)))
+    faces = cas.detectMultiScale(small, scaleFactor=1.1, minNeighbors=5, minSize=(side, side))
     if len(faces) == 0:
         return None
-    return tuple(int(v) for v in max(faces, key=lambda b: b[2] * b[3]))
+    best = max(faces, key=lambda b: b[2] * b[3])
+    return tuple(int(round(v / scale)) for v in best)
 
 
 _cascade_cache = {}
@@ -210,42 +229,41 @@ def _refine_once(patch: np.ndarray, left_px, right_px) -> tuple[np.ndarray, floa
     left = np.asarray(left_px, dtype=float)
     right = np.asarray(right_px, dtype=float)
     d = right - left
-    width = float(np.hypot(*d))
+    width = float(np.hypot(d[0], d[1]))
     if not np.isfinite(width) or width < 6:
         return np.stack([left, right]), 0.0
     axis = d / width
     normal = np.array([-axis[1], axis[0]])
     centre = (left + right) / 2.0
-    origin = centre
     half_band = max(2.0, 0.07 * width)
     step = 0.25
+    u_rough = width / 2.0
+    # outward coordinate: 0 at the centre, positive towards the corner; the same for both
+    u = np.arange(u_rough - 0.35 * width, u_rough + 0.3 * width, step)
+    # both corners' profiles in one remap: left samples first, then right
+    profs = _band_profile(patch, centre, axis, normal, np.concatenate([-u, u]), half_band)
+    # dark: the darkest part of the mouth near the corner (the line between closed lips,
+    # or the shadow at the corner of an open smile whose middle is bright teeth); not the
+    # middle of an open mouth, whose depth would make the corner move with the jaw
+    in_inner = (u > u_rough - CORNER_ZONE * width) & (u < u_rough + 0.05 * width)
+    in_outer = u > u_rough + 0.18 * width
+    in_start = u < u_rough + 0.1 * width
+    if in_inner.sum() < 3 or in_outer.sum() < 3:
+        return np.stack([left, right]), 0.0
     out = []
     confs = []
-    for sign, rough in ((-1.0, left), (1.0, right)):
-        u_rough = width / 2.0
-        # outward coordinate: 0 at the centre, positive towards this corner
-        u = np.arange(u_rough - 0.35 * width, u_rough + 0.3 * width, step)
-        prof = _band_profile(patch, origin, sign * axis, normal, u, half_band)
-        # dark: the darkest part of the mouth near the corner (the line between closed lips,
-        # or the shadow at the corner of an open smile whose middle is bright teeth); not the
-        # middle of an open mouth, whose depth would make the corner move with the jaw
-        inner = prof[(u > u_rough - CORNER_ZONE * width) & (u < u_rough + 0.05 * width)]
-        outer = prof[u > u_rough + 0.18 * width]
-        if inner.size < 3 or outer.size < 3:
-            out.append(rough)
-            confs.append(0.0)
-            continue
-        dark = _quantile(inner, DARK_QUANTILE)
-        skin = _quantile(outer, 0.9)
+    for sign, rough, prof in ((-1.0, left, profs[:u.size]), (1.0, right, profs[u.size:])):
+        dark = _quantile(prof[in_inner], DARK_QUANTILE)
+        skin = _quantile(prof[in_outer], 0.9)
         contrast = skin - dark
         if contrast < 6.0:
             out.append(rough)
             confs.append(0.0)
             continue
-        # the corner is where the lip line's darkness rises half-way to the skin beyond it:
-        # the first such crossing outwards from the dark mouth, interpolated to sub-pixel
+        # the corner is where the lip line's darkness rises part of the way to the skin
+        # beyond it: the first such crossing outwards from the dark mouth, sub-pixel
         level = dark + EDGE_LEVEL * contrast
-        start_zone = np.flatnonzero((prof < level) & (u < u_rough + 0.1 * width))
+        start_zone = np.flatnonzero((prof < level) & in_start)
         start = int(start_zone[-1]) if start_zone.size else 0
         uc = _crossing(u, prof, level, start)
         if uc is None:
@@ -253,7 +271,7 @@ def _refine_once(patch: np.ndarray, left_px, right_px) -> tuple[np.ndarray, floa
             confs.append(0.1)
             continue
         out.append(centre + sign * axis * uc)
-        confs.append(float(np.clip(contrast / 40.0, 0.0, 1.0)))
+        confs.append(min(max(contrast / 40.0, 0.0), 1.0))
     return np.stack(out), float(min(confs))
 
 

@@ -184,19 +184,30 @@ def offset_check(frame_t_s, video_aperture_px, ema_t_s, ema_aperture_mm, fps: fl
     if oke.sum() < 10 or np.isfinite(av).sum() < 10:
         return result
     te, ae = te[oke], ae[oke]
+    # all lags at once (lag x frame): the EMA aperture at each shifted frame time, and which
+    # frames take part at that lag
+    lags = np.arange(-max_lag_s, max_lag_s + 1e-9, step_s)
+    tt = tv[None, :] + lags[:, None]
+    sel = np.isfinite(av)[None, :] & (tt >= te[0]) & (tt <= te[-1])
+    n_sel = sel.sum(axis=1)
+    e = np.interp(tt.ravel(), te, ae).reshape(tt.shape)
+    a = np.where(np.isfinite(av), av, 0.0)[None, :]
+    w = sel.astype(float)
+    k = np.maximum(n_sel, 1)
+    a_mean = (w * a).sum(axis=1) / k
+    e_mean = (w * e).sum(axis=1) / k
+    da = (a - a_mean[:, None]) * w
+    de = (e - e_mean[:, None]) * w
+    saa, see = (da * da).sum(axis=1), (de * de).sum(axis=1)
+    sae = (da * de).sum(axis=1)
+    # the same exclusions as one lag at a time: too few frames, a flat signal
+    use = (n_sel >= 10) & (np.sqrt(saa / k) >= 1e-6) & (np.sqrt(see / k) >= 1e-6)
     best = (-np.inf, np.nan, 0)
-    for lag in np.arange(-max_lag_s, max_lag_s + 1e-9, step_s):
-        tt = tv + lag
-        sel = np.isfinite(av) & (tt >= te[0]) & (tt <= te[-1])
-        if sel.sum() < 10:
-            continue
-        a = av[sel]
-        e = np.interp(tt[sel], te, ae)
-        if a.std() < 1e-6 or e.std() < 1e-6:
-            continue
-        r = float(np.corrcoef(a, e)[0, 1])
-        if r > best[0]:
-            best = (r, float(lag), int(sel.sum()))
+    if use.any():
+        r = np.full(lags.size, -np.inf)
+        r[use] = sae[use] / np.sqrt(saa[use] * see[use])
+        i = int(np.argmax(r))  # the first of equal maxima, as a scan with '>' keeps
+        best = (float(r[i]), float(lags[i]), int(n_sel[i]))
     if not np.isfinite(best[0]) or best[0] < MIN_OFFSET_CORR:
         result["corr"] = float(best[0]) if np.isfinite(best[0]) else float("nan")
         return result
