@@ -428,6 +428,43 @@ def tick_labels(ticks) -> list[str]:
     return [f"{v:.{dec}f}" for v in ticks]
 
 
+def _text_mask(s: str, font, anchor: str, rotate: bool = False):
+    """``(coverage uint8 (h, w), dx, dy)``: the string's antialiased mask and the offset of
+    its top left from the anchor point; ``rotate`` turns it to read upwards."""
+    from PIL import Image, ImageDraw
+
+    l, t, r, b = font.getbbox(s, anchor=anchor)
+    m = Image.new("L", (max(1, r - l), max(1, b - t)), 0)
+    ImageDraw.Draw(m).text((-l, -t), s, font=font, fill=255, anchor=anchor)
+    if rotate:  # about the anchor point ("mm": the centre)
+        m = m.transpose(Image.Transpose.ROTATE_90)
+        return np.asarray(m), -m.width / 2, -m.height / 2
+    return np.asarray(m), l, t
+
+
+def _clip_to(rgba, x, y, h, w):
+    """Slices of the canvas and of an (h, w) patch at (x, y) that overlap, or None."""
+    H, W = rgba.shape[:2]
+    x0, y0, x1, y1 = max(0, x), max(0, y), min(W, x + w), min(H, y + h)
+    if x1 <= x0 or y1 <= y0:
+        return None
+    return (slice(y0, y1), slice(x0, x1)), (slice(y0 - y, y1 - y), slice(x0 - x, x1 - x))
+
+
+def _paste(rgba, x, y, rgb):
+    sl = _clip_to(rgba, x, y, *rgb.shape[:2])
+    if sl:
+        rgba[sl[0] + (slice(0, 3),)] = rgb[sl[1]][:, :, :3]
+
+
+def _blend(rgba, x, y, mask, rgb):
+    sl = _clip_to(rgba, x, y, *mask.shape)
+    if sl:
+        a = mask[sl[1]][:, :, None].astype(np.float32) / 255.0
+        dst = rgba[sl[0] + (slice(0, 3),)]
+        dst[...] = (dst * (1.0 - a) + np.asarray(rgb, np.float32) * a + 0.5).astype(np.uint8)
+
+
 class Canvas:
     """A ``w_px`` x ``h_px`` figure; positions are pixels from the top left."""
 
@@ -440,6 +477,9 @@ class Canvas:
         FigureCanvasAgg(self.fig)
         self._texts = []  # (x, y, text, size_pt, colour, anchor, bold, mono, rotate)
         self._images = []  # (x, y, RGB uint8 array)
+        # every panel's box and ticks, and every grid, in matplotlib pixels: one collection
+        # each at the end (a collection costs ~0.4 ms to draw whatever its size)
+        self.frame_segs, self.grid_segs = [], []
 
     def add(self, artist):
         self.fig.add_artist(artist)
@@ -448,7 +488,7 @@ class Canvas:
     def text(self, x, y, s, size_pt=8.0, colour="k", anchor="la", bold=False, mono=False,
              rotate=False):
         """``anchor`` as PIL's (``la`` left/ascender, ``mm`` centre, ``rm``, ``ms`` ...);
-        ``rotate`` writes upwards, centred on (x, y)."""
+        ``rotate`` writes upwards, centred on (x, y). Drawn by PIL over the artists."""
         if s:
             self._texts.append((x, y, str(s), size_pt, colour, anchor, bold, mono, rotate))
 
@@ -460,37 +500,58 @@ class Canvas:
     def image(self, x, y, rgb):
         self._images.append((int(x), int(y), np.ascontiguousarray(rgb, dtype=np.uint8)))
 
-    def to_pil(self):
-        """Render the artists, then paste the images and write the strings."""
-        from PIL import Image, ImageDraw
+    def pixels(self) -> np.ndarray:
+        """Render the artists, then paste the images and blend in the strings: the Agg buffer
+        as an (h, w, 4) RGBA array (no PIL image of the whole figure: copying one in and
+        out costs more than all the strings)."""
+        from matplotlib.collections import LineCollection
+        from matplotlib.transforms import IdentityTransform
 
+        if self.grid_segs:
+            self.add(LineCollection(self.grid_segs, transform=IdentityTransform(),
+                                    colors="#b0b0b0", linewidths=0.3, alpha=0.5, zorder=0.5))
+        if self.frame_segs:
+            self.add(LineCollection(self.frame_segs, transform=IdentityTransform(), colors="k",
+                                    linewidths=0.8, zorder=2.5))
         self.fig.canvas.draw()
-        img = Image.frombuffer("RGBA", (self.w, self.h), self.fig.canvas.buffer_rgba(), "raw",
-                               "RGBA", 0, 1).convert("RGB")
+        rgba = np.asarray(self.fig.canvas.buffer_rgba())
+        if not rgba.flags.writeable:
+            rgba = rgba.copy()
         for x, y, a in self._images:
-            img.paste(Image.fromarray(a[:, :, :3] if a.ndim == 3 else a), (x, y))
-        draw = ImageDraw.Draw(img)
+            _paste(rgba, x, y, a if a.ndim == 3 else np.repeat(a[:, :, None], 3, axis=2))
         for x, y, s, size, colour, anchor, bold, mono, rotate in self._texts:
-            font = _font(size, bold, mono)
-            if not rotate:
-                draw.text((x, y), s, font=font, fill=_rgb(colour), anchor=anchor)
-                continue
-            l, t, r, b = font.getbbox(s)
-            mask = Image.new("L", (r - l + 2, b - t + 2), 0)
-            ImageDraw.Draw(mask).text((1 - l, 1 - t), s, font=font, fill=255)
-            mask = mask.rotate(90, expand=True)
-            img.paste(Image.new("RGB", mask.size, _rgb(colour)),
-                      (int(x - mask.width / 2), int(y - mask.height / 2)), mask)
-        return img
+            mask, dx, dy = _text_mask(s, _font(size, bold, mono), "mm" if rotate else anchor,
+                                      rotate)
+            _blend(rgba, int(round(x + dx)), int(round(y + dy)), mask, _rgb(colour))
+        return rgba
+
+    def png(self) -> bytes:
+        """The figure as PNG: zlib level 1 and the "up" filter. Flat colours compress about
+        as well at level 6 (+3 % size here); PIL's adaptive filter choice alone costs 25 ms."""
+        import cv2
+
+        rgba = self.pixels()
+        flt = getattr(cv2, "IMWRITE_PNG_FILTER", None)  # OpenCV >= 4.11
+        if flt is None:
+            import io
+
+            from PIL import Image
+
+            buf = io.BytesIO()
+            Image.fromarray(rgba[:, :, :3]).save(buf, format="png", compress_level=1)
+            return buf.getvalue()
+        ok, data = cv2.imencode(".png", cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGR),
+                                [cv2.IMWRITE_PNG_COMPRESSION, 1, flt, cv2.IMWRITE_PNG_FILTER_UP])
+        if not ok:
+            raise RuntimeError("PNG encoding failed")
+        return data.tobytes()
 
     def save(self, out_png):
-        """PNG at zlib level 1: a figure of flat colours barely compresses better at 6, and
-        level 1 encodes several times faster."""
         from pipeline.atomic import atomic_path
 
-        img = self.to_pil()
+        data = self.png()
         with atomic_path(out_png, suffix=".tmp.png") as tmp:
-            img.save(tmp, format="png", compress_level=1)
+            tmp.write_bytes(data)
 
 
 class Panel:
@@ -582,26 +643,20 @@ class Panel:
     def frame(self, xticks=(), yticks=(), xlabels=True, ylabels=True, grid="", size_pt=7.0,
               xtick_text=None, ytick_text=None):
         """Box, outward ticks at fixed locations, their labels and an optional grid
-        (``"x"``, ``"y"``, ``"xy"``): two collections and a few strings."""
-        from matplotlib.collections import LineCollection
-        from matplotlib.transforms import IdentityTransform
-
+        (``"x"``, ``"y"``, ``"xy"``): segments of the canvas' two shared collections."""
         b = self.box_mpl
         xt = [v for v in np.asarray(xticks, float) if self.xlim[0] - 1e-9 <= v <= self.xlim[1] + 1e-9]
         yt = [v for v in np.asarray(yticks, float) if self.ylim[0] - 1e-9 <= v <= self.ylim[1] + 1e-9]
         xs = [self.tr.transform((v, self.ylim[0]))[0] for v in xt]
         ys = [self.tr.transform((self.xlim[0], v))[1] for v in yt]
-        if grid:
-            g = ([((x, b.y0), (x, b.y1)) for x in xs] if "x" in grid else []) + \
-                ([((b.x0, y), (b.x1, y)) for y in ys] if "y" in grid else [])
-            if g:
-                self.cv.add(LineCollection(g, transform=IdentityTransform(), colors="#b0b0b0",
-                                           linewidths=0.3, alpha=0.5, zorder=0.5))
-        segs = [((b.x0, b.y0), (b.x1, b.y0), (b.x1, b.y1), (b.x0, b.y1), (b.x0, b.y0))]
+        if "x" in grid:
+            self.cv.grid_segs += [((x, b.y0), (x, b.y1)) for x in xs]
+        if "y" in grid:
+            self.cv.grid_segs += [((b.x0, y), (b.x1, y)) for y in ys]
+        segs = self.cv.frame_segs
+        segs.append(((b.x0, b.y0), (b.x1, b.y0), (b.x1, b.y1), (b.x0, b.y1), (b.x0, b.y0)))
         segs += [((x, b.y0), (x, b.y0 - 3.5)) for x in xs]
         segs += [((b.x0, y), (b.x0 - 3.5, y)) for y in ys]
-        self.cv.add(LineCollection(segs, transform=IdentityTransform(), colors="k",
-                                   linewidths=0.8, zorder=2.5))
         if xlabels and xt:
             for x, s in zip(xs, xtick_text or tick_labels(xt)):
                 self.cv.text(x, self.cv.h - b.y0 + 5, s, size_pt, anchor="ma")
@@ -846,7 +901,7 @@ def _draw_lipwidth(cv: Canvas, box, q: SweepQA | None, xlim):
         for i, ln in enumerate(msg):
             cv.text(cx, cy + (i - (len(msg) - 1) / 2) * 13, ln, 8.0, colour="#a60", anchor="mm")
         return
-    p.frame(nice_ticks(*xlim, 7), nice_ticks(*ylim, 5))
+    p.frame(nice_ticks(*xlim, 7), nice_ticks(*ylim, 7))
     _shade_segments(p, q.segments)
     if len(t) != len(w) or not len(t):
         p.text_frac(0.5, 0.5, "lip width file has no frames", anchor="mm")
