@@ -205,7 +205,8 @@ def find_spikes(pos_mm: np.ndarray, threshold_mm: float, width: int = 5) -> np.n
     # only a sample that jumps more than half the threshold from a neighbour can be one: with
     # both neighbours nearer, three of the five lie within that half and so does the median
     with np.errstate(invalid="ignore"):
-        step = np.linalg.norm(np.diff(x, axis=0), axis=2)
+        d = np.diff(x, axis=0)
+        step = np.hypot(d[..., 0], d[..., 1])  # not linalg.norm: slow over an axis of 2
     step = np.where(np.isfinite(step), step, 0.0)
     near = np.zeros(x.shape[:2], bool)
     near[1:] |= step > 0.5 * threshold_mm
@@ -219,7 +220,8 @@ def find_spikes(pos_mm: np.ndarray, threshold_mm: float, width: int = 5) -> np.n
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows: no spike
         med = np.nanmedian(win, axis=-1)
-        dev = np.linalg.norm(x[ks, cs] - med, axis=1)
+        e = x[ks, cs] - med
+        dev = np.hypot(e[:, 0], e[:, 1])
     out[ks[dev > threshold_mm], cs[dev > threshold_mm]] = True
     return out
 
@@ -262,7 +264,8 @@ def find_reference_slip(nose_mm, incisor_mm, fs_hz: float, tolerance_mm: float,
     """A lasting step of the nose-incisor distance: ``(sample, step_mm)`` of the largest
     change of its running median (``window_s``) when that exceeds ``tolerance_mm``, else None.
     Short excursions (spikes, a loose sample) do not move a running median."""
-    d = np.linalg.norm(reference_vector_mm(nose_mm, incisor_mm), axis=1)
+    v = reference_vector_mm(nose_mm, incisor_mm)
+    d = np.hypot(v[:, 0], v[:, 1])
     ok = np.isfinite(d)
     w = max(3, int(round(window_s * fs_hz)) | 1)
     if tolerance_mm <= 0 or ok.sum() < 2 * w:
@@ -303,7 +306,8 @@ def circular_mean_deg(angle_rad: np.ndarray) -> float:
 def rigidity(nose_mm, incisor_mm, tolerance_mm: float):
     """Deviation (mm) of the nose-incisor distance from its median, and the mask beyond
     ``tolerance_mm`` (NaN samples are not masked here: they are missing already)."""
-    dist = np.linalg.norm(reference_vector_mm(nose_mm, incisor_mm), axis=1)
+    v = reference_vector_mm(nose_mm, incisor_mm)
+    dist = np.hypot(v[:, 0], v[:, 1])
     med = np.nanmedian(dist) if np.isfinite(dist).any() else np.nan
     dev = dist - med
     with np.errstate(invalid="ignore"):
