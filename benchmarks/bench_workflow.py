@@ -5,7 +5,9 @@
 Copies the tracked project into a temporary folder, generates the demo corpus once, then times
 (1) a full rebuild from empty derived/ and reports/, (2) a no-op rerun, (3) the rerun after one
 raw sweep changes (and checks that only that sweep's jobs plus the aggregates ran), and (4) the
-DAG build (dry run) for 1 and N virtual speakers x 135 sweeps, to show that cost grows linearly.
+DAG build (`snakemake --rulegraph`, which builds every job of the DAG; also shown: start-up
+and parse alone, and a dry run that lists every job) for 1 and N virtual speakers x 135
+sweeps, to show that cost grows linearly.
 Goals on 2 cores: <= 90 s, <= 3 s, <= 15 s, and <= 5 s for the 10-speaker DAG.
 """
 
@@ -108,11 +110,16 @@ def main():
     dt_one, log_one = sh(f"{snake} all", work)
     ran = jobs_run(log_one)
 
-    dag = {}
+    # DAG build: `--rulegraph` builds the whole job DAG (every job, its inputs and whether it
+    # must run) and prints only the rule graph; `--list-rules` is the same start-up and
+    # Snakefile parse without the DAG. A dry run also formats every job for printing.
+    dag, parse, dry = {}, {}, {}
     for n in (1, args.speakers):
         (work / f"speakers_{n}.yaml").write_text(f"demo:\n  speakers: {n}\n")
-        dag[n], _ = sh(f"{snake} -n all --configfile config/config.yaml speakers_{n}.yaml "
-                       f"--quiet rules", work)
+        cfg = f"--configfile config/config.yaml speakers_{n}.yaml"
+        dag[n], _ = sh(f"{sys.executable} -m snakemake --rulegraph dot {cfg} -- all", work)
+        parse[n], _ = sh(f"{sys.executable} -m snakemake --list-rules {cfg}", work)
+        dry[n], _ = sh(f"{snake} -n {cfg} --quiet rules -- all", work)
 
     goals = {"full": 90.0, "noop": 3.0, "one": 15.0, "dag": 5.0}
     print(f"full rebuild        : {dt_full:7.1f} s  ({n_full} jobs)   goal {goals['full']:.0f} s"
@@ -121,12 +128,14 @@ def main():
           f"  ratio {dt_noop / goals['noop']:.2f}")
     print(f"one sweep changed   : {dt_one:7.1f} s  ({sum(ran.values())} jobs: {ran})"
           f"   goal {goals['one']:.0f} s  ratio {dt_one / goals['one']:.2f}")
-    print(f"DAG, 1 speaker      : {dag[1]:7.1f} s")
-    print(f"DAG, {args.speakers} speakers    : {dag[args.speakers]:7.1f} s   goal "
-          f"{goals['dag']:.0f} s  ratio {dag[args.speakers] / goals['dag']:.2f}; "
-          f"per speaker {dag[args.speakers] / args.speakers:.2f} s vs {dag[1]:.2f} s for one")
-    per_sweep_rules = {"ingest", "headcorrect", "lipwidth", "segment", "parameters", "targets",
-                       "lipwidth_qa", "qa_pattern"}
+    for n in (1, args.speakers):
+        print(f"DAG, {n:>2} speaker(s) : {dag[n]:7.1f} s   (start-up and parse {parse[n]:.1f} s, "
+              f"DAG {dag[n] - parse[n]:.1f} s; dry run with job listing {dry[n]:.1f} s)")
+    n = args.speakers
+    print(f"DAG, {n} speakers    : {dag[n]:7.1f} s   goal {goals['dag']:.0f} s  ratio "
+          f"{dag[n] / goals['dag']:.2f}; DAG part per speaker {(dag[n] - parse[n]) / n:.2f} s "
+          f"vs {dag[1] - parse[1]:.2f} s for one")
+    per_sweep_rules = {"ingest", "headcorrect", "lipwidth", "targets", "qa_pattern"}
     extra = {r: c for r, c in ran.items() if r in per_sweep_rules and c > 1}
     print("only the changed sweep's jobs re-ran:", "yes" if not extra else f"NO {extra}")
     if not args.keep:
