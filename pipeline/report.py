@@ -76,8 +76,13 @@ def fig_to_data_uri(fig, dpi: int = 72) -> str:
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
 
 
-def png_file_to_data_uri(path, max_width: int | None = None) -> str | None:
-    """A PNG file as a data URI, downscaled to ``max_width`` px when given (cv2)."""
+def png_file_to_data_uri(path, max_width: int | None = None, thumbnail: bool = False
+                         ) -> str | None:
+    """A PNG file as a data URI, downscaled to ``max_width`` px when given (cv2).
+
+    thumbnail: decode at a quarter size when that is still wide enough and embed as JPEG: the
+    135 QA thumbnails took 4 s as full decodes plus PNG encodes, 1.5 s this way.
+    """
     p = Path(path)
     if not p.is_file():
         return None
@@ -85,14 +90,26 @@ def png_file_to_data_uri(path, max_width: int | None = None) -> str | None:
     if max_width:
         import cv2
 
-        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+        buf = np.frombuffer(data, np.uint8)
+        img = None
+        if thumbnail:
+            img = cv2.imdecode(buf, cv2.IMREAD_REDUCED_COLOR_4)
+            if img is not None and img.shape[1] < max_width:
+                img = None
+        if img is None:
+            img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
         if img is None:
             return None
         h, w = img.shape[:2]
         if w > max_width:
             img = cv2.resize(img, (max_width, int(round(h * max_width / w))),
                              interpolation=cv2.INTER_AREA)
-        ok, enc = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+        if thumbnail:
+            ok, enc = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])
+            if not ok:
+                return None
+            return "data:image/jpeg;base64," + base64.b64encode(enc.tobytes()).decode("ascii")
+        ok, enc = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 6])
         if not ok:
             return None
         data = enc.tobytes()
@@ -1214,7 +1231,7 @@ def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True) -> t
         if qa_links:
             figs = []
             for p, rel in qa_links.items():
-                uri = png_file_to_data_uri(qa_dir / f"{p}.png", max_width=240)
+                uri = png_file_to_data_uri(qa_dir / f"{p}.png", max_width=240, thumbnail=True)
                 state = cov["grid"][p]
                 sweeps = [sw for sw, pat in patterns.items() if pat == p]
                 lw = " ".join(f'<a href="qa/{esc(speaker)}/lipwidth/{esc(sw)}.png">lip width '

@@ -86,7 +86,8 @@ def test_report_is_self_contained(built):
     # no external resource of any kind: every src is a data URI, every href local
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", page, re.I)
     srcs = re.findall(r'src="([^"]*)"', page)
-    assert srcs and all(s.startswith("data:image/png;base64,") for s in srcs)
+    assert srcs and all(s.startswith(("data:image/png;base64,", "data:image/jpeg;base64,"))
+                        for s in srcs)
     hrefs = re.findall(r'href="([^"]*)"', page)
     assert all(h.startswith("#") or (root / "reports" / h).is_file() for h in hrefs), hrefs
     assert "@import" not in page and "url(" not in page
@@ -100,8 +101,9 @@ def test_report_sections(built):
                   "principal components", "lip protrusion", "ground truth", "QA plots"):
         assert title in page, title
     assert page.count('<table class="grid">') == 1
-    # figures: heat maps, I/D, scatter, evaluation png, PCA, lip, 4 QA thumbnails
-    assert page.count("data:image/png;base64,") >= 10
+    # figures: heat maps, I/D, scatter, evaluation png, PCA, lip; JPEG QA thumbnails
+    assert page.count("data:image/png;base64,") >= 6
+    assert page.count("data:image/jpeg;base64,") >= 3
 
 
 def test_coverage_lists_each_rejected_sweep_once_with_first_stage(built):
