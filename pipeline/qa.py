@@ -107,29 +107,24 @@ class SweepQA:
 # loading
 
 
-def _status_or_absent(path, stage: str) -> dict:
-    from pipeline.errors import PipelineError
-    from pipeline.sweep import read_status
-
+def _absent(path, stage: str) -> dict | None:
     if not path or not Path(path).is_file():
         return {"status": "absent", "stage": stage, "reason": f"no file {path}"}
-    try:
-        return read_status(path)
-    except PipelineError as e:
-        return {"status": "unreadable", "stage": stage, "reason": str(e)}
+    return None
 
 
 def _stage(path, stage: str, into: SweepQA) -> dict | None:
+    """The stage's data, status into ``into``; the status comes with the data (one open)."""
     from pipeline.errors import PipelineError
     from pipeline.sweep import read_stage_h5
 
-    st = _status_or_absent(path, stage)
-    if st["status"] != "ok":
+    st = _absent(path, stage)
+    if st is not None:
         into.status[stage] = st
         return None
     try:
         data, st = read_stage_h5(path)
-    except (PipelineError, OSError, KeyError) as e:
+    except (PipelineError, OSError, KeyError, ValueError) as e:
         into.status[stage] = {"status": "unreadable", "stage": stage, "reason": str(e)}
         return None
     into.status[stage] = st
@@ -143,8 +138,8 @@ def load_sweep_qa(name: str, headcorrect=None, parameters=None, segments=None, t
     from pipeline.sweep import read_sweep
 
     q = SweepQA(name=name, video=video or "")
-    st = _status_or_absent(headcorrect, "headcorrect")
-    if st["status"] == "ok":
+    st = _absent(headcorrect, "headcorrect")
+    if st is None:
         try:
             q.sweep, st = read_sweep(headcorrect)
             q.qc = st.pop("qc", {}) or {}
@@ -1118,3 +1113,37 @@ def render_pattern_qa(pattern: str, sweeps: list[SweepQA], norm: dict | None, ou
     cv.save(out_png)
     return {"pattern": pattern, "sweep": q.name if q is not None else "",
             "usable": chosen is not None, "notes": notes + missing}
+
+
+#: Font sizes (pt) the QA figures use: loaded by :func:`warm_up`.
+FONT_SIZES_PT = (6.0, 7.0, 8.0, 9.0, 10.0, 14.0)
+
+
+def warm_up() -> None:
+    """Pay once what the first QA figure of a process pays (the fork server calls this before
+    forking): the modules the figures import, the fonts, a first render and PNG encoding."""
+    import importlib
+
+    for mod in ("pipeline.normalise", "pipeline.inventory", "pipeline.atomic",
+                "pipeline.steps.qa", "pipeline.steps.lipwidth_qa", "PIL.ImageDraw"):
+        try:
+            importlib.import_module(mod)
+        except ImportError:
+            pass
+    for size in FONT_SIZES_PT:
+        _font(size)
+        _font(size, bold=True)
+    _font(7.0, mono=True)
+    cv = Canvas(240, 120)
+    p = Panel(cv, (40, 20, 180, 70), (0.0, 1.0), (0.0, 1.0))
+    p.frame(nice_ticks(0.0, 1.0, 3), [0.0, 1.0], grid="xy")
+    p.spans([0.1], [0.2], [(1.0, 0.6, 0.6, 0.4)])
+    p.line([0.0, 1.0], [0.0, 1.0], lw=0.8, color="#333")
+    p.segments([((0.5, 0.0), (0.5, 1.0))], colors="#c00", linewidths=0.7, linestyles="--")
+    for m in ("o", "x", "v", "."):
+        p.markers([0.5], [0.5], m, ms=4, color="k")
+    p.title("warm-up", 9.0, bold=True)
+    p.ylabel("y", 8.0)
+    cv.lines_of_text(2, 100, ["mono"], 7.0)
+    cv.image(0, 0, np.zeros((4, 4, 3), np.uint8))
+    cv.png()

@@ -157,7 +157,8 @@ def _record_time(argv: list[str], wall_s: float) -> None:
 
 def _warm_up() -> None:
     """Pay once the first-use costs every plotting job would pay again (fonts, the Agg
-    renderer, PNG writing): about 0.1 s of each of the ~270 QA jobs."""
+    renderer, PNG writing, the QA figures' modules and PIL fonts): about 0.1 s of each of the
+    ~270 QA jobs."""
     try:
         import io
 
@@ -173,6 +174,12 @@ def _warm_up() -> None:
         fig.savefig(io.BytesIO(), format="png")
         plt.close(fig)
     except Exception:  # only speed is at stake
+        pass
+    try:  # the QA figures' own first use (their modules, fonts, PIL, PNG encoder): ~0.1 s each
+        from pipeline.qa import warm_up
+
+        warm_up()
+    except Exception:
         pass
 
 
