@@ -33,8 +33,11 @@ DARK_QUANTILE = 0.1                           # of the profile from the middle t
 EDGE_LEVEL = 0.4                             # of the dark-to-skin contrast
 CORNER_ZONE = 0.18                           # of the width: where the dark level is taken
 MAX_REFINE_SHIFT = 0.25                      # of the mesh width
-SETTLE_PASSES = 4                            # mesh passes on a fresh face box
+SETTLE_PASSES = 4                            # mesh passes on a fresh face box, at most
+SETTLE_PX = 0.5                              # settled: the crop moves less than this
 ROI_SCALE = 1.5                              # crop side / landmark extent, as MediaPipe does
+MESH_EVERY = 2                               # the net runs on every 2nd frame ...
+MAX_STEP_PX = 1.5                            # ... unless a mouth point moves faster (px/frame)
 
 _CASCADE = "haarcascade_frontalface_default.xml"
 
@@ -106,18 +109,21 @@ def detect_face(gray: np.ndarray):
 
     cas = _cascade()
     min_side = max(24, min(gray.shape) // 8)
-    # the cascade's window is 24 px: detect on a copy scaled so that the smallest face asked
-    # for is one window (a quarter to half of the work at 360x288); the box only seeds the
-    # crop, which then settles on the mesh, so a px of rounding does not matter
-    scale = min(1.0, 24.0 / min_side)
-    small = gray if scale == 1.0 else cv2.resize(gray, None, fx=scale, fy=scale,
-                                                 interpolation=cv2.INTER_AREA)
-    side = max(24, int(round(min_side * scale)))
-    faces = cas.detectMultiScale(small, scaleFactor=1.1, minNeighbors=5, minSize=(side, side))
-    if len(faces) == 0:
-        return None
-    best = max(faces, key=lambda b: b[2] * b[3])
-    return tuple(int(round(v / scale)) for v in best)
+    # the cascade's window is 24 px: look first on a copy where a face of 72 px or more is
+    # at least one window (a tenth of the work at 360x288), then, if none, where the
+    # smallest face asked for is; the box only seeds the crop, which then settles on the
+    # mesh, so a few px of rounding do not matter
+    for face_px in (max(72, min_side), min_side):
+        scale = min(1.0, 24.0 / face_px)
+        small = gray if scale == 1.0 else cv2.resize(gray, None, fx=scale, fy=scale,
+                                                     interpolation=cv2.INTER_AREA)
+        faces = cas.detectMultiScale(small, scaleFactor=1.1, minNeighbors=5, minSize=(24, 24))
+        if len(faces):
+            best = max(faces, key=lambda b: b[2] * b[3])
+            return tuple(int(round(v / scale)) for v in best)
+        if face_px == min_side:
+            break
+    return None
 
 
 _cascade_cache = {}
@@ -343,93 +349,181 @@ def colour_corners(frame_bgr: np.ndarray, face_box) -> tuple[np.ndarray, float]:
 # a whole clip
 
 
-def track_frames(frames, net=None, face_box=None, method: str = "auto") -> dict:
-    """Track the lip corners through an iterable of BGR uint8 frames.
+def _mesh_frame(net, frame, roi, box):
+    """The mesh on one frame from crop ``roi``, or, without one or when the face is not in
+    it, from a crop found afresh (:func:`_find_face`). Returns (points or None, presence,
+    the detected box or None); points only when the face is present."""
+    if roi is not None:
+        pts, pr = run_mesh(net, frame, roi)
+        if pr >= PRESENCE_MIN:
+            return pts, pr, None
+    return _find_face(net, frame, box)
+
+
+def _find_face(net, frame, box):
+    """Mesh points, presence and detected box from a fresh start: the fixed ``box``; else a
+    square crop of the middle of the frame (where a speaker is filmed; a face the mesh
+    recognises there needs no cascade); else the Haar cascade's face."""
+    import cv2
+
+    h_px, w_px = frame.shape[:2]
+    if box is not None:
+        starts = [box]
+    else:
+        starts = [(w_px / 2.0, h_px / 2.0, float(min(h_px, w_px))), "cascade"]
+    pr, found_box = 0.0, None
+    for start in starts:
+        if start == "cascade":
+            found_box = detect_face(cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY))
+            if found_box is None:
+                break
+            roi = roi_from_box(found_box)
+        elif len(start) == 4:
+            found_box = start
+            roi = roi_from_box(start)
+        else:
+            roi = start
+        # a box is not the crop the mesh was trained on: let the crop settle on the mesh for
+        # a few passes, or the first frames drift
+        for _ in range(SETTLE_PASSES):
+            pts, pr = run_mesh(net, frame, roi)
+            if pr < PRESENCE_MIN:
+                break
+            new = roi_from_mesh(pts)
+            moved = max(abs(a - b) for a, b in zip(new, roi))
+            roi = new
+            if moved < SETTLE_PX:
+                break
+        if pr >= PRESENCE_MIN:
+            pts, pr = run_mesh(net, frame, roi)
+            if pr >= PRESENCE_MIN:
+                return pts, pr, found_box
+    return None, pr, found_box
+
+
+_MOUTH_POINTS = [CORNER_LEFT, CORNER_RIGHT, INNER_UPPER, INNER_LOWER]
+
+
+def _mesh_all(frames, net, box, mesh_every: int, max_step_px: float):
+    """Mesh points per frame (None where no face), presence, detected boxes, and which frames
+    the net ran on.
+
+    The net runs on every ``mesh_every``-th frame and the last; a frame between two such
+    frames gets their points linearly interpolated when the face was found in both and no
+    mouth point (corners, inner lips) moved more than ``max_step_px`` per frame between them;
+    otherwise the net runs on it too. The crop follows the last frame the net ran on.
+    """
+    n = len(frames)
+    pts = [None] * n
+    pres = np.zeros(n)
+    boxes = [None] * n
+    ran = np.zeros(n, dtype=bool)
+    roi = None
+
+    def run(i):
+        nonlocal roi
+        p, pr, b = _mesh_frame(net, frames[i], roi, box)
+        pts[i], pres[i], boxes[i], ran[i] = p, pr, b, True
+        roi = roi_from_mesh(p) if p is not None else None
+
+    k = max(1, int(mesh_every))
+    keys = list(range(0, n, k))
+    if keys and keys[-1] != n - 1:
+        keys.append(n - 1)
+    prev = None
+    for i in keys:
+        run(i)
+        if prev is not None and i - prev > 1:
+            a, b = pts[prev], pts[i]
+            smooth = a is not None and b is not None and \
+                np.abs(b[_MOUTH_POINTS] - a[_MOUTH_POINTS]).max() <= max_step_px * (i - prev)
+            if smooth:
+                for j in range(prev + 1, i):
+                    w = (j - prev) / (i - prev)
+                    pts[j] = (1.0 - w) * a + w * b
+                    pres[j] = min(pres[prev], pres[i])
+            else:
+                # fast movement or a lost face: measure the frames in between as well, the
+                # crop following from the earlier frame
+                roi_after = roi
+                roi = roi_from_mesh(a) if a is not None else None
+                for j in range(prev + 1, i):
+                    run(j)
+                roi = roi_after
+        prev = i
+    return pts, pres, boxes, ran
+
+
+def track_frames(frames, net=None, face_box=None, method: str = "auto",
+                 mesh_every: int = MESH_EVERY, max_step_px: float = MAX_STEP_PX) -> dict:
+    """Track the lip corners through a sequence of BGR uint8 frames.
 
     ``net``: the face-mesh network or None (then only the colour fallback runs); ``face_box``:
     fixed (x, y, w, h) px, else the Haar cascade finds the face. ``method``: ``auto`` (mesh,
-    colour per frame where the mesh finds no face), ``mesh`` or ``colour``.
+    colour per frame where the mesh finds no face), ``mesh`` or ``colour``. ``mesh_every``,
+    ``max_step_px``: how often the net runs (see :func:`_mesh_all`; 1: on every frame); the
+    corners are refined from the image on every frame.
 
     Returns arrays per frame: ``corners_px`` (n,2,2, NaN where not found), ``corners_mesh_px``,
-    ``confidence``, ``aperture_px`` (mesh inner-lip distance), ``presence``, ``frame_method``
-    (list of "mesh"/"colour"/""), and ``method`` (what was used for most frames).
+    ``confidence``, ``aperture_px`` (mesh inner-lip distance), ``presence``, ``mesh_run``
+    (bool: the net ran on the frame), ``frame_method`` (list of "mesh"/"colour"/""), and
+    ``method`` (what was used for most frames).
     """
     import cv2
 
+    frames = frames if isinstance(frames, (list, tuple)) else list(frames)
+    n = len(frames)
     use_mesh = net is not None and method in ("auto", "mesh")
     use_colour = method == "colour" or (method == "auto")
-    corners, mesh_c, conf, aper, pres, fmeth = [], [], [], [], [], []
-    roi = None
-    prev_offset = None
     box = tuple(face_box) if face_box is not None else None
+    if use_mesh:
+        mesh_pts, pres, boxes, ran = _mesh_all(frames, net, box, mesh_every, max_step_px)
+    else:
+        mesh_pts, pres, boxes, ran = [None] * n, np.zeros(n), [None] * n, np.zeros(n, bool)
+    corners = np.full((n, 2, 2), np.nan)
+    mesh_c = np.full((n, 2, 2), np.nan)
+    conf = np.zeros(n)
+    aper = np.full(n, np.nan)
+    fmeth = [""] * n
+    prev_offset = None
     colour_box = box
-    for frame in frames:
-        gray = None  # only face detection needs the whole frame in grey
-        c = np.full((2, 2), np.nan)
-        cm = np.full((2, 2), np.nan)
-        cf, ap, pr, fm = 0.0, np.nan, 0.0, ""
-        if use_mesh:
-            pts, pr = None, 0.0
-            for _ in range(2):
-                if roi is None:
-                    if box is None and gray is None:
-                        gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-                    b = box if box is not None else detect_face(gray)
-                    if b is None:
-                        break
-                    colour_box = b
-                    # a cascade box is not the crop the mesh was trained on: let the crop
-                    # settle on the mesh for a few passes, or the first frames drift
-                    roi = roi_from_box(b)
-                    for _ in range(SETTLE_PASSES):
-                        pts, pr = run_mesh(net, frame, roi)
-                        if pr < PRESENCE_MIN:
-                            break
-                        roi = roi_from_mesh(pts)
-                pts, pr = run_mesh(net, frame, roi)
-                if pr >= PRESENCE_MIN:
-                    break
-                roi = None  # lost: look for the face again
-            if pts is not None and pr >= PRESENCE_MIN:
-                roi = roi_from_mesh(pts)
-                cm = np.stack([pts[CORNER_LEFT], pts[CORNER_RIGHT]])
-                # start where the last frame's refinement sat relative to the mesh: the image
-                # changes little between frames, so one or two passes then suffice
-                start = cm + prev_offset if prev_offset is not None else None
-                c, q = refine_corners(frame, cm[0], cm[1], start_px=start)
-                prev_offset = c - cm if q > 0 else None
-                cf = pr * (0.5 + 0.5 * q)
-                ap = float(np.hypot(*(pts[INNER_LOWER] - pts[INNER_UPPER])))
-                fm = "mesh"
-                lo, hi = pts.min(0), pts.max(0)
-                colour_box = (lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1])
-            else:
-                roi = None
-                prev_offset = None
-        if fm == "" and use_colour:
-            if colour_box is None and gray is None:
-                gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-            b = colour_box if colour_box is not None else detect_face(gray)
+    for i, frame in enumerate(frames):
+        pts = mesh_pts[i]
+        if boxes[i] is not None:
+            colour_box = boxes[i]
+        if pts is not None:
+            cm = pts[[CORNER_LEFT, CORNER_RIGHT]]
+            # start where the last frame's refinement sat relative to the mesh: the image
+            # changes little between frames, so one or two passes then suffice
+            start = cm + prev_offset if prev_offset is not None else None
+            c, q = refine_corners(frame, cm[0], cm[1], start_px=start)
+            prev_offset = c - cm if q > 0 else None
+            corners[i], mesh_c[i] = c, cm
+            conf[i] = pres[i] * (0.5 + 0.5 * q)
+            aper[i] = float(np.hypot(*(pts[INNER_LOWER] - pts[INNER_UPPER])))
+            fmeth[i] = "mesh"
+            lo, hi = pts.min(0), pts.max(0)
+            colour_box = (lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1])
+            continue
+        prev_offset = None
+        if use_colour:
+            b = colour_box if colour_box is not None else \
+                detect_face(cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY))
             if b is not None:
                 colour_box = b
                 c, cf = colour_corners(frame, b)
+                corners[i], conf[i] = c, cf
                 if np.isfinite(c).all():
-                    fm = "colour"
-        corners.append(c)
-        mesh_c.append(cm)
-        conf.append(cf)
-        aper.append(ap)
-        pres.append(pr)
-        fmeth.append(fm)
-    n = len(corners)
+                    fmeth[i] = "colour"
     used = [m for m in fmeth if m]
     main = max(set(used), key=used.count) if used else ""
     return {
-        "corners_px": np.array(corners).reshape(n, 2, 2),
-        "corners_mesh_px": np.array(mesh_c).reshape(n, 2, 2),
-        "confidence": np.asarray(conf, dtype=float),
-        "aperture_px": np.asarray(aper, dtype=float),
+        "corners_px": corners,
+        "corners_mesh_px": mesh_c,
+        "confidence": conf,
+        "aperture_px": aper,
         "presence": np.asarray(pres, dtype=float),
+        "mesh_run": ran,
         "frame_method": fmeth,
         "method": main,
     }
@@ -437,4 +531,5 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto") -> dict:
 
 def measure_image(frame_bgr: np.ndarray, net, face_box=None, passes: int = 3) -> dict:
     """Corners of a single still image (the mesh settles over a few passes of its own crop)."""
-    return track_frames([frame_bgr] * passes, net=net, face_box=face_box, method="mesh")
+    return track_frames([frame_bgr] * passes, net=net, face_box=face_box, method="mesh",
+                        mesh_every=1)

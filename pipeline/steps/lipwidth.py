@@ -18,7 +18,8 @@ from pipeline.steps._common import (add_options_argument, add_sweep_arguments, l
 STAGE = "lipwidth"
 DEFAULTS = {"enabled": True, "method": "auto", "smoothing": "none", "smoothing_window": 5,
             "offset_check": True, "min_confidence": 0.2, "min_found_fraction": 0.5,
-            "rest_s": 0.3, "fps_tolerance": 0.01, "max_uncovered_s": 0.2}
+            "rest_s": 0.3, "fps_tolerance": 0.01, "max_uncovered_s": 0.2,
+            "mesh_every": 2, "mesh_max_step_px": 1.5}
 
 
 class VideoMissing(PipelineError):
@@ -104,7 +105,8 @@ def measure(frames, sweep, net, video_opts: dict, opts: dict, model_reason: str 
     if net is None and method == "auto":
         warnings.append(f"{model_reason}: colour fallback used")
     res = facemesh.track_frames(frames, net=net, face_box=video_opts.get("face_box"),
-                                method=method)
+                                method=method, mesh_every=int(opts["mesh_every"]),
+                                max_step_px=float(opts["mesh_max_step_px"]))
     found = np.isfinite(res["corners_px"]).all(axis=(1, 2))
     if found.mean() < float(opts["min_found_fraction"]):
         raise VideoMissing(f"no face/mouth found in {int((~found).sum())} of {n} frames "
