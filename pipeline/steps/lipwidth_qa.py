@@ -122,7 +122,7 @@ def render(sweep: str, lw, lw_note: str, tg, tg_note: str, targets, thumbs, out)
         t0, t1 = (tf.min(), tf.max()) if tf.size else (0.0, 1.0)
         pad_y, pad_t = 0.05 * (hi - lo) or 1.0, 0.05 * (t1 - t0) or 1.0
         p = Panel(cv, box, (t0 - pad_t, t1 + pad_t), (lo - pad_y - 0.0, hi + 2 * pad_y))
-        p.frame(nice_ticks(*p.xlim, 8), nice_ticks(*p.ylim, 6), size_pt=8.0)
+        p.frame(nice_ticks(*p.xlim, 8), nice_ticks(*p.ylim, 8), size_pt=8.0)
         p.markers(t, raw, ".", ms=3, color="0.6", zorder=2)
         p.line(t, w, lw=1.5, color="C0", zorder=2.5)
         legend = [("raw", {"marker": ".", "ms": 3, "color": "0.6"}),
