@@ -338,3 +338,85 @@ def test_generic_normalisation_fallback():
     assert np.allclose(_generic_normalise("LipW", [60.0, 54.0, 48.0], sec), [0.0, 0.5, 1.0])
     assert np.allclose(_generic_normalise("LJawH", [0.0, 5.0], {"raw_min": 0, "raw_max": 10}),
                        [0.0, 0.5])
+
+
+def test_nice_ticks_and_labels():
+    from pipeline.qa import nice_ticks, tick_labels
+
+    assert list(nice_ticks(0.0, 2.95, 7)) == [0.0, 0.5, 1.0, 1.5, 2.0, 2.5]
+    assert list(nice_ticks(-75.0, 35.0, 7)) == [-60.0, -40.0, -20.0, 0.0, 20.0]
+    assert len(nice_ticks(57.3, 61.8, 8)) <= 8 and nice_ticks(5.0, 5.0).tolist() == [5.0]
+    assert tick_labels([0.0, 0.5, 1.0]) == ["0.0", "0.5", "1.0"]
+    assert tick_labels([-40.0, 0.0, 40.0]) == ["-40", "0", "40"]
+
+
+def test_canvas_pastes_images_exactly_and_writes_strings():
+    import cv2
+
+    from pipeline.qa import Canvas, Panel
+
+    cv = Canvas(300, 200)
+    p = Panel(cv, (40, 20, 200, 120), (0.0, 1.0), (0.0, 1.0))
+    p.frame([0.0, 0.5, 1.0], [0.0, 1.0], grid="xy")
+    p.line([0.0, 1.0], [0.0, 1.0], color="#c00")
+    p.ylabel("upwards")
+    cv.text(150, 180, "a string", 9.0, anchor="mm")
+    thumb = np.random.default_rng(0).integers(0, 255, (20, 30, 3), dtype=np.uint8)
+    cv.image(5, 170, thumb)
+    img = cv2.imdecode(np.frombuffer(cv.png(), np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1]
+    assert img.shape == (200, 300, 3)
+    assert np.array_equal(img[170:190, 5:35], thumb)  # not resampled
+    assert (img[172:188, 110:190] < 128).any()  # the string
+    assert (img[60:100, 2:20] < 128).any()  # the rotated label left of the box
+
+
+def test_every_panel_of_the_pattern_figure_is_drawn(corpus):
+    import cv2
+
+    from pipeline.qa import LAYOUT_PX, load_normalisation_doc, load_sweep_qa, render_pattern_qa
+
+    root, rows = corpus
+    d = root / "derived" / "demo"
+    r = next(r for r in rows if r["pattern"] == "p-a")
+    q = load_sweep_qa(r["sweep"], video=r["video"], **{
+        st: d / st / f"{r['sweep']}.h5" for st in
+        ("headcorrect", "parameters", "segments", "targets", "lipwidth")})
+    out = root / "panels.png"
+    render_pattern_qa("p-a", [q], load_normalisation_doc(d / "normalisation.json"), out)
+    img = cv2.imread(str(out))
+    for name, (x, y, w, h) in LAYOUT_PX.items():
+        assert img[y:y + h, x:x + w].std() > 5, name
+    # the segment colours (C orange) are in the parameter panels
+    x, y, w, h = LAYOUT_PX["parameters"]
+    orange = np.array([162, 208, 253])  # BGR of KIND_COLOURS["C"], nearly opaque
+    assert (np.abs(img[y:y + h, x:x + w].astype(int) - orange).max(axis=2) < 20).sum() > 1000
+
+
+def test_lipwidth_qa_figure_has_the_track_and_the_thumbnails(corpus, tmp_path):
+    import cv2
+
+    from pipeline.sweep import read_stage_h5
+    from pipeline.steps import lipwidth_qa
+
+    root, rows = corpus
+    d = root / "derived" / "demo"
+    r = next(r for r in rows if r["pattern"] == "p-a")
+    lw, _ = read_stage_h5(d / "lipwidth" / f"{r['sweep']}.h5")
+    tg, _ = read_stage_h5(d / "targets" / f"{r['sweep']}.h5")
+    targets = lipwidth_qa.target_times(tg)
+    t = np.asarray(lw["frame_t_s"])
+    idx = [int(np.argmin(np.abs(t - tt))) for tt, _ in targets]
+    frames = lipwidth_qa._frames_at(r["video"], idx)
+    thumbs = [(lipwidth_qa.thumbnail(frames[i], lw["corners_px"][i]), lab)
+              for (_, lab), i in zip(targets, idx)]
+    assert len(thumbs) == 8
+    out = tmp_path / "lip.png"
+    lipwidth_qa.render(r["sweep"], lw, "", tg, "", targets, thumbs, out)
+    img = cv2.imread(str(out))[:, :, ::-1]
+    th, tw = thumbs[0][0].shape[:2]
+    assert img.shape[1] >= 10 + 8 * tw
+    top = lipwidth_qa.THUMB_TOP_PX
+    assert np.array_equal(img[top:top + th, 10:10 + tw], thumbs[0][0])
+    # no lip width: still a figure that says so
+    lipwidth_qa.render(r["sweep"], None, "rejected: no video", None, "", [], [], out)
+    assert cv2.imread(str(out)).shape[:2] == (lipwidth_qa.HEIGHT_PX, lipwidth_qa.MIN_WIDTH_PX)
