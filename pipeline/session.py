@@ -48,6 +48,13 @@ def check_relative(rel: str, what: str, source) -> None:
                           f"folder, found one that leaves it")
 
 
+@functools.lru_cache(maxsize=4096)
+def _leaves(folder: Path, rel: str) -> bool:
+    # cached: the workflow resolves the same study prefix for every sweep of a session, and
+    # each resolve() is a system call per path component
+    return not (folder / rel).resolve().is_relative_to(_resolved(folder))
+
+
 def resolve_inside(folder: Path, rel: str, what: str, source) -> Path:
     """``folder/rel``, refusing absolute paths and any path that leaves ``folder`` (also
     through a symbolic link)."""
@@ -55,8 +62,7 @@ def resolve_inside(folder: Path, rel: str, what: str, source) -> Path:
     if p.is_absolute() or rel.startswith(("/", "\\")) or re.match(r"^[A-Za-z]:", rel):
         raise ConfigError(f"{source}: {what} {rel!r}: expected a path relative to the session "
                           f"folder, found an absolute path")
-    full = (folder / p).resolve()
-    if not full.is_relative_to(_resolved(Path(folder))):
+    if _leaves(Path(os.path.abspath(folder)), rel):  # absolute: the cache must not see a cwd change
         raise ConfigError(f"{source}: {what} {rel!r}: expected a path inside {folder}, "
                           f"found one that leaves it")
     return folder / p

@@ -258,13 +258,35 @@ def read_stage_h5(path) -> tuple[dict | None, dict]:
         if status["status"] != "ok":
             return None, status
         data = {"attrs": json.loads(f.attrs.get("attrs_json", "{}"))}
-        for k, d in f.items():
-            if isinstance(d, h5py.Dataset):
+        for k in f:
+            v = _read_numeric(f, k)
+            if v is None:
+                d = f[k]
+                if not isinstance(d, h5py.Dataset):
+                    continue
                 v = d[()]
                 if d.dtype.kind in "OS":
                     v = [x.decode() if isinstance(x, bytes) else str(x) for x in np.atleast_1d(v)]
-                data[k] = v
+            data[k] = v
     return data, status
+
+
+def _read_numeric(f, name: str):
+    """A numeric dataset read through h5py's low-level API (half the time of ``f[name][()]``;
+    the aggregates read ~20 datasets from each of hundreds of files), else None."""
+    import h5py
+
+    try:
+        dsid = h5py.h5d.open(f.id, name.encode())
+    except Exception:  # a group, or anything else h5py's high-level API must handle
+        return None
+    dt = dsid.dtype
+    if dt.kind not in "biuf" or dsid.shape is None or h5py.check_enum_dtype(dt) is not None:
+        return None  # strings, enums (numpy bool), empty datasets: the high-level reader
+    out = np.empty(dsid.shape, dt)
+    if out.size:
+        dsid.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
+    return out[()] if out.ndim == 0 else out
 
 
 def read_status(path) -> dict:
