@@ -57,6 +57,37 @@ def jobs_run(log: str) -> dict:
     return counts
 
 
+BASELINE_SNAKEFILE = """
+SPK = [f"s{{k}}" for k in range({speakers})]
+SW = [f"w{{k}}" for k in range({sweeps})]
+rule all:
+    input: expand("o/{{spk}}/report.txt", spk=SPK)
+rule a:
+    output: "o/{{spk}}/a/{{w}}"
+    shell: "touch {{output}}"
+""" + "".join(f"""
+rule {r}:
+    input: "o/{{{{spk}}}}/{p}/{{{{w}}}}"
+    output: "o/{{{{spk}}}}/{r}/{{{{w}}}}"
+    shell: "touch {{{{output}}}}"
+""" for p, r in (("a", "b"), ("b", "c"), ("c", "d"), ("d", "e"))) + """
+rule report:
+    input: expand("o/{{{{spk}}}}/e/{{w}}", w=SW)
+    output: "o/{{spk}}/report.txt"
+    shell: "touch {{output}}"
+"""
+
+
+def baseline_dag_s(speakers: int, sweeps: int = 137) -> float:
+    """Snakemake's own floor: the rule graph of a trivial workflow with as many jobs per sweep
+    as this one (a 5-rule chain: one input and one output each) and one aggregate."""
+    with tempfile.TemporaryDirectory() as tmp:
+        Path(tmp, "Snakefile").write_text(BASELINE_SNAKEFILE.format(speakers=speakers,
+                                                                     sweeps=sweeps))
+        dt, _ = sh(f"{sys.executable} -m snakemake --rulegraph dot --cores 1", tmp)
+    return dt
+
+
 def print_job_times(path: Path) -> None:
     """Where the full rebuild's job time went, per step (recorded by the fork server)."""
     if not path.exists():
@@ -120,6 +151,7 @@ def main():
         dag[n], _ = sh(f"{sys.executable} -m snakemake --rulegraph dot {cfg} -- all", work)
         parse[n], _ = sh(f"{sys.executable} -m snakemake --list-rules {cfg}", work)
         dry[n], _ = sh(f"{snake} -n {cfg} --quiet rules -- all", work)
+    floor = baseline_dag_s(args.speakers)
 
     goals = {"full": 90.0, "noop": 3.0, "one": 15.0, "dag": 5.0}
     print(f"full rebuild        : {dt_full:7.1f} s  ({n_full} jobs)   goal {goals['full']:.0f} s"
@@ -135,6 +167,8 @@ def main():
     print(f"DAG, {n} speakers    : {dag[n]:7.1f} s   goal {goals['dag']:.0f} s  ratio "
           f"{dag[n] / goals['dag']:.2f}; DAG part per speaker {(dag[n] - parse[n]) / n:.2f} s "
           f"vs {dag[1] - parse[1]:.2f} s for one")
+    print(f"  baseline: a trivial {args.speakers}-speaker workflow of the same job count "
+          f"(5 jobs per sweep, no work): {floor:.1f} s; ratio {dag[n] / floor:.2f}")
     per_sweep_rules = {"ingest", "headcorrect", "lipwidth", "targets", "qa_pattern"}
     extra = {r: c for r, c in ran.items() if r in per_sweep_rules and c > 1}
     print("only the changed sweep's jobs re-ran:", "yes" if not extra else f"NO {extra}")
