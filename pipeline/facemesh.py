@@ -156,20 +156,6 @@ def _band_profile(gray_f32: np.ndarray, origin, axis, normal, u_px: np.ndarray,
     return part.mean(axis=0)
 
 
-def _crossing(u: np.ndarray, p: np.ndarray, level: float, start: int) -> float | None:
-    """First u after index ``start`` where p rises through ``level`` (linear interpolation)."""
-    above = p[start:] >= level
-    idx = np.flatnonzero(above)
-    if idx.size == 0:
-        return None
-    i = start + int(idx[0])
-    if i == 0:
-        return float(u[0])
-    p0, p1 = p[i - 1], p[i]
-    frac = 0.0 if p1 == p0 else (level - p0) / (p1 - p0)
-    return float(u[i - 1] + np.clip(frac, 0.0, 1.0) * (u[i] - u[i - 1]))
-
-
 def refine_corners(image: np.ndarray, left_px, right_px, iterations: int = 3,
                    start_px=None) -> tuple[np.ndarray, float]:
     """Refine two rough mouth corners from the image; returns ((2, 2) px, confidence 0..1).
@@ -221,13 +207,14 @@ def refine_corners(image: np.ndarray, left_px, right_px, iterations: int = 3,
     return c + lo, conf
 
 
-def _quantile(x: np.ndarray, q: float) -> float:
-    """Linear-interpolated quantile of a small array (np.percentile costs more than the work)."""
-    xs = np.sort(x)
-    pos = q * (xs.size - 1)
+def _row_quantile(x: np.ndarray, q: float) -> np.ndarray:
+    """Linear-interpolated quantile of each row of a small 2-d array (np.quantile costs more
+    than the work)."""
+    xs = np.sort(x, axis=1)
+    pos = q * (xs.shape[1] - 1)
     i = int(pos)
-    j = min(i + 1, xs.size - 1)
-    return float(xs[i] + (pos - i) * (xs[j] - xs[i]))
+    j = min(i + 1, xs.shape[1] - 1)
+    return xs[:, i] + (pos - i) * (xs[:, j] - xs[:, i])
 
 
 def _refine_once(patch: np.ndarray, left_px, right_px) -> tuple[np.ndarray, float]:
@@ -246,39 +233,46 @@ def _refine_once(patch: np.ndarray, left_px, right_px) -> tuple[np.ndarray, floa
     u_rough = width / 2.0
     # outward coordinate: 0 at the centre, positive towards the corner; the same for both
     u = np.arange(u_rough - 0.35 * width, u_rough + 0.3 * width, step)
-    # both corners' profiles in one remap: left samples first, then right
-    profs = _band_profile(patch, centre, axis, normal, np.concatenate([-u, u]), half_band)
+    # both corners' profiles in one remap, one row each (left, right)
+    prof = _band_profile(patch, centre, axis, normal, np.concatenate([-u, u]),
+                         half_band).reshape(2, u.size)
     # dark: the darkest part of the mouth near the corner (the line between closed lips,
     # or the shadow at the corner of an open smile whose middle is bright teeth); not the
     # middle of an open mouth, whose depth would make the corner move with the jaw
     in_inner = (u > u_rough - CORNER_ZONE * width) & (u < u_rough + 0.05 * width)
     in_outer = u > u_rough + 0.18 * width
     in_start = u < u_rough + 0.1 * width
+    rough = np.stack([left, right])
     if in_inner.sum() < 3 or in_outer.sum() < 3:
-        return np.stack([left, right]), 0.0
-    out = []
-    confs = []
-    for sign, rough, prof in ((-1.0, left, profs[:u.size]), (1.0, right, profs[u.size:])):
-        dark = _quantile(prof[in_inner], DARK_QUANTILE)
-        skin = _quantile(prof[in_outer], 0.9)
-        contrast = skin - dark
-        if contrast < 6.0:
-            out.append(rough)
-            confs.append(0.0)
+        return rough, 0.0
+    dark = _row_quantile(prof[:, in_inner], DARK_QUANTILE)
+    skin = _row_quantile(prof[:, in_outer], 0.9)
+    contrast = skin - dark
+    # the corner is where the lip line's darkness rises part of the way to the skin beyond
+    # it: the first such crossing outwards from the last dark sample of the mouth, sub-pixel
+    level = dark + EDGE_LEVEL * contrast
+    below = (prof < level[:, None]) & in_start
+    last_dark = np.where(below.any(axis=1), u.size - 1 - np.argmax(below[:, ::-1], axis=1), 0)
+    idx = np.arange(u.size)
+    above = (prof >= level[:, None]) & (idx >= last_dark[:, None])
+    out = rough.copy()
+    confs = [0.0, 0.0]
+    for k, sign in ((0, -1.0), (1, 1.0)):
+        if contrast[k] < 6.0:
             continue
-        # the corner is where the lip line's darkness rises part of the way to the skin
-        # beyond it: the first such crossing outwards from the dark mouth, sub-pixel
-        level = dark + EDGE_LEVEL * contrast
-        start_zone = np.flatnonzero((prof < level) & in_start)
-        start = int(start_zone[-1]) if start_zone.size else 0
-        uc = _crossing(u, prof, level, start)
-        if uc is None:
-            out.append(rough)
-            confs.append(0.1)
+        if not above[k].any():
+            confs[k] = 0.1
             continue
-        out.append(centre + sign * axis * uc)
-        confs.append(min(max(contrast / 40.0, 0.0), 1.0))
-    return np.stack(out), float(min(confs))
+        i = int(np.argmax(above[k]))
+        if i == 0:
+            uc = float(u[0])
+        else:
+            p0, p1 = prof[k, i - 1], prof[k, i]
+            frac = 0.0 if p1 == p0 else (level[k] - p0) / (p1 - p0)
+            uc = float(u[i - 1] + min(max(frac, 0.0), 1.0) * (u[i] - u[i - 1]))
+        out[k] = centre + sign * axis * uc
+        confs[k] = min(max(contrast[k] / 40.0, 0.0), 1.0)
+    return out, float(min(confs))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -385,17 +379,20 @@ def _find_face(net, frame, box):
             roi = start
         # a box is not the crop the mesh was trained on: let the crop settle on the mesh for
         # a few passes, or the first frames drift
+        settled = False
         for _ in range(SETTLE_PASSES):
             pts, pr = run_mesh(net, frame, roi)
             if pr < PRESENCE_MIN:
                 break
             new = roi_from_mesh(pts)
-            moved = max(abs(a - b) for a, b in zip(new, roi))
+            settled = max(abs(a - b) for a, b in zip(new, roi)) < SETTLE_PX
             roi = new
-            if moved < SETTLE_PX:
+            if settled:
                 break
         if pr >= PRESENCE_MIN:
-            pts, pr = run_mesh(net, frame, roi)
+            # a crop that moved less than SETTLE_PX gives the same mesh again: keep this one
+            if not settled:
+                pts, pr = run_mesh(net, frame, roi)
             if pr >= PRESENCE_MIN:
                 return pts, pr, found_box
     return None, pr, found_box

@@ -10,7 +10,11 @@ def decode_frames(path) -> tuple[list, float, int]:
     rate (0 if unknown) and the frame count the container announces (0 if unknown)."""
     import cv2
 
-    cap = cv2.VideoCapture(str(path))
+    # one decoding thread: a job has one core, and FFmpeg's thread hand-offs cost CPU time
+    # for 360x288 frames (the frames are the same)
+    cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, 1])
+    if not cap.isOpened():
+        cap = cv2.VideoCapture(str(path))
     if not cap.isOpened():
         return [], 0.0, 0
     try:
