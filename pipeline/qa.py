@@ -575,6 +575,11 @@ class Panel:
         return (self.x0 + (x - self.xlim[0]) / (self.xlim[1] - self.xlim[0]) * self.w,
                 self.y0 + (self.ylim[1] - y) / (self.ylim[1] - self.ylim[0]) * self.h)
 
+    def data(self, x_px, y_px):
+        """Canvas pixels -> data (inverse of :meth:`px`)."""
+        return (self.xlim[0] + (x_px - self.x0) / self.w * (self.xlim[1] - self.xlim[0]),
+                self.ylim[1] - (y_px - self.y0) / self.h * (self.ylim[1] - self.ylim[0]))
+
     def frac(self, fx, fy):
         """Box fraction (0, 0 bottom left) -> canvas pixels."""
         return self.x0 + fx * self.w, self.y0 + (1 - fy) * self.h
@@ -640,8 +645,9 @@ class Panel:
         """Box, outward ticks at fixed locations, their labels and an optional grid
         (``"x"``, ``"y"``, ``"xy"``): segments of the canvas' two shared collections."""
         b = self.box_mpl
-        xt = [v for v in np.asarray(xticks, float) if self.xlim[0] - 1e-9 <= v <= self.xlim[1] + 1e-9]
-        yt = [v for v in np.asarray(yticks, float) if self.ylim[0] - 1e-9 <= v <= self.ylim[1] + 1e-9]
+        eps = 1e-9
+        xt = [v for v in np.asarray(xticks, float) if self.xlim[0] - eps <= v <= self.xlim[1] + eps]
+        yt = [v for v in np.asarray(yticks, float) if self.ylim[0] - eps <= v <= self.ylim[1] + eps]
         xs = [self.tr.transform((v, self.ylim[0]))[0] for v in xt]
         ys = [self.tr.transform((self.xlim[0], v))[1] for v in yt]
         if "x" in grid:
@@ -854,23 +860,32 @@ def _draw_rigidity(cv: Canvas, box, q: SweepQA | None, xlim):
     return n_over
 
 
-def _legend(p: Panel, entries, size_pt=6.0):
-    """Line samples and names at the top right, right to left: [(name, line kwargs)]."""
-    x = p.x0 + p.w - 6
-    y = p.y0 + 9
-    for name, kw in reversed(entries):
-        w_txt = _font(size_pt).getlength(name)
-        p.cv.text(x, y, name, size_pt, anchor="rm")
-        x -= w_txt + 4
-        # the sample in data units at this pixel row
-        xa = p.xlim[0] + (x - 18 - p.x0) / p.w * (p.xlim[1] - p.xlim[0])
-        xb = p.xlim[0] + (x - p.x0) / p.w * (p.xlim[1] - p.xlim[0])
-        yd = p.ylim[1] - (y - p.y0) / p.h * (p.ylim[1] - p.ylim[0])
+def legend(p: Panel, entries, size_pt=6.0, rows=False):
+    """Line samples and names at the top right: [(name, line kwargs)], side by side (right to
+    left) or one per row (``rows``). Samples are artists, names strings."""
+    def sample(x_px, y_px, kw):
+        xa, yd = p.data(x_px - 20, y_px)
+        xb, _ = p.data(x_px - 2, y_px)
         if kw.get("marker"):
             p.markers([(xa + xb) / 2], [yd], zorder=4, **kw)
         else:
             p.line([xa, xb], [yd, yd], zorder=4, **kw)
-        x -= 18 + 12
+
+    font = _font(size_pt)
+    step = _pt_px(size_pt) + 4
+    if rows:
+        x = p.x0 + p.w - 8 - max(font.getlength(n) for n, _ in entries)
+        for k, (name, kw) in enumerate(entries):
+            y = p.y0 + 8 + step / 2 + k * step
+            p.cv.text(x, y, name, size_pt, anchor="lm")
+            sample(x - 4, y, kw)
+        return
+    x, y = p.x0 + p.w - 6, p.y0 + 9
+    for name, kw in reversed(entries):
+        p.cv.text(x, y, name, size_pt, anchor="rm")
+        x -= font.getlength(name) + 4
+        sample(x, y, kw)
+        x -= 20 + 12
 
 
 def _draw_lipwidth(cv: Canvas, box, q: SweepQA | None, xlim):
@@ -903,22 +918,22 @@ def _draw_lipwidth(cv: Canvas, box, q: SweepQA | None, xlim):
         return
     valid = np.asarray(lw.get("valid", np.ones(len(t))), bool)
     raw = lw.get("width_raw_px")
-    legend = []
+    legend_entries = []
     if raw is not None and len(raw) == len(t):
         p.line(t, raw, lw=0.5, color="#bbb", zorder=1.8)
-        legend.append(("raw", {"lw": 0.5, "color": "#bbb"}))
+        legend_entries.append(("raw", {"lw": 0.5, "color": "#bbb"}))
     p.line(t, np.where(valid, w, np.nan), lw=1.0, color="#333", zorder=2)
-    legend.append(("smoothed", {"lw": 1.0, "color": "#333"}))
+    legend_entries.append(("smoothed", {"lw": 1.0, "color": "#333"}))
     if (~valid).any():
         p.markers(t[~valid], w[~valid], ".", ms=3, color="#c00", zorder=3)
-        legend.append(("invalid", {"marker": ".", "ms": 3, "color": "#c00"}))
+        legend_entries.append(("invalid", {"marker": ".", "ms": 3, "color": "#c00"}))
     neutral = _attrs_of(lw).get("neutral_width_px")
     if isinstance(neutral, (int, float)) and np.isfinite(neutral):
         p.hline(neutral, color="#999", lw=0.6, ls=":", zorder=1.5)
     if q.targets and "time_LipW" in q.targets:
         tt = np.asarray(q.targets["time_LipW"], float)
         _mark_targets(p, tt, np.full(len(tt), np.nan), q.targets.get("role", []))
-    _legend(p, legend)
+    legend(p, legend_entries)
 
 
 def _thumbnails(q: SweepQA | None, max_n: int = 8):

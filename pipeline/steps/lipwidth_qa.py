@@ -50,19 +50,11 @@ def target_times(targets: dict) -> list[tuple[float, str]]:
 
 
 def _frames_at(video, indices):
-    import cv2
+    """``{index: BGR frame}``: read up to the last one in order (a sweep's video is short;
+    cheaper here than seeking, and exact for any codec)."""
+    from pipeline.qa import read_frames
 
-    cap = cv2.VideoCapture(str(video))
-    got = {}
-    try:
-        for i in sorted(set(indices)):
-            cap.set(cv2.CAP_PROP_POS_FRAMES, int(i))
-            ok, fr = cap.read()
-            if ok:
-                got[i] = fr
-    finally:
-        cap.release()
-    return got
+    return read_frames(str(video), indices)
 
 
 def thumbnail(frame_bgr, corners_px, size_px: int = 160):
@@ -100,7 +92,7 @@ def render(sweep: str, lw, lw_note: str, tg, tg_note: str, targets, thumbs, out)
     """Draw the figure with the QA pixel canvas (figure-level artists, strings by PIL)."""
     import numpy as np
 
-    from pipeline.qa import Canvas, Panel, _font, nice_ticks
+    from pipeline.qa import Canvas, Panel, legend, nice_ticks
 
     tw = max([im.shape[1] for im, _ in thumbs] or [0])
     width = max(MIN_WIDTH_PX, 20 + len(thumbs) * (tw + 8))
@@ -125,11 +117,11 @@ def render(sweep: str, lw, lw_note: str, tg, tg_note: str, targets, thumbs, out)
         p.frame(nice_ticks(*p.xlim, 8), nice_ticks(*p.ylim, 8), size_pt=8.0)
         p.markers(t, raw, ".", ms=3, color="0.6", zorder=2)
         p.line(t, w, lw=1.5, color="C0", zorder=2.5)
-        legend = [("raw", {"marker": ".", "ms": 3, "color": "0.6"}),
-                  (f"smoothed ({a.get('smoothing')})", {"lw": 1.5, "color": "C0"})]
+        entries = [("raw", {"marker": ".", "ms": 3, "color": "0.6"}),
+                   (f"smoothed ({a.get('smoothing')})", {"lw": 1.5, "color": "C0"})]
         if has_nw:
             p.hline(nw, ls="--", color="C2", lw=1, zorder=2)
-            legend.append((f"neutral {nw:.1f} px", {"ls": "--", "color": "C2", "lw": 1}))
+            entries.append((f"neutral {nw:.1f} px", {"ls": "--", "color": "C2", "lw": 1}))
         if targets:
             ti = [int(np.argmin(np.abs(t - tt))) for tt, _ in targets]
             p.markers(t[ti], w[ti], "v", ms=8, color="C3", zorder=3)
@@ -142,19 +134,7 @@ def render(sweep: str, lw, lw_note: str, tg, tg_note: str, targets, thumbs, out)
         p.title(title, 9.0, pad_px=6)
         p.xlabel("EMA time (s)", 9.0, offset_px=22)
         p.ylabel("corner distance (px)", 9.0, offset_px=46)
-        # legend box at the top right: one sample line and name per row
-        lx, ly = box[0] + box[2] - 8, box[1] + 8
-        lw_px = max(_font(7.0).getlength(n) for n, _ in legend)
-        for k, (name, kw) in enumerate(legend):
-            yy = ly + 5 + k * 13
-            cv.text(lx - lw_px, yy, name, 7.0, anchor="lm")
-            xa = p.xlim[0] + (lx - lw_px - 28 - p.x0) / p.w * (p.xlim[1] - p.xlim[0])
-            xb = p.xlim[0] + (lx - lw_px - 6 - p.x0) / p.w * (p.xlim[1] - p.xlim[0])
-            yd = p.ylim[1] - (yy - p.y0) / p.h * (p.ylim[1] - p.ylim[0])
-            if kw.get("marker"):
-                p.markers([(xa + xb) / 2], [yd], zorder=4, **kw)
-            else:
-                p.line([xa, xb], [yd, yd], zorder=4, **kw)
+        legend(p, entries, 7.0, rows=True)
         if tg is None:
             p.text_frac(0.01, 0.02, f"targets {tg_note}", size_pt=8.0, colour="C3", anchor="ld")
     else:
