@@ -126,20 +126,20 @@ def _weights(prob: Problem, d: np.ndarray) -> np.ndarray:
     return W
 
 
-def _predict_alternating(prob: Problem, I: np.ndarray, D: np.ndarray) -> np.ndarray:
-    """:func:`predict` for chains that alternate two visemes a (even positions) and b (odd):
-    the same sums as equation 2, on (..., R) arrays instead of (..., R, L). About ten times
-    faster; the seed's random search spends its time here."""
-    a, b = prob.slot_vis[:, 0], prob.slot_vis[:, 1]
-    da, db_ = D[..., a], D[..., b]
+def _alternating_weights(prob: Problem, da: np.ndarray, db_: np.ndarray):
+    """Equation 2's weight sums ``(wa, wb)`` (..., R) of the two visemes of alternating chains
+    (a at even positions, b at odd) from their dominances (real or complex)."""
     L = prob.chains.shape[1]
     ab = L if prob.abort is None else int(prob.abort)
-    wa = np.zeros(da.shape)
-    wb = np.zeros(da.shape)
+    dt = np.result_type(da, db_)
+    shape = np.broadcast_shapes(da.shape, db_.shape)
+    da, db_ = np.broadcast_to(da, shape), np.broadcast_to(db_, shape)
+    wa = np.zeros(shape, dt)
+    wb = np.zeros(shape, dt)
     for n, rows in prob.groups:
         dA, dB = da[..., rows], db_[..., rows]
-        sa = np.zeros(dA.shape)
-        sb = np.zeros(dA.shape)
+        sa = np.zeros(dA.shape, dt)
+        sb = np.zeros(dA.shape, dt)
         dn = dA if n % 2 == 0 else dB
         (sa if n % 2 == 0 else sb)[...] += dn
         share = 0.5 * (1.0 - dn)
@@ -155,6 +155,15 @@ def _predict_alternating(prob: Problem, I: np.ndarray, D: np.ndarray) -> np.ndar
                     sb += run * dB
         wa[..., rows] = sa
         wb[..., rows] = sb
+    return wa, wb
+
+
+def _predict_alternating(prob: Problem, I: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """:func:`predict` for chains that alternate two visemes a (even positions) and b (odd):
+    the same sums as equation 2, on (..., R) arrays instead of (..., R, L). About six times
+    faster; the seed's random search spends its time here."""
+    a, b = prob.slot_vis[:, 0], prob.slot_vis[:, 1]
+    wa, wb = _alternating_weights(prob, D[..., a], D[..., b])
     return (wa * I[..., a] + wb * I[..., b]) / (wa + wb)
 
 
@@ -162,7 +171,7 @@ def predict(prob: Problem, I, D) -> np.ndarray:
     """Equation 2 targets (R,) of the problem's rows; I, D (24,) or batched (B, 24)."""
     I = np.asarray(I, float)
     D = np.asarray(D, float)
-    if prob.alternating and not np.iscomplexobj(D):
+    if prob.alternating:
         return _predict_alternating(prob, I, D)
     d = D[..., prob.chains]
     W = _weights(prob, d)

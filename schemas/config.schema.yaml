@@ -97,7 +97,7 @@ properties:
       seed: {type: integer, default: 7}
       ideal_margin: {type: number, minimum: 0, default: 0.25}
       eval_folds: {type: integer, minimum: 2, default: 5}
-      eval_starts: {type: integer, minimum: 1, default: 4}
+      eval_starts: {type: integer, minimum: 1, default: 2}
       abort: {type: [integer, "null"], minimum: 1}
   synthesis:
     type: object
