@@ -93,8 +93,31 @@ class Session:
         raise ConfigError(f"{self.path}: no sweep with id {sweep_id!r}")
 
 
+_SESSIONS: dict = {}
+
+
 def load_session(path) -> Session:
+    """The validated session file. Cached per process by path, size and modification time:
+    chained steps of one job (``--then``) each load it, and parsing plus validating a
+    137-sweep session costs ~30 ms. The cached document is deep-copied for each caller."""
+    import copy
+
     path = Path(path)
+    try:
+        st = path.stat()
+        key = (os.path.abspath(path), st.st_size, st.st_mtime_ns)
+    except OSError:
+        key = None
+    if key is not None and key in _SESSIONS:
+        return Session(path, copy.deepcopy(_SESSIONS[key]))
+    session = _load_session(path)
+    if key is not None:
+        _SESSIONS.clear()  # one session at a time is what steps use
+        _SESSIONS[key] = copy.deepcopy(session.doc)
+    return session
+
+
+def _load_session(path: Path) -> Session:
     doc = _load_yaml(path)
     validate(doc, "session", str(path))
     seen = {}
