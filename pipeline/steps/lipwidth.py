@@ -81,7 +81,23 @@ def read_video(path, fps_expected: float, fps_tolerance: float = 0.01):
 
 
 def measure(frames, sweep, net, video_opts: dict, opts: dict, model_reason: str = ""):
-    """Datasets and attrs of the lipwidth output for decoded ``frames`` and a sweep."""
+    """Datasets and attrs of the lipwidth output for decoded ``frames`` and a sweep.
+
+    With ``mesh_every`` > 1 the net runs on fewer frames (the corners are refined from the
+    image on all); the lip widths are the same, but the interpolated opening makes the
+    offset check warn more often on sweeps with little movement (11 instead of 3 of the 137
+    demo sweeps). So a sweep whose check warns is measured again with the net on every
+    frame, and that check is the one reported.
+    """
+    mesh_every = int(opts["mesh_every"])
+    datasets, attrs = _measure(frames, sweep, net, video_opts, opts, model_reason, mesh_every)
+    if mesh_every > 1 and not attrs["offset_check"].get("ok", True):
+        datasets, attrs = _measure(frames, sweep, net, video_opts, opts, model_reason, 1)
+    return datasets, attrs
+
+
+def _measure(frames, sweep, net, video_opts: dict, opts: dict, model_reason: str,
+             mesh_every: int):
     import numpy as np
 
     from pipeline import facemesh, lipwidth
@@ -105,7 +121,7 @@ def measure(frames, sweep, net, video_opts: dict, opts: dict, model_reason: str 
     if net is None and method == "auto":
         warnings.append(f"{model_reason}: colour fallback used")
     res = facemesh.track_frames(frames, net=net, face_box=video_opts.get("face_box"),
-                                method=method, mesh_every=int(opts["mesh_every"]),
+                                method=method, mesh_every=mesh_every,
                                 max_step_px=float(opts["mesh_max_step_px"]))
     found = np.isfinite(res["corners_px"]).all(axis=(1, 2))
     if found.mean() < float(opts["min_found_fraction"]):
@@ -155,7 +171,8 @@ def measure(frames, sweep, net, video_opts: dict, opts: dict, model_reason: str 
              "neutral_width_px": neutral, "offset_check": check, "warnings": warnings,
              "smoothing": opts["smoothing"], "smoothing_window": int(opts["smoothing_window"]),
              "found_fraction": float(found.mean()), "valid_fraction": float(valid.mean()),
-             "n_frames": n, "face_box": video_opts.get("face_box")}
+             "n_frames": n, "face_box": video_opts.get("face_box"),
+             "mesh_every": mesh_every}
     return datasets, attrs
 
 
