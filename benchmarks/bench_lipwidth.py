@@ -6,14 +6,20 @@ Measures, single-threaded, frames per second of
 - the landmark tracker's per-frame cost (crop, forward pass, corner refinement),
 - the colour fallback,
 - writing the virtual speaker's demo video (goal >= 300 frames/s),
+- the whole ``lipwidth`` step per sweep (decode, track, offset check, HDF5) on demo sweeps of
+  2.2 s (55 frames, as in the workflow), each a job of a real fork server (the workflow's
+  way): CPU s per sweep (goal <= 0.18 s with one thread) and real time factor, with one cv2
+  thread and with cv2's default thread pool,
 and prints each with its ratio to the baseline. Goal: tracker >= 200 frames/s/core.
-Decoding is outside the timed loops (the same for every method).
+Decoding is outside the timed loops of the tracker (the same for every method).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -49,13 +55,96 @@ def best_rate(fn, n_frames, repeats):
     return best
 
 
+STEP_GOAL_S = 0.18
+SWEEP_S = 2.2
+
+
+def make_sweeps(folder: Path, n_sweeps: int, fps: float = 25.0):
+    """Demo sweeps of SWEEP_S s: a virtual-speaker video each and a head-corrected sweep with
+    the two lip coils (for the offset check); returns the session path and sweep files."""
+    from pipeline.sweep import Sweep, write_sweep
+
+    n = int(round(SWEEP_S * fps))
+    t = np.arange(n) / fps
+    entries, files = [], []
+    for k in range(n_sweeps):
+        # the step tests' movements (tests/test_lipwidth.py), phase-shifted per sweep
+        lipw = np.clip(1.2 * np.sin(2 * np.pi * 0.6 * t + k), -1, 1)
+        lipw[(t < 0.3) | (t > SWEEP_S - 0.3)] = 0.0  # rest at both ends
+        ljawh = 0.4 + 0.4 * np.sin(2 * np.pi * 1.1 * t + 0.5 * k)
+        liph = np.sin(2 * np.pi * 0.8 * t + k)
+        videosynth.write_demo_video(folder / f"s{k}.avi", t, lipw, ljawh, liph, seed=k)
+        fs_hz = 200.0
+        ts = np.arange(0.0, SWEEP_S, 1 / fs_hz)
+        ap_mm = 0.4 * np.interp(ts, t, videosynth.aperture_px(ljawh, liph))
+        pos = np.zeros((ts.size, 4, 2))
+        pos[:, 0] = [10.0, 5.0]
+        pos[:, 2, 1] = 5.0 + ap_mm / 2
+        pos[:, 3, 1] = 5.0 - ap_mm / 2
+        sw = Sweep(pos, ["c1", "c2", "c3", "c4"], ["nose", "upper_incisor", "upper_lip",
+                                                   "lower_lip"], fs_hz, name=f"s{k}",
+                   speaker="bench")
+        files.append(folder / "headcorrect" / f"s{k}.h5")
+        write_sweep(files[-1], sw, "headcorrect")
+        entries.append({"id": f"s{k}", "file": f"s{k}.pos", "pattern": "p-a",
+                        "video": f"s{k}.avi"})
+    doc = {"speaker": "bench", "format": "pos", "channels": {"1": "nose"},
+           "video": {"fps": fps, "offset_s": 0.0}, "sweeps": entries}
+    session = folder / "session.yaml"
+    session.write_text(json.dumps(doc))  # JSON is YAML
+    return session, files, n
+
+
+def step_cpu_per_sweep(session, files, model, out_dir: Path, threads: int | None,
+                       repeats: int) -> list:
+    """CPU s of each lipwidth job run by a fork server (the workflow's), ``threads`` cv2
+    threads in it (None: OpenCV's default pool)."""
+    from pipeline.server import run_via_server
+
+    sock = out_dir / f"server{threads}.sock"
+    times = out_dir / f"times{threads}.jsonl"
+    pin = f"import cv2; cv2.setNumThreads({threads}); " if threads else ""
+    code = (f"{pin}from pipeline.server import serve; "
+            f"serve({str(sock)!r}, {os.getpid()}, 600.0)")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    server = subprocess.Popen([sys.executable, "-c", code], cwd=str(ROOT), env=env)
+    saved = {fd: os.dup(fd) for fd in (1, 2)}
+    try:
+        for _ in range(300):
+            if sock.exists():
+                break
+            time.sleep(0.05)
+        os.environ["MASSY_JOB_TIMES"] = str(times)
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, 1)  # the jobs' logs
+        os.dup2(null, 2)
+        os.close(null)
+        for _ in range(repeats):
+            for k, f in enumerate(files):
+                code = run_via_server(str(sock), [
+                    "lipwidth", "--session", str(session), "--sweep", f"s{k}", "--sweep-file",
+                    str(f), "--model", str(model), "--out", str(out_dir / f"lw{k}.h5")])
+                if code != 0:
+                    raise RuntimeError(f"lipwidth job s{k} exited {code}")
+    finally:
+        for fd, dup in saved.items():
+            os.dup2(dup, fd)
+            os.close(dup)
+        os.environ.pop("MASSY_JOB_TIMES", None)
+        server.terminate()
+        server.wait()
+    return [json.loads(line)["cpu_s"] for line in times.read_text().splitlines()]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--model", type=Path, default=ROOT / "resources" / "face_landmark.tflite")
+    ap.add_argument("--sweeps", type=int, default=5, help="demo sweeps for the step figure")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
-    net = facemesh.load_net(ensure_model(args.model))
+    model = ensure_model(args.model)
+    net = facemesh.load_net(model)
 
     clips = sorted(GRID.glob("*.mpg")) if GRID.is_dir() else []
     if clips:
@@ -120,6 +209,12 @@ def main(argv=None):
             Path(tmp) / "d.avi", t, np.sin(t), 0.5 + 0.5 * np.sin(2 * t), np.sin(3 * t)),
             nd, args.repeats)
 
+    with tempfile.TemporaryDirectory() as tmp:
+        session, files, n_step = make_sweeps(Path(tmp), args.sweeps)
+        step = {th: np.median(step_cpu_per_sweep(session, files, model, Path(tmp), th,
+                                                 args.repeats))
+                for th in (1, None)}
+
     print(f"{'what':38s} {'frames/s/core':>14s} {'x baseline':>10s}  goal")
     print(f"{'model forward pass only (baseline)':38s} {base:14.0f} {1.0:10.2f}")
     print(f"{'tracker per frame (crop+mesh+refine)':38s} {trk_pf:14.0f} {trk_pf / base:10.2f}"
@@ -128,6 +223,17 @@ def main(argv=None):
     print(f"{'colour fallback':38s} {col:14.0f} {col / base:10.2f}")
     print(f"{'demo video writing (videosynth)':38s} {syn:14.0f} {syn / base:10.2f}  >= 300"
           f"  {'met' if syn >= 300 else 'NOT met'}")
+    print(f"\nlipwidth step per sweep ({args.sweeps} demo sweeps of {SWEEP_S} s, {n_step} frames,"
+          f" fork-server jobs, median of {args.sweeps * args.repeats})")
+    print(f"{'cv2 threads':38s} {'CPU s/sweep':>11s} {'ms/frame':>9s} {'x real time':>11s}"
+          f" {'x baseline':>10s}  goal")
+    for th, cpu in step.items():
+        label = "1 (goal)" if th else "OpenCV default pool"
+        rate = n_step / cpu
+        goal = (f"  <= {STEP_GOAL_S}  {'met' if cpu <= STEP_GOAL_S else 'NOT met'}"
+                if th else "")
+        print(f"{label:38s} {cpu:11.3f} {cpu / n_step * 1e3:9.2f} {SWEEP_S / cpu:11.1f}"
+              f" {rate / base:10.2f}{goal}")
     return 0
 
 
