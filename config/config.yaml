@@ -40,6 +40,8 @@ lipwidth:
   rest_s: 0.3                     # neutral width: rest frames at each end of the sweep
   fps_tolerance: 0.01
   max_uncovered_s: 0.2
+  mesh_every: 2                   # face-mesh net on every 2nd frame, interpolated (1: every frame)
+  mesh_max_step_px: 1.5           # ...but on every frame while the mouth moves faster than this
 
 segments:
   auto_when_unlabelled: true

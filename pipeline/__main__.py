@@ -5,7 +5,8 @@ import sys
 
 # A job gets the cores Snakemake gave it, no more: BLAS thread pools oversubscribe the machine
 # when several jobs run at once (a least-squares fit ran 10x slower with them).
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
+             "OPENCV_FOR_THREADS_NUM"):
     os.environ.setdefault(_var, "1")
 
 

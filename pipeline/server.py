@@ -108,6 +108,7 @@ def _child(conn) -> None:
         os.environ.clear()
         os.environ.update(req["env"])
         os.environ.pop(ENV, None)  # a step that starts `python -m pipeline` runs it directly
+        _job_threads()
         sys.argv = ["python -m pipeline", *req["argv"]]
         from pipeline.cli import main
 
@@ -183,6 +184,30 @@ def _warm_up() -> None:
         pass
 
 
+def _package_modules() -> list[str]:
+    """Every module of the package (the steps import theirs lazily): loaded once here, a job
+    does not compile them again (no bytecode cache when PYTHONDONTWRITEBYTECODE is set)."""
+    import pkgutil
+
+    import pipeline
+
+    skip = {"pipeline.__main__", "pipeline.server"}
+    return [m.name for m in pkgutil.walk_packages(pipeline.__path__, "pipeline.")
+            if m.name not in skip]
+
+
+def _job_threads() -> None:
+    """A job gets one core (the rules' ``threads: 1``): OpenCV, imported in the parent with its
+    own pool, is held to the job's OPENCV_FOR_THREADS_NUM (its two threads cost the lip-width
+    step 0.2 s of CPU per sweep on 2 busy cores)."""
+    cv2 = sys.modules.get("cv2")
+    if cv2 is not None:
+        try:
+            cv2.setNumThreads(int(os.environ.get("OPENCV_FOR_THREADS_NUM", "1")))
+        except (ValueError, AttributeError):
+            pass
+
+
 def serve(path: str, parent_pid: int | None = None, idle_s: float = 3600.0,
           preload=PRELOAD) -> None:
     """Import ``preload``, then fork one child per connection until the parent is gone."""
@@ -190,7 +215,8 @@ def serve(path: str, parent_pid: int | None = None, idle_s: float = 3600.0,
     import signal
 
     os.environ.setdefault("MPLBACKEND", "Agg")
-    for mod in preload:
+    os.environ.setdefault("OPENCV_FOR_THREADS_NUM", "1")
+    for mod in (*preload, *_package_modules()):
         try:
             importlib.import_module(mod)
         except Exception:  # a missing optional module only costs speed

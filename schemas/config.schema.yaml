@@ -61,6 +61,8 @@ properties:
       rest_s: {type: number, exclusiveMinimum: 0, default: 0.3, description: rest at each end of a sweep for the neutral width}
       fps_tolerance: {type: number, minimum: 0, default: 0.01, description: relative frame-rate disagreement allowed}
       max_uncovered_s: {type: number, minimum: 0, default: 0.2, description: sweep time the video may miss at either end}
+      mesh_every: {type: integer, minimum: 1, default: 2, description: "face-mesh net on every n-th frame, interpolated between (1: every frame; docs/LIPWIDTH.md)"}
+      mesh_max_step_px: {type: number, exclusiveMinimum: 0, default: 1.5, description: "a mouth point moving more than this per frame makes the net run on the skipped frame too"}
   segments:
     type: object
     additionalProperties: true
