@@ -27,6 +27,7 @@ import html
 import io
 import json
 import logging
+import os
 from pathlib import Path
 
 import numpy as np
@@ -1150,8 +1151,32 @@ details{margin:.4em 0}code{background:#f4f4f4;padding:0 3px}
 """
 
 
-def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True) -> tuple[str, dict]:
-    """The HTML of one speaker and a summary dict (counts) for the page header."""
+def qa_thumbnails(paths) -> list:
+    """Data URIs (JPEG, 240 px wide) of the QA plots for the report's gallery."""
+    return [png_file_to_data_uri(p, max_width=240, thumbnail=True) for p in paths]
+
+
+class _Done:
+    """A finished result with the interface of a future (figures drawn in this process)."""
+
+    def __init__(self, fn, *args):
+        self._value = fn(*args)
+
+    def result(self):
+        return self._value
+
+
+def _later(pool, fn, *args):
+    return pool.submit(fn, *args) if pool is not None else _Done(fn, *args)
+
+
+def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True,
+                    pool=None) -> tuple[str, dict]:
+    """The HTML of one speaker and a summary dict (counts) for the page header.
+
+    pool: an executor for the database and model figures and the QA thumbnails, which are
+    then made (3 s for 135 patterns) while this process reads the per-sweep files; None makes
+    them here."""
     from pipeline.errors import PipelineError
     from pipeline.patterndb import load_pattern_db
     from pipeline.qa import load_normalisation_doc
@@ -1164,11 +1189,21 @@ def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True) -> t
             db = load_pattern_db(d / "pattern_db.h5")
         except PipelineError as e:
             parts.append(f'<p class="missing">pattern_db.h5 unreadable: {esc(e)}</p>')
+    models = {}
+    for label, fname in (("least squares", "dominance.h5"), ("random search (seed)",
+                                                              "dominance_seed.h5")):
+        m = load_model_doc(d / "models" / fname)
+        if m:
+            models[label] = m
+    heat_fig = _later(pool, db_heatmaps_uri, db) if db is not None else None
+    models_fig = _later(pool, models_uri, models) if models else None
+    qa_dir = Path(reports) / "qa" / speaker
+    qa_links = {p: f"qa/{speaker}/{p}.png" for p in PATTERN_IDS if (qa_dir / f"{p}.png").is_file()}
+    thumbs = _later(pool, qa_thumbnails, [qa_dir / f"{p}.png" for p in qa_links]) \
+        if qa_thumbs and qa_links else None
     statuses = sweep_statuses(derived, speaker)
     patterns = sweep_patterns(derived, speaker, statuses, db)
     cov = coverage(statuses, patterns, db)
-    qa_dir = Path(reports) / "qa" / speaker
-    qa_links = {p: f"qa/{speaker}/{p}.png" for p in PATTERN_IDS if (qa_dir / f"{p}.png").is_file()}
 
     parts.append(f'<h3 id="cov-{esc(speaker)}">Corpus coverage</h3>')
     parts.append(coverage_html(cov, db, qa_links))
@@ -1184,23 +1219,17 @@ def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True) -> t
     if db is not None:
         parts.append(f"<p>{int(db.present.sum())} of 135 patterns present; targets of syllable "
                      f"{db.syllable}. Holes: {len(db.holes)}.</p>")
-        parts.append(_img(db_heatmaps_uri(db), "pattern database heat maps"))
+        parts.append(_img(heat_fig.result(), "pattern database heat maps"))
     else:
         parts.append('<p class="missing">pattern_db.h5 missing.</p>')
 
-    models = {}
-    for label, fname in (("least squares", "dominance.h5"), ("random search (seed)",
-                                                              "dominance_seed.h5")):
-        m = load_model_doc(d / "models" / fname)
-        if m:
-            models[label] = m
     parts.append("<h3>Dominance model: ideal I and dominance D per viseme</h3>")
     if models:
         parts.append("<p>Left of the grey line the 9 consonant visemes, right the 15 vowels. "
                      "Hatched, pale D bars: not identifiable from the data (the fit's "
                      "profile standard error is too large).</p>")
         parts.append(models_table(models))
-        parts.append(_img(models_uri(models), "I and D per viseme"))
+        parts.append(_img(models_fig.result(), "I and D per viseme"))
     else:
         parts.append('<p class="missing">No fitted model (models/dominance.json, '
                      'dominance_seed.json) found.</p>')
@@ -1230,8 +1259,7 @@ def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True) -> t
         parts.append(f"<h3>QA plots ({len(qa_links)})</h3>")
         if qa_links:
             figs = []
-            for p, rel in qa_links.items():
-                uri = png_file_to_data_uri(qa_dir / f"{p}.png", max_width=240, thumbnail=True)
+            for (p, rel), uri in zip(qa_links.items(), thumbs.result()):
                 state = cov["grid"][p]
                 sweeps = [sw for sw, pat in patterns.items() if pat == p]
                 lw = " ".join(f'<a href="qa/{esc(speaker)}/lipwidth/{esc(sw)}.png">lip width '
@@ -1246,21 +1274,37 @@ def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True) -> t
                                                    if k.startswith("n_")}}
 
 
-def build_report(derived, reports, speakers, demo_check_files=(), out=None) -> str:
-    """The whole page as a string; written atomically to ``out`` when given."""
+def _speaker_or_failure(derived, reports, spk: str, pool):
+    try:
+        return speaker_section(derived, reports, spk, pool=pool)
+    except Exception as e:  # one speaker's broken files must not hide the others
+        log.exception("speaker %s", spk)
+        return (f'<h2>Speaker {esc(spk)}</h2><p class="missing">section failed: '
+                f'{esc(type(e).__name__)}: {esc(e)}</p>', {"speaker": spk})
+
+
+def build_report(derived, reports, speakers, demo_check_files=(), out=None,
+                 threads: int = 1) -> str:
+    """The whole page as a string; written atomically to ``out`` when given. ``threads`` > 1
+    draws the matplotlib figures in a second process meanwhile (fork)."""
+    import contextlib
+
     from pipeline import __version__
     from pipeline.atomic import write_text
 
     body, summaries = [], []
-    for spk in speakers:
-        try:
-            sec, summ = speaker_section(derived, reports, spk)
-        except Exception as e:  # one speaker's broken files must not hide the others
-            log.exception("speaker %s", spk)
-            sec, summ = (f'<h2>Speaker {esc(spk)}</h2><p class="missing">section failed: '
-                         f'{esc(type(e).__name__)}: {esc(e)}</p>', {"speaker": spk})
-        body.append(sec)
-        summaries.append(summ)
+    with contextlib.ExitStack() as stack:
+        pool = None
+        if threads > 1 and os.name == "posix":
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            pool = stack.enter_context(ProcessPoolExecutor(
+                max_workers=threads - 1, mp_context=mp.get_context("fork")))
+        for spk in speakers:
+            body_part, summ = _speaker_or_failure(derived, reports, spk, pool)
+            body.append(body_part)
+            summaries.append(summ)
     demo = [f for f in demo_check_files if f]
     if demo:
         body.append('<h2 id="demo">Check against the virtual speaker\'s ground truth</h2>')

@@ -69,11 +69,12 @@ rule report:
         "../envs/pipeline.yaml"
     log:
         "logs/report.log",
-    threads: 1
+    threads: 2
     resources:
         mem_mb=4000,
         runtime=20,
     shell:
         "python -m pipeline report --derived {params.derived:q} --reports {params.reports:q}"
         " --speakers {params.speakers:q}"
-        " --demo-check-files {params.demo_check:q} --out {output:q} > {log:q} 2>&1"
+        " --demo-check-files {params.demo_check:q} --out {output:q} --threads {threads}"
+        " > {log:q} 2>&1"

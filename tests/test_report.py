@@ -297,3 +297,15 @@ def test_predictions_agree_with_the_fit_module(built):
         prob = problem_from_db(db, p)
         assert np.allclose(y, prob.y)
         assert np.allclose(t, predict(prob, m[p]["I"], m[p]["D"]), atol=1e-12)
+
+
+def test_report_with_a_figure_process_is_the_same_page(built):
+    """--threads 2 draws the figures and thumbnails in a second process: the same bytes."""
+    from pipeline.cli import main
+
+    root, rows, index, check = built
+    two = root / "reports" / "index2.html"
+    assert main(["report", "--derived", str(root / "derived"), "--reports",
+                 str(root / "reports"), "--speakers", "demo", "--demo-check-files", str(check),
+                 "--out", str(two), "--threads", "2"]) == 0
+    assert two.read_bytes() == index.read_bytes()

@@ -22,6 +22,8 @@ def add_arguments(p):
                    help="--demo-check: head-corrected sweeps")
     p.add_argument("--lipwidth", nargs="*", default=[], help="--demo-check: lip width outputs")
     p.add_argument("--out", required=True, type=Path, help="index.html, or demo_check.json")
+    p.add_argument("--threads", type=int, default=1,
+                   help="2 or more: the figures are drawn in a second process meanwhile")
 
 
 def run(args) -> int:
@@ -46,6 +48,7 @@ def run(args) -> int:
     from pipeline.report import build_report
 
     build_report(args.derived, args.reports, [s for s in args.speakers if s],
-                 [f for f in args.demo_check_files if f], out=args.out)
+                 [f for f in args.demo_check_files if f], out=args.out,
+                 threads=max(int(args.threads), 1))
     log.info("report written: %s", args.out)
     return 0
