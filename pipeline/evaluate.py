@@ -86,71 +86,101 @@ def _pattern(train, param, c, v, role):
     return pred
 
 
+def _folds(db, k: int, seed: int) -> list:
+    """``[(scheme, held-out mask)]`` of both schemes, in order."""
+    return ([("kfold", m) for m in kfold_masks(db.present, k, seed)]
+            + [("lovo", m) for m in lovo_masks(db.present)])
+
+
+def fold_errors(db, param: str, held, seed_model=None, seed: int = 7, starts: int = 4,
+                fit_options: dict | None = None):
+    """``(role, {model: errors})`` of one held-out fold, or None when it holds no target."""
+    from pipeline.fit import fit_least_squares, predict, problem_from_db
+
+    opts = dict(fit_options or {})
+    margin = float(opts.get("ideal_margin", 0.25))
+    test = problem_from_db(db, param, patterns_mask=held, abort=opts.get("abort"))
+    if test.n == 0:
+        return None
+    c, vv = test.chains[:, 0], test.chains[:, 1] - len(CONSONANT_IDS)
+    role, y = test.pos - 2 * (int(db.syllable) - 1), test.y
+    train = without(db, held)
+    err = {"baseline": _baseline(train, param, c, vv, role) - y,
+           "pattern": _pattern(train, param, c, vv, role) - y}
+    fit = fit_least_squares(problem_from_db(train, param, abort=opts.get("abort")),
+                            starts=starts, seed=seed, margin=margin, options=opts)
+    err["dominance"] = predict(test, fit.I, fit.D) - y
+    if seed_model is not None:
+        err["seed"] = predict(test, *seed_model) - y
+    return role, err
+
+
+def _rows(param: str, scheme: str, folds: list) -> list:
+    """Rows of one parameter and scheme from its folds' ``fold_errors``."""
+    folds = [f for f in folds if f is not None]
+    if not folds:
+        return []
+    role = np.concatenate([f[0] for f in folds])
+    rows = []
+    for m in MODELS:
+        parts = [f[1][m] for f in folds if m in f[1]]
+        if not parts:
+            continue
+        e = np.concatenate(parts)
+        rmse = lambda x: float(np.sqrt(np.mean(x * x))) if x.size else float("nan")  # noqa
+        rows.append({"param": param, "scheme": scheme, "model": m, "rmse": rmse(e),
+                     "rmse_C": rmse(e[role == 0]), "rmse_V": rmse(e[role == 1]),
+                     "n": int(e.size), "folds": len(folds), "in_sample": m == "seed"})
+    return rows
+
+
 def evaluate_parameter(db, param: str, seed_model=None, k: int = 5, seed: int = 7,
                        starts: int = 4, fit_options: dict | None = None) -> list:
     """Rows ``{param, scheme, model, rmse, rmse_C, rmse_V, n, folds}`` for one parameter.
 
     seed_model: (I, D) of the seed's random-search model for this parameter, or None.
     """
-    from pipeline.fit import fit_least_squares, predict, problem_from_db
-
-    opts = dict(fit_options or {})
-    margin = float(opts.get("ideal_margin", 0.25))
-    schemes = {"kfold": kfold_masks(db.present, k, seed), "lovo": lovo_masks(db.present)}
+    folds = _folds(db, k, seed)
+    errs = [fold_errors(db, param, held, seed_model, seed, starts, fit_options)
+            for _, held in folds]
     rows = []
-    for scheme, masks in schemes.items():
-        err = {m: [] for m in MODELS}
-        roles = []
-        for held in masks:
-            test = problem_from_db(db, param, patterns_mask=held, abort=opts.get("abort"))
-            if test.n == 0:
-                continue
-            c, vv = test.chains[:, 0], test.chains[:, 1] - len(CONSONANT_IDS)
-            role, y = test.pos - 2 * (int(db.syllable) - 1), test.y
-            train = without(db, held)
-            roles.append(role)
-            err["baseline"].append(_baseline(train, param, c, vv, role) - y)
-            err["pattern"].append(_pattern(train, param, c, vv, role) - y)
-            fit = fit_least_squares(problem_from_db(train, param, abort=opts.get("abort")),
-                                    starts=starts, seed=seed, margin=margin, options=opts)
-            err["dominance"].append(predict(test, fit.I, fit.D) - y)
-            if seed_model is not None:
-                err["seed"].append(predict(test, *seed_model) - y)
-        if not roles:
-            continue
-        role = np.concatenate(roles)
-        for m in MODELS:
-            if not err[m]:
-                continue
-            e = np.concatenate(err[m])
-            rmse = lambda x: float(np.sqrt(np.mean(x * x))) if x.size else float("nan")  # noqa
-            rows.append({"param": param, "scheme": scheme, "model": m, "rmse": rmse(e),
-                         "rmse_C": rmse(e[role == 0]), "rmse_V": rmse(e[role == 1]),
-                         "n": int(e.size), "folds": len(roles),
-                         "in_sample": m == "seed"})
+    for scheme in ("kfold", "lovo"):
+        rows += _rows(param, scheme, [e for (sc, _), e in zip(folds, errs) if sc == scheme])
     return rows
 
 
-def _evaluate_one(job):
-    db, param, seed_model, k, seed, starts, opts = job
-    return evaluate_parameter(db, param, seed_model, k, seed, starts, opts)
+def _fold_job(job):
+    db, param, held, seed_model, seed, starts, opts = job
+    return fold_errors(db, param, held, seed_model, seed, starts, opts)
 
 
 def evaluate(db, seed_model=None, params=PARAMETERS, k: int = 5, seed: int = 7,
              starts: int = 4, threads: int = 1, fit_options: dict | None = None) -> list:
-    """Rows of :func:`evaluate_parameter` for every parameter, ``threads`` processes.
+    """Rows of :func:`evaluate_parameter` for every parameter, the folds of all parameters
+    shared out over ``threads`` processes (one fold refit is the unit: even shares).
 
     seed_model: a :class:`pipeline.fit.DominanceModel` or None."""
-    jobs = [(db, p, (seed_model.I[p], seed_model.D[p]) if seed_model is not None
-             and p in seed_model.I else None, k, seed, starts, fit_options) for p in params]
+    folds = _folds(db, k, seed)
+    jobs, keys = [], []
+    for p in params:
+        sm = (seed_model.I[p], seed_model.D[p]) if seed_model is not None \
+            and p in seed_model.I else None
+        for scheme, held in folds:
+            jobs.append((db, p, held, sm, seed, starts, fit_options))
+            keys.append((p, scheme))
     if threads <= 1 or len(jobs) == 1:
-        results = [_evaluate_one(j) for j in jobs]
+        errs = [_fold_job(j) for j in jobs]
     else:
+        import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(max_workers=threads) as ex:
-            results = list(ex.map(_evaluate_one, jobs))
-    return [r for rows in results for r in rows]
+        with ProcessPoolExecutor(max_workers=threads, mp_context=mp.get_context("fork")) as ex:
+            errs = list(ex.map(_fold_job, jobs, chunksize=4))
+    rows = []
+    for p in params:
+        for scheme in ("kfold", "lovo"):
+            rows += _rows(p, scheme, [e for key, e in zip(keys, errs) if key == (p, scheme)])
+    return rows
 
 
 def fitted_rows(db, model, name: str, params=PARAMETERS) -> list:
