@@ -40,6 +40,7 @@ RIGIDITY_YLIM_MM = 3.0
 #: Figure size in inches at :data:`DPI`: 1600 x 1000 px.
 FIGSIZE_IN = (16.0, 10.0)
 DPI = 100
+THUMB_WIDTH_PX = 240  # the report's gallery
 STAGES = ("headcorrect", "lipwidth", "segments", "parameters", "targets")
 #: Head-correction QC scalars written in the text panel (others are in the .qc.json).
 QC_SHOWN = ("n_masked_rigidity", "rigidity_dev_p95_mm", "rigidity_dev_max_mm", "gaps_filled",
@@ -520,12 +521,13 @@ class Canvas:
             _blend(rgba, int(round(x + dx)), int(round(y + dy)), mask, _rgb(colour))
         return rgba
 
-    def png(self) -> bytes:
+    def png(self, rgba=None) -> bytes:
         """The figure as PNG: zlib level 1 and the "up" filter. Flat colours compress about
-        as well at level 6 (+3 % size here); PIL's adaptive filter choice alone costs 25 ms."""
+        as well at level 6 (+3 % size here); PIL's adaptive filter choice alone costs 25 ms.
+        rgba: the rendered pixels when already at hand (``pixels`` renders once only)."""
         import cv2
 
-        rgba = self.pixels()
+        rgba = self.pixels() if rgba is None else rgba
         flt = getattr(cv2, "IMWRITE_PNG_FILTER", None)  # OpenCV >= 4.11
         if flt is None:
             import io
@@ -541,12 +543,28 @@ class Canvas:
             raise RuntimeError("PNG encoding failed")
         return data.tobytes()
 
-    def save(self, out_png):
+    def save(self, out_png, thumbnail=None, thumbnail_width_px: int = THUMB_WIDTH_PX):
+        """Write the PNG, and a JPEG thumbnail ``thumbnail_width_px`` wide when a path is
+        given (the report's gallery: 2 ms here instead of decoding the PNG there)."""
         from pipeline.atomic import atomic_path
 
-        data = self.png()
+        rgba = self.pixels()
+        data = self.png(rgba)
         with atomic_path(out_png, suffix=".tmp.png") as tmp:
             tmp.write_bytes(data)
+        if thumbnail:
+            import cv2
+
+            rgb = np.ascontiguousarray(rgba[:, :, :3])
+            h, w = rgb.shape[:2]
+            small = cv2.resize(rgb, (thumbnail_width_px, int(round(h * thumbnail_width_px / w))),
+                               interpolation=cv2.INTER_AREA)
+            ok, jpg = cv2.imencode(".jpg", cv2.cvtColor(small, cv2.COLOR_RGB2BGR),
+                                   [cv2.IMWRITE_JPEG_QUALITY, 90])
+            if not ok:
+                raise RuntimeError("JPEG encoding failed")
+            with atomic_path(thumbnail, suffix=".tmp.jpg") as tmp:
+                tmp.write_bytes(jpg.tobytes())
 
 
 class Panel:
@@ -1054,8 +1072,9 @@ def _wrap(lines, width: int = TEXT_WIDTH_CHARS):
 
 
 def render_pattern_qa(pattern: str, sweeps: list[SweepQA], norm: dict | None, out_png,
-                      limits=None) -> dict:
-    """Draw the QA figure of ``pattern`` into ``out_png`` (written atomically).
+                      limits=None, thumbnail=None) -> dict:
+    """Draw the QA figure of ``pattern`` into ``out_png`` (written atomically), and its JPEG
+    thumbnail into ``thumbnail`` when given.
 
     Plots the first usable sweep (or the first sweep with anything) and lists the others.
     Returns a summary: chosen sweep, usable flag, notes. Fixed pixel layout (no layout engine),
@@ -1125,7 +1144,7 @@ def render_pattern_qa(pattern: str, sweeps: list[SweepQA], norm: dict | None, ou
     cv.lines_of_text(x0, y0, text.split("\n"), 7.0,
                      colour="#000" if chosen is not None else "#b00")
 
-    cv.save(out_png)
+    cv.save(out_png, thumbnail)
     return {"pattern": pattern, "sweep": q.name if q is not None else "",
             "usable": chosen is not None, "notes": notes + missing}
 

@@ -1152,8 +1152,16 @@ details{margin:.4em 0}code{background:#f4f4f4;padding:0 3px}
 
 
 def qa_thumbnails(paths) -> list:
-    """Data URIs (JPEG, 240 px wide) of the QA plots for the report's gallery."""
-    return [png_file_to_data_uri(p, max_width=240, thumbnail=True) for p in paths]
+    """Data URIs (JPEG, 240 px wide) of the QA plots for the report's gallery: the QA step's
+    own ``<pattern>.thumb.jpg`` (written by the same job as the PNG), else made from the PNG."""
+    out = []
+    for p in paths:
+        jpg = Path(p).with_suffix(".thumb.jpg")
+        if jpg.is_file():
+            out.append("data:image/jpeg;base64," + base64.b64encode(jpg.read_bytes()).decode())
+        else:
+            out.append(png_file_to_data_uri(p, max_width=240, thumbnail=True))
+    return out
 
 
 class _Done:

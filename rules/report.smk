@@ -5,13 +5,14 @@ rule qa_pattern:
     input:
         unpack(qa_inputs),
     output:
-        report(
+        png=report(
             f"{REPORTS}/qa/{{speaker}}/{{pattern}}.png",
             caption="../report/qa_pattern.rst",
             category="QA per pattern",
             subcategory="{speaker}",
             labels={"speaker": "{speaker}", "pattern": "{pattern}"},
         ),
+        thumbnail=f"{REPORTS}/qa/{{speaker}}/{{pattern}}.thumb.jpg",
     params:
         video=lambda wc: [ROWS[(wc.speaker, s)]["video"] or "" for s in sweeps_of_pattern(wc.speaker, wc.pattern)],
     conda:
@@ -27,7 +28,7 @@ rule qa_pattern:
         " --parameters {input.parameters:q} --segments {input.segments:q}"
         " --targets {input.targets:q} --lipwidth {input.lipwidth:q}"
         " --normalisation {input.normalisation:q} --video {params.video:q}"
-        " --out {output:q} > {log:q} 2>&1"
+        " --out {output.png:q} --thumbnail {output.thumbnail:q} > {log:q} 2>&1"
 
 
 if DEMO_MODE:

@@ -420,3 +420,20 @@ def test_lipwidth_qa_figure_has_the_track_and_the_thumbnails(corpus, tmp_path):
     # no lip width: still a figure that says so
     lipwidth_qa.render(r["sweep"], None, "rejected: no video", None, "", [], [], out)
     assert cv2.imread(str(out)).shape[:2] == (lipwidth_qa.HEIGHT_PX, lipwidth_qa.MIN_WIDTH_PX)
+
+
+def test_qa_thumbnail_is_the_figure_scaled_down(corpus, tmp_path):
+    """--thumbnail writes a 240 px JPEG of the same figure (the report's gallery uses it)."""
+    import cv2
+
+    from pipeline.cli import main
+
+    root, rows = corpus
+    out, thumb = tmp_path / "p-a.png", tmp_path / "p-a.thumb.jpg"
+    assert main(qa_args(root, "demo", rows, "p-a") + ["--out", str(out),
+                                                       "--thumbnail", str(thumb)]) == 0
+    big = cv2.imread(str(out), cv2.IMREAD_COLOR)
+    small = cv2.imread(str(thumb), cv2.IMREAD_COLOR)
+    assert small.shape == (150, 240, 3)
+    ref = cv2.resize(big, (240, 150), interpolation=cv2.INTER_AREA)
+    assert np.abs(small.astype(int) - ref.astype(int)).mean() < 4  # JPEG at quality 90

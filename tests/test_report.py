@@ -309,3 +309,15 @@ def test_report_with_a_figure_process_is_the_same_page(built):
                  str(root / "reports"), "--speakers", "demo", "--demo-check-files", str(check),
                  "--out", str(two), "--threads", "2"]) == 0
     assert two.read_bytes() == index.read_bytes()
+
+
+def test_gallery_uses_the_qa_steps_thumbnail(tmp_path):
+    import base64
+
+    from pipeline.report import qa_thumbnails
+
+    png, jpg = tmp_path / "p-a.png", tmp_path / "p-a.thumb.jpg"
+    png.write_bytes(b"not read")
+    jpg.write_bytes(b"\xff\xd8 a jpeg")
+    assert qa_thumbnails([png]) == ["data:image/jpeg;base64," +
+                                    base64.b64encode(jpg.read_bytes()).decode()]

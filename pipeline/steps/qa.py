@@ -18,6 +18,8 @@ def add_arguments(p):
     p.add_argument("--coil-limits", nargs=4, type=float, default=None,
                    metavar=("X0", "X1", "Y0", "Y1"), help="coil plot limits in mm")
     p.add_argument("--out", required=True, type=Path, help="PNG to write")
+    p.add_argument("--thumbnail", type=Path, default=None,
+                   help="also a JPEG thumbnail (the report's gallery) here")
 
 
 def _nth(lst, i):
@@ -40,7 +42,8 @@ def run(args) -> int:
     if args.coil_limits:
         x0, x1, y0, y1 = args.coil_limits
         limits = ((x0, x1), (y0, y1))
-    summary = render_pattern_qa(args.pattern, sweeps, norm, args.out, limits=limits)
+    summary = render_pattern_qa(args.pattern, sweeps, norm, args.out, limits=limits,
+                                thumbnail=args.thumbnail)
     log.info("QA %s: sweep %s usable=%s %s", args.pattern, summary["sweep"], summary["usable"],
              "; ".join(summary["notes"]))
     return 0
