@@ -1205,6 +1205,8 @@ def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True,
             models[label] = m
     heat_fig = _later(pool, db_heatmaps_uri, db) if db is not None else None
     models_fig = _later(pool, models_uri, models) if models else None
+    mvp_fig = _later(pool, measured_vs_predicted, db, models) if db is not None and models \
+        else None
     qa_dir = Path(reports) / "qa" / speaker
     qa_links = {p: f"qa/{speaker}/{p}.png" for p in PATTERN_IDS if (qa_dir / f"{p}.png").is_file()}
     thumbs = _later(pool, qa_thumbnails, [qa_dir / f"{p}.png" for p in qa_links]) \
@@ -1244,7 +1246,7 @@ def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True,
 
     parts.append("<h3>Measured vs predicted targets</h3>")
     if db is not None and models:
-        uri, rows = measured_vs_predicted(db, models)
+        uri, rows = mvp_fig.result()
         heads = ["parameter"] + [f"{n} {k}" for n in models for k in ("RMSE", "r")]
         parts.append("<p>Equation 2 with the fitted I, D on each pattern's chain "
                      "[C V]&times;4, at the C and V of the database's syllable, against the "

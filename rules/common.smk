@@ -180,6 +180,8 @@ def report_inputs(wildcards):
     d = DERIVED
     inp = {
         "qa": [f"{REPORTS}/qa/{s}/{p}.png" for s in SPEAKERS for p in patterns_of(s)],
+        "qa_thumbnails": [f"{REPORTS}/qa/{s}/{p}.thumb.jpg" for s in SPEAKERS
+                          for p in patterns_of(s)],
         "lipwidth_qa": [f"{REPORTS}/qa/{s}/lipwidth/{w}.png" for s in SPEAKERS for w in SWEEPS[s]],
         "db": [f"{d}/{s}/pattern_db.h5" for s in SPEAKERS],
         "normalisation": [f"{d}/{s}/normalisation.json" for s in SPEAKERS],
