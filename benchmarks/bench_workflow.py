@@ -98,11 +98,11 @@ def print_job_times(path: Path) -> None:
         r = json.loads(line)
         n, w, c = per.get(r["step"], (0, 0.0, 0.0))
         per[r["step"]] = (n + 1, w + r["wall_s"], c + r["cpu_s"])
-    print(f"  {'step':<16}{'jobs':>6}{'wall s':>9}{'CPU s':>9}{'CPU s/job':>11}")
+    print(f"  {'step':<40}{'jobs':>6}{'wall s':>9}{'CPU s':>9}{'CPU s/job':>11}")
     for step, (n, w, c) in sorted(per.items(), key=lambda kv: -kv[1][2]):
-        print(f"  {step:<16}{n:>6}{w:>9.1f}{c:>9.1f}{c / n:>11.3f}")
+        print(f"  {step:<40}{n:>6}{w:>9.1f}{c:>9.1f}{c / n:>11.3f}")
     tot = [sum(v[i] for v in per.values()) for i in range(3)]
-    print(f"  {'all steps':<16}{tot[0]:>6}{tot[1]:>9.1f}{tot[2]:>9.1f}")
+    print(f"  {'all steps':<40}{tot[0]:>6}{tot[1]:>9.1f}{tot[2]:>9.1f}")
 
 
 def main():

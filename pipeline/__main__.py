@@ -24,9 +24,9 @@ def _run(argv: list[str]) -> int:
         a = p.parse_args(argv[1:])
         serve(a.socket, a.parent, a.idle_s)
         return 0
-    path = os.environ.get("MASSY_PIPELINE_SERVER")
+    path = os.environ.get("MASSY_PIPELINE_SERVER")  # pipeline.server.ENV
     if path:
-        from pipeline.server import run_via_server
+        from pipeline._client import run_via_server
 
         code = run_via_server(path, argv)
         if code is not None:

@@ -19,54 +19,22 @@ from __future__ import annotations
 import json
 import os
 import socket
-import struct
 import sys
 import time
 
+# the client is pipeline/_client.py (C modules only: every job's Python imports it)
+from pipeline._client import HDR as _HDR
+from pipeline._client import decode_request, run_via_server  # noqa: F401 (API)
+from pipeline._client import recv_exact as _recv_exact
+
 ENV = "MASSY_PIPELINE_SERVER"
 TIMES_ENV = "MASSY_JOB_TIMES"  # a file: one JSON line per job (step, wall s, CPU s), for benchmarks
-_HDR = struct.Struct("!I")
 
 PRELOAD = (
     "numpy", "scipy.signal", "scipy.interpolate", "scipy.optimize", "scipy.ndimage",
     "scipy.io", "h5py", "yaml", "jsonschema", "pandas", "cv2", "matplotlib",
     "pipeline.cli", "pipeline.sweep", "pipeline.session", "pipeline.config",
 )
-
-
-def _recv_exact(conn, n: int) -> bytes:
-    buf = b""
-    while len(buf) < n:
-        chunk = conn.recv(n - len(buf))
-        if not chunk:
-            raise ConnectionError("connection closed")
-        buf += chunk
-    return buf
-
-
-# ------------------------------------------------------------------------------ client
-
-
-def run_via_server(path: str, argv: list[str]) -> int | None:
-    """Run ``argv`` in the server at ``path``; None when no server answers (run it yourself)."""
-    try:
-        conn = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        conn.connect(path)
-    except OSError:
-        return None
-    with conn:
-        req = json.dumps({"argv": argv, "cwd": os.getcwd(), "env": dict(os.environ)}).encode()
-        try:
-            socket.send_fds(conn, [_HDR.pack(len(req))], [0, 1, 2])
-            conn.sendall(req)
-        except OSError:
-            return None  # nothing started yet: safe to run here instead
-        try:
-            (code,) = _HDR.unpack(_recv_exact(conn, _HDR.size))
-        except (OSError, ConnectionError):
-            sys.stderr.write("pipeline server: the job's process ended without an exit code\n")
-            return 1
-    return code - 256 if code > 255 else code
 
 
 # ------------------------------------------------------------------------------ server
@@ -98,7 +66,7 @@ def _child(conn) -> None:
     try:
         msg, fds, _flags, _addr = socket.recv_fds(conn, _HDR.size, 3)
         (n,) = _HDR.unpack(msg if len(msg) == _HDR.size else msg + _recv_exact(conn, _HDR.size - len(msg)))
-        req = json.loads(_recv_exact(conn, n))
+        req = decode_request(_recv_exact(conn, n))
         for target, fd in zip((0, 1, 2), fds):
             os.dup2(fd, target)
             os.close(fd)
@@ -147,7 +115,10 @@ def _record_time(argv: list[str], wall_s: float) -> None:
     import resource
 
     ru = resource.getrusage(resource.RUSAGE_SELF)
-    line = json.dumps({"step": argv[0] if argv else "", "wall_s": round(wall_s, 4),
+    # a chained job (--then) is named by all its steps
+    step = "+".join([argv[0]] + [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--then"]) \
+        if argv else ""
+    line = json.dumps({"step": step, "wall_s": round(wall_s, 4),
                        "cpu_s": round(ru.ru_utime + ru.ru_stime, 4)}) + "\n"
     fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
     try:
