@@ -1214,12 +1214,15 @@ def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True,
     statuses = sweep_statuses(derived, speaker)
     patterns = sweep_patterns(derived, speaker, statuses, db)
     cov = coverage(statuses, patterns, db)
+    norm = load_normalisation_doc(d / "normalisation.json")
+    # this process's own long part first, while the pool draws the figures
+    samples = gather_coil_samples(derived, speaker, statuses, norm)
+    pca_part, lip_part = pca_html(samples), lip_protrusion_html(samples)
 
     parts.append(f'<h3 id="cov-{esc(speaker)}">Corpus coverage</h3>')
     parts.append(coverage_html(cov, db, qa_links))
     parts.append(sweep_flags_html(sweep_flags(derived, speaker)))
 
-    norm = load_normalisation_doc(d / "normalisation.json")
     parts.append("<h3>Normalisation ranges</h3>")
     parts.append("<p>Raw values (per-sweep parameter units) at the normalised anchors of each "
                  "parameter (seed 2.1); the mapping is piecewise linear through them.</p>")
@@ -1260,10 +1263,9 @@ def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True,
     parts.append(evaluation_html(derived, reports, speaker))
 
     parts.append("<h3>Beyond the seed: principal components of the coil data</h3>")
-    samples = gather_coil_samples(derived, speaker, statuses, norm)
-    parts.append(pca_html(samples))
+    parts.append(pca_part)
     parts.append("<h3>Beyond the seed: lip width (video) vs lip protrusion (articulograph)</h3>")
-    parts.append(lip_protrusion_html(samples))
+    parts.append(lip_part)
 
     if qa_thumbs:
         parts.append(f"<h3>QA plots ({len(qa_links)})</h3>")
