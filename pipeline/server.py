@@ -32,7 +32,7 @@ TIMES_ENV = "MASSY_JOB_TIMES"  # a file: one JSON line per job (step, wall s, CP
 
 PRELOAD = (
     "numpy", "scipy.signal", "scipy.interpolate", "scipy.optimize", "scipy.ndimage",
-    "scipy.io", "h5py", "yaml", "jsonschema", "pandas", "cv2", "matplotlib",
+    "h5py", "yaml", "jsonschema", "pandas", "cv2", "matplotlib",
     "pipeline.cli", "pipeline.sweep", "pipeline.session", "pipeline.config",
 )
 
@@ -196,7 +196,13 @@ def serve(path: str, parent_pid: int | None = None, idle_s: float = 3600.0,
     signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # children are reaped by the kernel
 
     def _terminate(signum, frame):
-        raise SystemExit(0)
+        # nothing to flush: remove the socket and leave without finalising a large heap of
+        # modules (0.4 s at the end of every run)
+        try:
+            os.unlink(path)
+        except OSError:
+            pass
+        os._exit(0)
 
     signal.signal(signal.SIGTERM, _terminate)
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
