@@ -198,10 +198,7 @@ def serve(path: str, parent_pid: int | None = None, idle_s: float = 3600.0,
     def _terminate(signum, frame):
         # nothing to flush: remove the socket and leave without finalising a large heap of
         # modules (0.4 s at the end of every run)
-        try:
-            os.unlink(path)
-        except OSError:
-            pass
+        _remove(path)
         os._exit(0)
 
     signal.signal(signal.SIGTERM, _terminate)
@@ -235,8 +232,17 @@ def serve(path: str, parent_pid: int | None = None, idle_s: float = 3600.0,
             conn.close()
     finally:
         sock.close()
-        if os.path.exists(path):
-            os.unlink(path)
+        _remove(path)
+
+
+def _remove(path: str) -> None:
+    """The socket and its private folder (left alone if something else is in it)."""
+    for f in (os.unlink, os.rmdir):
+        try:
+            f(path)
+        except OSError:
+            pass
+        path = os.path.dirname(path)
 
 
 def _alive(pid: int) -> bool:
@@ -249,14 +255,12 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def start(parent_pid: int | None = None):
-    """Start a server in the background for this process; returns ``(Popen, socket path)``.
-
-    Sets ``MASSY_PIPELINE_SERVER`` in ``os.environ`` so that jobs started from here use it.
-    """
+def launch(parent_pid: int | None = None):
+    """Start a server in the background and return ``(Popen, socket path)`` at once: it
+    imports while the caller goes on (the workflow launches it while Snakemake builds its DAG).
+    :func:`wait_ready` then points this process's jobs at it."""
     import subprocess
     import tempfile
-    import time
 
     folder = tempfile.mkdtemp(prefix="massy-srv-")
     os.chmod(folder, 0o700)
@@ -265,19 +269,34 @@ def start(parent_pid: int | None = None):
                              "--parent", str(parent_pid or os.getpid())],
                             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
-    # jobs that start before the server listens simply run themselves
-    for _ in range(100):
-        if os.path.exists(path) or proc.poll() is not None:
-            break
-        time.sleep(0.05)
-    os.environ[ENV] = path
     return proc, path
 
 
-def stop(proc) -> None:
+def wait_ready(proc, path: str, timeout_s: float = 5.0) -> None:
+    """Wait until the server listens (or ``timeout_s``), then set ``MASSY_PIPELINE_SERVER`` in
+    ``os.environ`` so that jobs started from here use it; jobs that find no server run
+    themselves."""
+    import time
+
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        if os.path.exists(path) or proc.poll() is not None:
+            break
+        time.sleep(0.02)
+    os.environ[ENV] = path
+
+
+def start(parent_pid: int | None = None):
+    """:func:`launch` and :func:`wait_ready`: ``(Popen, socket path)``."""
+    proc, path = launch(parent_pid)
+    wait_ready(proc, path)
+    return proc, path
+
+
+def stop(proc, path: str | None = None) -> None:
     import shutil
 
-    path = os.environ.pop(ENV, None)
+    path = os.environ.pop(ENV, None) or path
     if proc is not None and proc.poll() is None:
         proc.terminate()
         try:

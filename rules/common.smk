@@ -70,13 +70,13 @@ def start_job_server():
     if config["fork_server"] and os.name == "posix":
         from pipeline.server import start
 
-        _JOB_SERVER["proc"], _ = start()
+        _JOB_SERVER["proc"], _JOB_SERVER["path"] = start()
 
 
 def stop_job_server():
     from pipeline.server import stop
 
-    stop(_JOB_SERVER.pop("proc", None))
+    stop(_JOB_SERVER.pop("proc", None), _JOB_SERVER.pop("path", None))
 
 
 def opts(section):
