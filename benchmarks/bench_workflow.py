@@ -88,6 +88,17 @@ def baseline_dag_s(speakers: int, sweeps: int = 137) -> float:
     return dt
 
 
+def machine_speed_s() -> float:
+    """Seconds for a fixed pure-Python loop: this machine is a shared VM whose speed drifts
+    (the same loop took 1.2 s and 2.2 s an hour apart), so every run prints it beside its
+    figures."""
+    t = time.perf_counter()
+    s = 0
+    for i in range(20_000_000):
+        s += i * i
+    return time.perf_counter() - t
+
+
 def print_job_times(path: Path) -> None:
     """Where the full rebuild's job time went, per step (recorded by the fork server)."""
     if not path.exists():
@@ -115,7 +126,9 @@ def main():
     copy_project(work)
     snake = f"{sys.executable} -m snakemake --cores {os.cpu_count() or 2} -p"
     cores = os.cpu_count()
-    print(f"machine: {cores} cores; work folder {work}")
+    speed0 = machine_speed_s()
+    print(f"machine: {cores} cores; work folder {work}; speed loop {speed0:.2f} s "
+          f"(1.2 s when the machine runs at its usual pace)")
 
     # the corpus is raw input, not part of the rebuild
     dt_sim, _ = sh(f"{snake} --until simulate_demo fetch_face_model", work)
@@ -172,6 +185,7 @@ def main():
     per_sweep_rules = {"ingest", "headcorrect", "lipwidth", "targets", "qa_pattern"}
     extra = {r: c for r, c in ran.items() if r in per_sweep_rules and c > 1}
     print("only the changed sweep's jobs re-ran:", "yes" if not extra else f"NO {extra}")
+    print(f"speed loop at the start / end: {speed0:.2f} s / {machine_speed_s():.2f} s")
     if not args.keep:
         shutil.rmtree(work, ignore_errors=True)
 
