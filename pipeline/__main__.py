@@ -21,8 +21,10 @@ def _run(argv: list[str]) -> int:
         p.add_argument("--socket", required=True)
         p.add_argument("--parent", type=int, default=None, help="stop when this process ends")
         p.add_argument("--idle-s", type=float, default=3600.0)
+        p.add_argument("--session", nargs="*", default=[],
+                       help="session files to load once for all jobs (those that exist)")
         a = p.parse_args(argv[1:])
-        serve(a.socket, a.parent, a.idle_s)
+        serve(a.socket, a.parent, a.idle_s, sessions=a.session)
         return 0
     path = os.environ.get("MASSY_PIPELINE_SERVER")  # pipeline.server.ENV
     if path:

@@ -167,6 +167,20 @@ def _package_modules() -> list[str]:
             if m.name not in skip]
 
 
+def _load_sessions(paths) -> None:
+    """Parse and validate the workflow's session files once (~25 ms each time a job would):
+    ``load_session`` in a job then finds them in its cache, keyed by path, size and
+    modification time, so a changed or new file is read again."""
+    from pipeline.session import load_session
+
+    for p in paths:
+        try:
+            if os.path.isfile(p):
+                load_session(p)
+        except Exception:  # a bad session is the job's to report
+            pass
+
+
 def _job_threads() -> None:
     """A job gets one core (the rules' ``threads: 1``): OpenCV, imported in the parent with its
     own pool, is held to the job's OPENCV_FOR_THREADS_NUM (its two threads cost the lip-width
@@ -180,7 +194,7 @@ def _job_threads() -> None:
 
 
 def serve(path: str, parent_pid: int | None = None, idle_s: float = 3600.0,
-          preload=PRELOAD) -> None:
+          preload=PRELOAD, sessions=()) -> None:
     """Import ``preload``, then fork one child per connection until the parent is gone."""
     import importlib
     import signal
@@ -193,6 +207,13 @@ def serve(path: str, parent_pid: int | None = None, idle_s: float = 3600.0,
         except Exception:  # a missing optional module only costs speed
             pass
     _warm_up()
+    _load_sessions(sessions)
+    try:  # the provenance's source hash: the code as it is when the run starts
+        from pipeline.steps._common import code_version
+
+        code_version()
+    except Exception:
+        pass
     signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # children are reaped by the kernel
 
     def _terminate(signum, frame):
@@ -255,7 +276,7 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def launch(parent_pid: int | None = None):
+def launch(parent_pid: int | None = None, sessions=()):
     """Start a server in the background and return ``(Popen, socket path)`` at once: it
     imports while the caller goes on (the workflow launches it while Snakemake builds its DAG).
     :func:`wait_ready` then points this process's jobs at it."""
@@ -266,7 +287,8 @@ def launch(parent_pid: int | None = None):
     os.chmod(folder, 0o700)
     path = os.path.join(folder, "s")
     proc = subprocess.Popen([sys.executable, "-m", "pipeline", "serve", "--socket", path,
-                             "--parent", str(parent_pid or os.getpid())],
+                             "--parent", str(parent_pid or os.getpid()),
+                             "--session", *map(str, sessions)],
                             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     return proc, path
@@ -286,9 +308,9 @@ def wait_ready(proc, path: str, timeout_s: float = 5.0) -> None:
     os.environ[ENV] = path
 
 
-def start(parent_pid: int | None = None):
+def start(parent_pid: int | None = None, sessions=()):
     """:func:`launch` and :func:`wait_ready`: ``(Popen, socket path)``."""
-    proc, path = launch(parent_pid)
+    proc, path = launch(parent_pid, sessions)
     wait_ready(proc, path)
     return proc, path
 

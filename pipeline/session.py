@@ -98,10 +98,9 @@ _SESSIONS: dict = {}
 
 def load_session(path) -> Session:
     """The validated session file. Cached per process by path, size and modification time:
-    chained steps of one job (``--then``) each load it, and parsing plus validating a
-    137-sweep session costs ~30 ms. The cached document is deep-copied for each caller."""
-    import copy
-
+    chained steps of one job (``--then``) each load it, the fork server loads the workflow's
+    sessions once for all its jobs, and parsing plus validating a 137-sweep session costs
+    ~25 ms. Each caller gets its own copy of the cached document."""
     path = Path(path)
     try:
         st = path.stat()
@@ -109,12 +108,23 @@ def load_session(path) -> Session:
     except OSError:
         key = None
     if key is not None and key in _SESSIONS:
-        return Session(path, copy.deepcopy(_SESSIONS[key]))
+        return Session(path, _copy_plain(_SESSIONS[key]))
     session = _load_session(path)
     if key is not None:
-        _SESSIONS.clear()  # one session at a time is what steps use
-        _SESSIONS[key] = copy.deepcopy(session.doc)
+        if len(_SESSIONS) >= 16:  # a workflow has one session per speaker
+            _SESSIONS.pop(next(iter(_SESSIONS)))
+        _SESSIONS[key] = _copy_plain(session.doc)
     return session
+
+
+def _copy_plain(x):
+    """A copy of a YAML document (dicts and lists of scalars), several times faster than
+    ``copy.deepcopy``, which keeps a memo for shared and cyclic objects a YAML file has none of."""
+    if isinstance(x, dict):
+        return {k: _copy_plain(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_copy_plain(v) for v in x]
+    return x  # str, int, float, bool, None, dates: immutable
 
 
 def _load_session(path: Path) -> Session:

@@ -70,7 +70,8 @@ def start_job_server():
     if config["fork_server"] and os.name == "posix":
         from pipeline.server import start
 
-        _JOB_SERVER["proc"], _JOB_SERVER["path"] = start()
+        _JOB_SERVER["proc"], _JOB_SERVER["path"] = start(
+            sessions=[str(path) for path, _, _ in SESSIONS.values()])
 
 
 def stop_job_server():
