@@ -272,8 +272,9 @@ def read_stage_h5(path) -> tuple[dict | None, dict]:
 
 
 def _read_numeric(f, name: str):
-    """A numeric dataset read through h5py's low-level API (half the time of ``f[name][()]``;
-    the aggregates read ~20 datasets from each of hundreds of files), else None."""
+    """A numeric or string dataset read through h5py's low-level API (half the time of
+    ``f[name][()]``; the aggregates read ~20 datasets from each of hundreds of files), else
+    None. Strings come back as ``read_stage_h5`` gives them: a list of str."""
     import h5py
 
     try:
@@ -281,11 +282,20 @@ def _read_numeric(f, name: str):
     except Exception:  # a group, or anything else h5py's high-level API must handle
         return None
     dt = dsid.dtype
-    if dt.kind not in "biuf" or dsid.shape is None or h5py.check_enum_dtype(dt) is not None:
-        return None  # strings, enums (numpy bool), empty datasets: the high-level reader
+    if dsid.shape is None or h5py.check_enum_dtype(dt) is not None:
+        return None  # empty datasets, enums (numpy bool): the high-level reader
+    text = dt.kind in "OS"
+    if text:
+        info = h5py.check_string_dtype(dt)
+        if info is None or info.encoding != "utf-8" and dt.kind == "O":
+            return None
+    elif dt.kind not in "biuf":
+        return None
     out = np.empty(dsid.shape, dt)
     if out.size:
         dsid.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
+    if text:
+        return [x.decode() if isinstance(x, bytes) else str(x) for x in np.atleast_1d(out)]
     return out[()] if out.ndim == 0 else out
 
 
