@@ -57,33 +57,31 @@ def jobs_run(log: str) -> dict:
     return counts
 
 
-BASELINE_SNAKEFILE = """
-SPK = [f"s{{k}}" for k in range({speakers})]
-SW = [f"w{{k}}" for k in range({sweeps})]
-rule all:
-    input: expand("o/{{spk}}/report.txt", spk=SPK)
-rule a:
-    output: "o/{{spk}}/a/{{w}}"
-    shell: "touch {{output}}"
-""" + "".join(f"""
-rule {r}:
-    input: "o/{{{{spk}}}}/{p}/{{{{w}}}}"
-    output: "o/{{{{spk}}}}/{r}/{{{{w}}}}"
-    shell: "touch {{{{output}}}}"
-""" for p, r in (("a", "b"), ("b", "c"), ("c", "d"), ("d", "e"))) + """
-rule report:
-    input: expand("o/{{{{spk}}}}/e/{{w}}", w=SW)
-    output: "o/{{spk}}/report.txt"
-    shell: "touch {{output}}"
-"""
+PER_SWEEP_JOBS = 3  # measure, targets and (one sweep per pattern) qa_pattern
 
 
-def baseline_dag_s(speakers: int, sweeps: int = 137) -> float:
+def baseline_snakefile(speakers: int, sweeps: int, chain: int = PER_SWEEP_JOBS) -> str:
+    """A trivial workflow: per speaker and sweep a chain of `chain` one-input, one-output
+    rules, and one aggregate per speaker."""
+    names = [f"r{k}" for k in range(chain)]
+    text = (f"SPK = [f's{{k}}' for k in range({speakers})]\n"
+            f"SW = [f'w{{k}}' for k in range({sweeps})]\n"
+            "rule all:\n    input: expand('o/{spk}/report.txt', spk=SPK)\n"
+            f"rule {names[0]}:\n    output: 'o/{{spk}}/{names[0]}/{{w}}'\n"
+            "    shell: 'touch {output}'\n")
+    for prev, name in zip(names, names[1:]):
+        text += (f"rule {name}:\n    input: 'o/{{spk}}/{prev}/{{w}}'\n"
+                 f"    output: 'o/{{spk}}/{name}/{{w}}'\n    shell: 'touch {{output}}'\n")
+    text += (f"rule report:\n    input: expand('o/{{{{spk}}}}/{names[-1]}/{{w}}', w=SW)\n"
+             "    output: 'o/{spk}/report.txt'\n    shell: 'touch {output}'\n")
+    return text
+
+
+def baseline_dag_s(speakers: int, sweeps: int = 137, chain: int = PER_SWEEP_JOBS) -> float:
     """Snakemake's own floor: the rule graph of a trivial workflow with as many jobs per sweep
-    as this one (a 5-rule chain: one input and one output each) and one aggregate."""
+    as this one and one aggregate per speaker."""
     with tempfile.TemporaryDirectory() as tmp:
-        Path(tmp, "Snakefile").write_text(BASELINE_SNAKEFILE.format(speakers=speakers,
-                                                                     sweeps=sweeps))
+        Path(tmp, "Snakefile").write_text(baseline_snakefile(speakers, sweeps, chain))
         dt, _ = sh(f"{sys.executable} -m snakemake --rulegraph dot --cores 1", tmp)
     return dt
 
@@ -181,8 +179,8 @@ def main():
           f"{dag[n] / goals['dag']:.2f}; DAG part per speaker {(dag[n] - parse[n]) / n:.2f} s "
           f"vs {dag[1] - parse[1]:.2f} s for one")
     print(f"  baseline: a trivial {args.speakers}-speaker workflow of the same job count "
-          f"(5 jobs per sweep, no work): {floor:.1f} s; ratio {dag[n] / floor:.2f}")
-    per_sweep_rules = {"ingest", "headcorrect", "lipwidth", "targets", "qa_pattern"}
+          f"({PER_SWEEP_JOBS} jobs per sweep, no work): {floor:.1f} s; ratio {dag[n] / floor:.2f}")
+    per_sweep_rules = {"measure", "targets", "qa_pattern"}
     extra = {r: c for r, c in ran.items() if r in per_sweep_rules and c > 1}
     print("only the changed sweep's jobs re-ran:", "yes" if not extra else f"NO {extra}")
     print(f"speed loop at the start / end: {speed0:.2f} s / {machine_speed_s():.2f} s")

@@ -1,5 +1,6 @@
 # Everything computed at parse time: config validation, speakers, sweep sheets, input functions.
 
+import inspect
 import json
 import os
 import re
@@ -49,6 +50,10 @@ SESSIONS = _load_sessions()
 SPEAKERS = sorted(SESSIONS)
 SWEEPS = {spk: [r["sweep"] for r in rows] for spk, (_, _, rows) in SESSIONS.items()}
 ROWS = {(spk, r["sweep"]): r for spk, (_, _, rows) in SESSIONS.items() for r in rows}
+PATTERN_SWEEPS = {}  # (speaker, pattern) -> its pattern sweeps, in sheet order
+for (_spk, _sw), _r in ROWS.items():
+    if _r["kind"] == "pattern":
+        PATTERN_SWEEPS.setdefault((_spk, _r["pattern"]), []).append(_sw)
 
 
 def _alternation(values):
@@ -91,27 +96,36 @@ def opts(section):
     return re.sub(r"\{(?=\s*[.\w])", r"\\u007b", text)
 
 
+def input_function(f):
+    """Mark an input or params function of the wildcards: Snakemake inspects such a function's
+    signature at every job (a third of a millisecond each, thousands of jobs); a signature
+    set here is found at once."""
+    f.__signature__ = inspect.signature(f)
+    return f
+
+
+@input_function
 def session_file(wc):
     return str(SESSIONS[wc.speaker][0])
 
 
-def raw_inputs(wc):
-    """The sweep's raw files that exist (missing ones are the reader's to report) + session."""
+@input_function
+def measure_inputs(wc):
+    """The session file, the sweep's raw files that exist (missing ones are the reader's to
+    report) and its video (missing: the lip-width step records the sweep without LipW)."""
     path, sess, _ = SESSIONS[wc.speaker]
-    entry = sess.sweep_entry(wc.sweep)
-    files = [str(path)] + [str(p) for p in sweep_inputs(sess, entry, existing_only=True)]
     row = ROWS[(wc.speaker, wc.sweep)]
-    return files
+    return {
+        "session": str(path),
+        "raw": [str(p) for p in sweep_inputs(sess, sess.sweep_entry(wc.sweep), existing_only=True)],
+        "video": [row["video"]] if row["video"] and os.path.exists(row["video"]) else [],
+    }
 
 
+@input_function
 def labels_input(wc):
     p = ROWS[(wc.speaker, wc.sweep)]["labels"]
-    return [p] if p and Path(p).exists() else []
-
-
-def video_input(wc):
-    p = ROWS[(wc.speaker, wc.sweep)]["video"]
-    return [p] if p and Path(p).exists() else []
+    return [p] if p and os.path.exists(p) else []
 
 
 def per_sweep(template, speaker, kinds=None):
@@ -127,8 +141,7 @@ def patterns_of(speaker):
 
 
 def sweeps_of_pattern(speaker, pattern):
-    return [r["sweep"] for r in SESSIONS[speaker][2]
-            if r["kind"] == "pattern" and r["pattern"] == pattern]
+    return PATTERN_SWEEPS.get((speaker, pattern), [])
 
 
 def final_outputs():
@@ -149,48 +162,70 @@ def final_outputs():
 # input functions of the stage rules (kept here: .smk files of rules hold only rules)
 
 
-def reference_inputs(wc):
-    """The ingested sweeps that set the session's reference angle (bite plate or rest trials)."""
+@input_function
+def reference_sweeps(wc):
+    """The sweeps that set the session's reference angle: its bite-plate trial when it names
+    one, else the bite-plate (config headmotion.reference_angle: bite_plate) or rest trials."""
     path, sess, rows = SESSIONS[wc.speaker]
     bite = sess.doc.get("reference", {}).get("bite_plate")
-    kinds = ["bite_plate"] if config["headmotion"]["reference_angle"] == "bite_plate" else ["rest", "bite_plate"]
-    chosen = [r["sweep"] for r in rows if r["kind"] in kinds]
     if bite:
         from pipeline.session import safe_sweep_id
 
-        chosen = [safe_sweep_id(bite)]
-    return [f"{DERIVED}/{wc.speaker}/ingest/{s}.h5" for s in chosen]
+        return [safe_sweep_id(bite)]
+    kinds = ["bite_plate"] if config["headmotion"]["reference_angle"] == "bite_plate" else ["rest", "bite_plate"]
+    return [r["sweep"] for r in rows if r["kind"] in kinds]
 
 
+@input_function
+def reference_inputs(wc):
+    """The raw files of those sweeps: the reference step reads them itself, so that it does
+    not wait for their ingest jobs, and every sweep's ingest and correction are one job."""
+    path, sess, _ = SESSIONS[wc.speaker]
+    files = [str(path)]
+    for s in reference_sweeps(wc):
+        if (wc.speaker, s) in ROWS:  # else the step records it as skipped
+            files += [str(p) for p in sweep_inputs(sess, sess.sweep_entry(s), existing_only=True)]
+    return files
+
+
+@input_function
 def qa_inputs(wc):
-    sweeps = sweeps_of_pattern(wc.speaker, wc.pattern)
     d = f"{DERIVED}/{wc.speaker}"
     return {
-        "headcorrect": [f"{d}/headcorrect/{s}.h5" for s in sweeps],
-        "parameters": [f"{d}/parameters/{s}.h5" for s in sweeps],
-        "segments": [f"{d}/segments/{s}.h5" for s in sweeps],
-        "targets": [f"{d}/targets/{s}.h5" for s in sweeps],
-        "lipwidth": [f"{d}/lipwidth/{s}.h5" for s in sweeps],
+        # a sweep's last stage: its earlier stages' files come with it (qa_stage_files)
+        "targets": [f"{d}/targets/{s}.h5" for s in sweeps_of_pattern(wc.speaker, wc.pattern)],
         # ancient: a plot is redrawn when its own sweep changes, not every time another sweep
         # moves the corpus normalisation (docs/WORKFLOW.md; --forcerun qa_pattern redraws all)
         "normalisation": ancient(f"{d}/normalisation.json"),
     }
 
 
+@input_function
+def qa_files(wc):
+    """The pattern's sweeps' files of the earlier stages, and their videos (params). The
+    files are not listed as inputs: each comes from the same job as a listed one, and every
+    input costs the DAG a lookup."""
+    sweeps = sweeps_of_pattern(wc.speaker, wc.pattern)
+    d = f"{DERIVED}/{wc.speaker}"
+    out = {st: [f"{d}/{st}/{s}.h5" for s in sweeps]
+           for st in ("headcorrect", "parameters", "segments", "lipwidth")}
+    out["video"] = [ROWS[(wc.speaker, s)]["video"] or "" for s in sweeps]
+    return out
+
+
+@input_function
 def report_inputs(wildcards):
     d = DERIVED
+    # one input per upstream job: a job's other outputs (the QA thumbnails, the lip-width QA
+    # figure and every earlier stage of a sweep) come with it, and the report reads them by
+    # their layout; fewer inputs make a cheaper DAG
     inp = {
         "qa": [f"{REPORTS}/qa/{s}/{p}.png" for s in SPEAKERS for p in patterns_of(s)],
-        "qa_thumbnails": [f"{REPORTS}/qa/{s}/{p}.thumb.jpg" for s in SPEAKERS
-                          for p in patterns_of(s)],
-        "lipwidth_qa": [f"{REPORTS}/qa/{s}/lipwidth/{w}.png" for s in SPEAKERS for w in SWEEPS[s]],
         "db": [f"{d}/{s}/pattern_db.h5" for s in SPEAKERS],
         "normalisation": [f"{d}/{s}/normalisation.json" for s in SPEAKERS],
         "model": [f"{d}/{s}/models/dominance.h5" for s in SPEAKERS],
         "seed_model": [f"{d}/{s}/models/dominance_seed.h5" for s in SPEAKERS],
         "evaluation": [f"{d}/{s}/evaluation.json" for s in SPEAKERS],
-        # a sweep's last stage: every earlier stage's file is upstream of it, and the report
-        # reads them all by their layout (one input per sweep instead of six: a cheaper DAG)
         "stages": [f"{d}/{s}/targets/{w}.h5" for s in SPEAKERS for w in SWEEPS[s]],
     }
     if DEMO_MODE:

@@ -1,24 +1,7 @@
-# Per sweep: raw files -> canonical sweep -> head-motion corrected sweep.
-
-
-rule ingest:
-    input:
-        raw_inputs,
-    output:
-        f"{DERIVED}/{{speaker}}/ingest/{{sweep}}.h5",
-    params:
-        session=session_file,
-    conda:
-        "../envs/pipeline.yaml"
-    log:
-        "logs/{speaker}/ingest/{sweep}.log",
-    threads: 1
-    resources:
-        mem_mb=500,
-        runtime=5,
-    shell:
-        "python -m pipeline ingest --session {params.session:q} --sweep {wildcards.sweep:q}"
-        " --out {output:q} > {log:q} 2>&1"
+# Per sweep, one job: raw files -> canonical sweep (ingest) -> head-motion corrected sweep ->
+# lip width from the video. Three steps of the package, each writing its own file, chained in
+# one process (`--then`): ingest and head correction take milliseconds, and a change to
+# either already re-measured the lip width, which reads the corrected sweep (docs/WORKFLOW.md).
 
 
 rule reference_frame:
@@ -27,6 +10,8 @@ rule reference_frame:
     output:
         f"{DERIVED}/{{speaker}}/reference.json",
     params:
+        session=session_file,
+        sweeps=reference_sweeps,
         options=opts("headmotion"),
     conda:
         "../envs/pipeline.yaml"
@@ -37,27 +22,36 @@ rule reference_frame:
         mem_mb=500,
         runtime=5,
     shell:
-        "python -m pipeline headcorrect --reference-only --inputs {input:q} --out {output:q}"
-        " --options {params.options:q} > {log:q} 2>&1"
+        "python -m pipeline headcorrect --reference-only --session {params.session:q}"
+        " --sweeps {params.sweeps:q} --out {output:q} --options {params.options:q} > {log:q} 2>&1"
 
 
-rule headcorrect:
+rule measure:
     input:
-        sweep=f"{DERIVED}/{{speaker}}/ingest/{{sweep}}.h5",
+        unpack(measure_inputs),
         reference=f"{DERIVED}/{{speaker}}/reference.json",
+        model=MODEL_FILE,
     output:
-        h5=f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.h5",
+        ingest=f"{DERIVED}/{{speaker}}/ingest/{{sweep}}.h5",
+        headcorrect=f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.h5",
         qc=f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.qc.json",
+        lipwidth=f"{DERIVED}/{{speaker}}/lipwidth/{{sweep}}.h5",
     params:
-        options=opts("headmotion"),
+        headmotion=opts("headmotion"),
+        lipwidth=opts("lipwidth"),
     conda:
         "../envs/pipeline.yaml"
     log:
-        "logs/{speaker}/headcorrect/{sweep}.log",
+        "logs/{speaker}/measure/{sweep}.log",
     threads: 1
     resources:
-        mem_mb=500,
-        runtime=5,
+        mem_mb=1000,
+        runtime=10,
     shell:
-        "python -m pipeline headcorrect --sweep-file {input.sweep:q} --reference {input.reference:q}"
-        " --out {output.h5:q} --qc {output.qc:q} --options {params.options:q} > {log:q} 2>&1"
+        "python -m pipeline ingest --session {input.session:q} --sweep {wildcards.sweep:q}"
+        " --out {output.ingest:q}"
+        " --then headcorrect --sweep-file {output.ingest:q} --reference {input.reference:q}"
+        " --out {output.headcorrect:q} --qc {output.qc:q} --options {params.headmotion:q}"
+        " --then lipwidth --session {input.session:q} --sweep {wildcards.sweep:q}"
+        " --sweep-file {output.headcorrect:q} --model {input.model:q} --out {output.lipwidth:q}"
+        " --options {params.lipwidth:q} > {log:q} 2>&1"

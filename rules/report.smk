@@ -14,7 +14,7 @@ rule qa_pattern:
         ),
         thumbnail=f"{REPORTS}/qa/{{speaker}}/{{pattern}}.thumb.jpg",
     params:
-        video=lambda wc: [ROWS[(wc.speaker, s)]["video"] or "" for s in sweeps_of_pattern(wc.speaker, wc.pattern)],
+        files=qa_files,
     conda:
         "../envs/pipeline.yaml"
     log:
@@ -24,10 +24,10 @@ rule qa_pattern:
         mem_mb=1000,
         runtime=5,
     shell:
-        "python -m pipeline qa --pattern {wildcards.pattern} --headcorrect {input.headcorrect:q}"
-        " --parameters {input.parameters:q} --segments {input.segments:q}"
-        " --targets {input.targets:q} --lipwidth {input.lipwidth:q}"
-        " --normalisation {input.normalisation:q} --video {params.video:q}"
+        "python -m pipeline qa --pattern {wildcards.pattern} --headcorrect {params.files[headcorrect]:q}"
+        " --parameters {params.files[parameters]:q} --segments {params.files[segments]:q}"
+        " --targets {input.targets:q} --lipwidth {params.files[lipwidth]:q}"
+        " --normalisation {input.normalisation:q} --video {params.files[video]:q}"
         " --out {output.png:q} --thumbnail {output.thumbnail:q} > {log:q} 2>&1"
 
 
@@ -38,10 +38,12 @@ if DEMO_MODE:
             db=f"{DERIVED}/{{speaker}}/pattern_db.h5",
             model=f"{DERIVED}/{{speaker}}/models/dominance.h5",
             truth=f"{DEMO['folder']}/{{speaker}}/ground_truth.h5",
-            headcorrect=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.h5", wc.speaker),
+            # the measure jobs' last outputs; their corrected sweeps come with them
             lipwidth=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/lipwidth/{{sweep}}.h5", wc.speaker),
         output:
             f"{DERIVED}/{{speaker}}/demo_check.json",
+        params:
+            headcorrect=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.h5", wc.speaker),
         conda:
             "../envs/pipeline.yaml"
         log:
@@ -52,7 +54,7 @@ if DEMO_MODE:
             runtime=10,
         shell:
             "python -m pipeline report --demo-check --db {input.db:q} --model {input.model:q}"
-            " --truth {input.truth:q} --headcorrect {input.headcorrect:q}"
+            " --truth {input.truth:q} --headcorrect {params.headcorrect:q}"
             " --lipwidth {input.lipwidth:q} --out {output:q} > {log:q} 2>&1"
 
 

@@ -7,9 +7,8 @@
 rule targets:
     input:
         labels=labels_input,
-        video=video_input,
-        sweep=f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.h5",
-        ingested=f"{DERIVED}/{{speaker}}/ingest/{{sweep}}.h5",
+        # the measure job's last output; its ingested and corrected sweeps (params) come with
+        # it: one input per upstream job keeps the DAG cheap (docs/WORKFLOW.md)
         lipwidth=f"{DERIVED}/{{speaker}}/lipwidth/{{sweep}}.h5",
     output:
         segments=f"{DERIVED}/{{speaker}}/segments/{{sweep}}.h5",
@@ -23,6 +22,8 @@ rule targets:
         ),
     params:
         session=session_file,
+        sweep=f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.h5",
+        ingested=f"{DERIVED}/{{speaker}}/ingest/{{sweep}}.h5",
         segments=opts("segments"),
         targets=opts("targets"),
     conda:
@@ -35,10 +36,10 @@ rule targets:
         runtime=5,
     shell:
         "python -m pipeline segment --session {params.session:q} --sweep {wildcards.sweep:q}"
-        " --sweep-file {input.sweep:q} --ingested {input.ingested:q}"
+        " --sweep-file {params.sweep:q} --ingested {params.ingested:q}"
         " --out {output.segments:q} --options {params.segments:q}"
         " --then parameters --session {params.session:q} --sweep {wildcards.sweep:q}"
-        " --sweep-file {input.sweep:q} --lipwidth {input.lipwidth:q} --out {output.parameters:q}"
+        " --sweep-file {params.sweep:q} --lipwidth {input.lipwidth:q} --out {output.parameters:q}"
         " --then targets --parameters {output.parameters:q} --segments {output.segments:q}"
         " --out {output.targets:q} --options {params.targets:q}"
         " --then lipwidth-qa --session {params.session:q} --sweep {wildcards.sweep:q}"

@@ -261,6 +261,32 @@ def test_step_rejects_all_nan_reference_and_passes_rejections_on(tmp_path):
     assert qc["status"] == "ok" and "rigidity_dev_p99_mm" in qc
 
 
+def test_reference_from_raw_files_equals_reference_from_ingested_sweeps(tmp_path):
+    """The workflow's reference step reads the rest trials' raw files itself (rule
+    reference_frame); it must give the reference the ingested sweeps give."""
+    from pipeline.simulate import simulate_speaker
+
+    folder = tmp_path / "demo"
+    simulate_speaker(folder, "demo", {"seed": 5, "video": False, "patterns": ["p-a"]})
+    sess = folder / "session.yaml"
+    for sid in ("rest1", "rest2"):
+        r = subprocess.run([sys.executable, "-m", "pipeline", "ingest", "--session", sess,
+                            "--sweep", sid, "--out", tmp_path / f"{sid}.h5"],
+                           cwd=ROOT, capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+    assert _run_step("--reference-only", "--inputs", tmp_path / "rest1.h5",
+                     tmp_path / "rest2.h5", "--out", tmp_path / "a.json").returncode == 0
+    r = _run_step("--reference-only", "--session", sess, "--sweeps", "rest1", "rest2",
+                  "no-such-sweep", "--out", tmp_path / "b.json")
+    assert r.returncode == 0, r.stderr
+    a = json.loads((tmp_path / "a.json").read_text())
+    b = json.loads((tmp_path / "b.json").read_text())
+    assert b["method"] == a["method"] == "session_mean"
+    assert b["angle_deg"] == a["angle_deg"] and b["distance_mm"] == a["distance_mm"]
+    assert [s["sweep"] for s in b["skipped"]] == ["no-such-sweep"]
+    assert str(sess) in b["info"]["inputs"]
+
+
 @pytest.fixture(scope="module")
 def plate(tmp_path_factory):
     return _corpus(tmp_path_factory, "plate", bite_plate=True)

@@ -51,8 +51,8 @@ def test_profile_names_real_rules():
         assert not unknown, f"{section} names rules that do not exist: {sorted(unknown)}"
     groups = set(prof["groups"].values())
     assert set(prof["group-components"]) <= groups
-    # ingest and headcorrect in one group would make a cycle through the session reference
-    assert prof["groups"]["ingest"] != prof["groups"]["headcorrect"]
+    # the session reference is read from raw files, so no group of per-sweep jobs waits for it
+    assert "reference_frame" not in prof["groups"]
 
 
 def test_scripts_parse():

@@ -12,37 +12,52 @@ def add_arguments(p):
     p.add_argument("--out", required=True, type=Path, help="the sweep's ingest .h5")
 
 
-def run(args) -> int:
+def raw_files(session, entry) -> list:
+    """The session file and the sweep's raw files that exist (the provenance inputs)."""
     from pipeline.errors import PipelineError
-    from pipeline.session import load_session, sweep_inputs
+    from pipeline.session import sweep_inputs
+
+    try:
+        return [session.path] + sweep_inputs(session, entry, existing_only=True)
+    except PipelineError:
+        return [session.path]  # a path that leaves the folder: the reader rejects it
+
+
+def provenance(session, entry) -> dict:
+    # channel keys may be YAML ints or strings: str keys keep the hash's JSON sortable
+    channels = {str(k): v for k, v in (session.doc.get("channels") or {}).items()}
+    return step_info("ingest", {"format": session.format,
+                                "format_options": session.doc.get("format_options", {}),
+                                "channels": channels,
+                                "axes": session.doc.get("axes", {})},
+                     raw_files(session, entry))
+
+
+def read_entry(session, entry):
+    """The canonical sweep of one sheet entry; PipelineError on bad or duplicated input."""
+    from pipeline.errors import InputError
+    from pipeline.io import read_session_sweep
+    from pipeline.session import duplicate_of
+
+    other = duplicate_of(session, entry)
+    if other is not None:  # the same recording twice would count twice in the corpus
+        raise InputError(session.path, f"sweep {entry['id']!r}", "a recording of its own",
+                         f"the same raw files as sweep {other!r} (a duplicated entry)")
+    return read_session_sweep(session, entry)
+
+
+def run(args) -> int:
+    from pipeline.session import load_session
 
     setup_logging()
     session = load_session(args.session)
     entry = session.sweep_entry(args.sweep)
-    try:
-        inputs = [args.session] + sweep_inputs(session, entry, existing_only=True)
-    except PipelineError:
-        inputs = [args.session]  # a path that leaves the folder: the reader rejects it below
-    # channel keys may be YAML ints or strings: str keys keep the hash's JSON sortable
-    channels = {str(k): v for k, v in (session.doc.get("channels") or {}).items()}
-    info = step_info("ingest", {"format": session.format,
-                                "format_options": session.doc.get("format_options", {}),
-                                "channels": channels,
-                                "axes": session.doc.get("axes", {})}, inputs)
+    info = provenance(session, entry)
 
     def work():
-        from pipeline.io import read_session_sweep
         from pipeline.sweep import write_sweep
 
-        from pipeline.errors import InputError
-        from pipeline.session import duplicate_of
-
-        other = duplicate_of(session, entry)
-        if other is not None:  # the same recording twice would count twice in the corpus
-            raise InputError(session.path, f"sweep {entry['id']!r}", "a recording of its own",
-                             f"the same raw files as sweep {other!r} (a duplicated entry)")
-        sweep = read_session_sweep(session, entry)
-        write_sweep(args.out, sweep, stage="ingest", info=info)
+        write_sweep(args.out, read_entry(session, entry), stage="ingest", info=info)
 
     return rejecting("ingest", args.out, name=args.sweep, speaker=session.speaker,
                      info=info)(work)

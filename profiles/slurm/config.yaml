@@ -24,8 +24,7 @@ default-resources:
 # Cluster-only overrides of the rules' own resources. A group job asks for the sum of its
 # layers' runtimes, so the per-sweep steps (1-3 s each) ask for little wall time here.
 set-resources:
-  ingest: {runtime: 2}
-  headcorrect: {runtime: 2}
+  measure: {runtime: 3}
   targets: {runtime: 3}
   qa_pattern: {runtime: 3}
   report: {mem_mb: 4000, runtime: 30}
@@ -34,9 +33,7 @@ set-resources:
 # starts the job's Snakemake with --jobs 1), each through srun and a fresh Snakemake (~3-8 s):
 # so a group is one sweep's chain of dependent steps, or a few independent small jobs.
 groups:
-  ingest: ingest             # not with headcorrect: the session reference sits between them
-  headcorrect: sweep
-  lipwidth: sweep
+  measure: sweep
   targets: sweep
   normalise: db
   pattern_db: db
@@ -45,6 +42,5 @@ groups:
   evaluate: evaluate
   demo_check: evaluate
 group-components:
-  ingest: 5                  # 5 sweeps' ingest jobs per SLURM job
-  sweep: 1                   # one sweep's headcorrect ... targets chain per SLURM job
+  sweep: 1                   # one sweep's measure and targets jobs per SLURM job
   qa: 5                      # 5 patterns' QA plots per SLURM job
