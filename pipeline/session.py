@@ -12,7 +12,7 @@ import functools
 import hashlib
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from pipeline.config import _load_yaml, validate
@@ -32,14 +32,14 @@ def safe_sweep_id(raw_id: str) -> str:
 
 
 @functools.lru_cache(maxsize=64)
-def _resolved(folder: Path) -> Path:
-    return folder.resolve()
+def _resolved(folder: str) -> Path:
+    return Path(folder).resolve()
 
 
 def check_relative(rel: str, what: str, source) -> None:
     """Refuse absolute paths and paths whose ``..`` parts leave the folder (lexically; links
     are checked by :func:`resolve_inside` where a file is used)."""
-    if (Path(rel).is_absolute() or rel.startswith(("/", "\\")) or re.match(r"^[A-Za-z]:", rel)):
+    if _absolute(rel):
         raise ConfigError(f"{source}: {what} {rel!r}: expected a path relative to the session "
                           f"folder, found an absolute path")
     norm = os.path.normpath(rel.replace("\\", "/"))
@@ -48,30 +48,47 @@ def check_relative(rel: str, what: str, source) -> None:
                           f"folder, found one that leaves it")
 
 
+def _absolute(rel: str) -> bool:
+    """Absolute here or on Windows (a session file may come from either)."""
+    return (os.path.isabs(rel) or rel.startswith(("/", "\\"))
+            or (len(rel) > 1 and rel[1] == ":" and rel[0].isascii() and rel[0].isalpha()))
+
+
+@functools.lru_cache(maxsize=256)
+def _resolved_sub(folder: str, sub: str) -> str:
+    return str((Path(folder) / sub).resolve())
+
+
 @functools.lru_cache(maxsize=4096)
-def _leaves(folder: Path, rel: str) -> bool:
-    # cached: the workflow resolves the same study prefix for every sweep of a session, and
-    # each resolve() is a system call per path component
-    return not (folder / rel).resolve().is_relative_to(_resolved(folder))
+def _leaves(folder: str, rel: str) -> bool:
+    # cached, and the sub-folder resolved once: the workflow checks every sweep's labels and
+    # video, and each resolve() is a system call per path component
+    parts = rel.replace("\\", "/").split("/")
+    if ".." in parts or "" in parts[:-1] or not parts[-1]:
+        return not (Path(folder) / rel).resolve().is_relative_to(_resolved(folder))
+    target = os.path.join(_resolved_sub(folder, "/".join(parts[:-1]) or "."), parts[-1])
+    if os.path.islink(target):
+        target = os.path.realpath(target)
+    return not Path(target).is_relative_to(_resolved(folder))
 
 
 def resolve_inside(folder: Path, rel: str, what: str, source) -> Path:
     """``folder/rel``, refusing absolute paths and any path that leaves ``folder`` (also
     through a symbolic link)."""
-    p = Path(rel)
-    if p.is_absolute() or rel.startswith(("/", "\\")) or re.match(r"^[A-Za-z]:", rel):
+    if _absolute(rel):
         raise ConfigError(f"{source}: {what} {rel!r}: expected a path relative to the session "
                           f"folder, found an absolute path")
-    if _leaves(Path(os.path.abspath(folder)), rel):  # absolute: the cache must not see a cwd change
+    if _leaves(os.path.abspath(folder), rel):  # absolute: the cache must not see a cwd change
         raise ConfigError(f"{source}: {what} {rel!r}: expected a path inside {folder}, "
                           f"found one that leaves it")
-    return folder / p
+    return Path(folder) / rel
 
 
 @dataclass
 class Session:
     path: Path
     doc: dict
+    _index: tuple | None = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def folder(self) -> Path:
@@ -87,9 +104,15 @@ class Session:
 
     def sweep_entry(self, sweep_id: str) -> dict:
         """The session's entry for a (safe) sweep id."""
-        for s in self.doc["sweeps"]:
-            if safe_sweep_id(s["id"]) == sweep_id:
-                return s
+        sweeps = self.doc["sweeps"]
+        if self._index is None or self._index[0] is not sweeps or self._index[1] != len(sweeps):
+            index = {}
+            for s in sweeps:
+                index.setdefault(safe_sweep_id(s["id"]), s)  # the first, as the sheet has it
+            self._index = (sweeps, len(sweeps), index)
+        s = self._index[2].get(sweep_id)
+        if s is not None:
+            return s
         raise ConfigError(f"{self.path}: no sweep with id {sweep_id!r}")
 
 
@@ -198,7 +221,7 @@ def sweep_inputs(session: Session, entry: dict, existing_only: bool = True) -> l
             stem = files[0]
             files = sorted(stem.parent.glob(stem.name + ".*")) or files
     if existing_only:
-        files = [f for f in files if f.exists()]
+        files = [f for f in files if os.path.exists(f)]
     return files
 
 

@@ -111,12 +111,12 @@ def session_file(wc):
 
 @input_function
 def measure_inputs(wc):
-    """The session file, the sweep's raw files that exist (missing ones are the reader's to
-    report) and its video (missing: the lip-width step records the sweep without LipW)."""
+    """The sweep's raw files that exist (missing ones are the reader's to report) and its
+    video (missing: the lip-width step records the sweep without LipW). The session file is
+    an input of the session's reference, which every measure job waits for."""
     path, sess, _ = SESSIONS[wc.speaker]
     row = ROWS[(wc.speaker, wc.sweep)]
     return {
-        "session": str(path),
         "raw": [str(p) for p in sweep_inputs(sess, sess.sweep_entry(wc.sweep), existing_only=True)],
         "video": [row["video"]] if row["video"] and os.path.exists(row["video"]) else [],
     }
@@ -216,9 +216,9 @@ def qa_files(wc):
 @input_function
 def report_inputs(wildcards):
     d = DERIVED
-    # one input per upstream job: a job's other outputs (the QA thumbnails, the lip-width QA
-    # figure and every earlier stage of a sweep) come with it, and the report reads them by
-    # their layout; fewer inputs make a cheaper DAG
+    # the report reads every per-sweep and per-pattern file by its layout; its inputs are the
+    # jobs it waits for, one file each: every sweep's jobs are upstream of the pattern
+    # database and the QA plots (docs/WORKFLOW.md)
     inp = {
         "qa": [f"{REPORTS}/qa/{s}/{p}.png" for s in SPEAKERS for p in patterns_of(s)],
         "db": [f"{d}/{s}/pattern_db.h5" for s in SPEAKERS],
@@ -226,7 +226,6 @@ def report_inputs(wildcards):
         "model": [f"{d}/{s}/models/dominance.h5" for s in SPEAKERS],
         "seed_model": [f"{d}/{s}/models/dominance_seed.h5" for s in SPEAKERS],
         "evaluation": [f"{d}/{s}/evaluation.json" for s in SPEAKERS],
-        "stages": [f"{d}/{s}/targets/{w}.h5" for s in SPEAKERS for w in SWEEPS[s]],
     }
     if DEMO_MODE:
         inp["demo_check"] = [f"{d}/{s}/demo_check.json" for s in SPEAKERS]

@@ -34,9 +34,9 @@ rule measure:
     output:
         ingest=f"{DERIVED}/{{speaker}}/ingest/{{sweep}}.h5",
         headcorrect=f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.h5",
-        qc=f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.qc.json",
         lipwidth=f"{DERIVED}/{{speaker}}/lipwidth/{{sweep}}.h5",
     params:
+        session=session_file,
         headmotion=opts("headmotion"),
         lipwidth=opts("lipwidth"),
     conda:
@@ -48,10 +48,10 @@ rule measure:
         mem_mb=1000,
         runtime=10,
     shell:
-        "python -m pipeline ingest --session {input.session:q} --sweep {wildcards.sweep:q}"
+        "python -m pipeline ingest --session {params.session:q} --sweep {wildcards.sweep:q}"
         " --out {output.ingest:q}"
         " --then headcorrect --sweep-file {output.ingest:q} --reference {input.reference:q}"
-        " --out {output.headcorrect:q} --qc {output.qc:q} --options {params.headmotion:q}"
-        " --then lipwidth --session {input.session:q} --sweep {wildcards.sweep:q}"
+        " --out {output.headcorrect:q} --options {params.headmotion:q}"
+        " --then lipwidth --session {params.session:q} --sweep {wildcards.sweep:q}"
         " --sweep-file {output.headcorrect:q} --model {input.model:q} --out {output.lipwidth:q}"
         " --options {params.lipwidth:q} > {log:q} 2>&1"

@@ -3,10 +3,12 @@
 
 rule normalise:
     input:
-        parameters=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/parameters/{{sweep}}.h5", wc.speaker),
         targets=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/targets/{{sweep}}.h5", wc.speaker),
     output:
         f"{DERIVED}/{{speaker}}/normalisation.json",
+    params:
+        # from the same jobs as the targets (one input per upstream job, docs/WORKFLOW.md)
+        parameters=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/parameters/{{sweep}}.h5", wc.speaker),
     conda:
         "../envs/pipeline.yaml"
     log:
@@ -16,17 +18,19 @@ rule normalise:
         mem_mb=2000,
         runtime=10,
     shell:
-        "python -m pipeline normalise --parameters {input.parameters:q} --targets {input.targets:q}"
+        "python -m pipeline normalise --parameters {params.parameters:q} --targets {input.targets:q}"
         " --out {output:q} > {log:q} 2>&1"
 
 
 rule pattern_db:
     input:
-        targets=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/targets/{{sweep}}.h5", wc.speaker),
+        # made from every sweep's targets: a changed sweep re-runs it through this file
         normalisation=f"{DERIVED}/{{speaker}}/normalisation.json",
     output:
         h5=f"{DERIVED}/{{speaker}}/pattern_db.h5",
         csv=f"{DERIVED}/{{speaker}}/pattern_db.csv",
+    params:
+        targets=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/targets/{{sweep}}.h5", wc.speaker),
     conda:
         "../envs/pipeline.yaml"
     log:
@@ -36,6 +40,6 @@ rule pattern_db:
         mem_mb=2000,
         runtime=10,
     shell:
-        "python -m pipeline pattern-db --speaker {wildcards.speaker:q} --targets {input.targets:q}"
+        "python -m pipeline pattern-db --speaker {wildcards.speaker:q} --targets {params.targets:q}"
         " --normalisation {input.normalisation:q} --out {output.h5:q} --csv {output.csv:q}"
         " > {log:q} 2>&1"

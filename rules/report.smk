@@ -38,11 +38,11 @@ if DEMO_MODE:
             db=f"{DERIVED}/{{speaker}}/pattern_db.h5",
             model=f"{DERIVED}/{{speaker}}/models/dominance.h5",
             truth=f"{DEMO['folder']}/{{speaker}}/ground_truth.h5",
-            # the measure jobs' last outputs; their corrected sweeps come with them
-            lipwidth=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/lipwidth/{{sweep}}.h5", wc.speaker),
         output:
             f"{DERIVED}/{{speaker}}/demo_check.json",
         params:
+            # every sweep's measure job is upstream of the database (docs/WORKFLOW.md)
+            lipwidth=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/lipwidth/{{sweep}}.h5", wc.speaker),
             headcorrect=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.h5", wc.speaker),
         conda:
             "../envs/pipeline.yaml"
@@ -55,7 +55,7 @@ if DEMO_MODE:
         shell:
             "python -m pipeline report --demo-check --db {input.db:q} --model {input.model:q}"
             " --truth {input.truth:q} --headcorrect {params.headcorrect:q}"
-            " --lipwidth {input.lipwidth:q} --out {output:q} > {log:q} 2>&1"
+            " --lipwidth {params.lipwidth:q} --out {output:q} > {log:q} 2>&1"
 
 
 rule report:

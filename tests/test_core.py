@@ -148,3 +148,25 @@ def test_cli_chain_runs_steps_in_order_and_stops_at_failure(monkeypatch):
     assert ran == [["a"], ["bad"]]  # c never ran
     with pytest.raises(SystemExit, match="missing"):
         cli.main(["a", "--then"])
+
+
+def test_resolve_inside_follows_links_out_of_the_folder(tmp_path):
+    """Files the session names may not leave its folder through a link, at the file or at a
+    sub-folder; plain files and '..' that stays inside are fine."""
+    import os
+
+    from pipeline.errors import ConfigError
+    from pipeline.session import resolve_inside
+
+    folder = tmp_path / "s"
+    (folder / "video").mkdir(parents=True)
+    (tmp_path / "outside.avi").write_bytes(b"x")
+    (folder / "video" / "b.avi").write_bytes(b"y")
+    os.symlink(tmp_path / "outside.avi", folder / "video" / "a.avi")
+    os.symlink(tmp_path, folder / "up")
+    os.symlink(folder / "video" / "b.avi", folder / "video" / "inside.avi")
+    for rel in ("video/a.avi", "up/outside.avi", "up/s/../outside.avi"):
+        with pytest.raises(ConfigError, match="expected a path inside"):
+            resolve_inside(folder, rel, "video", "session.yaml")
+    for rel in ("video/b.avi", "video/../video/b.avi", "video/inside.avi", "video/new.avi"):
+        assert resolve_inside(folder, rel, "video", "session.yaml") == folder / rel

@@ -5,7 +5,9 @@ Two modes (rules/ingest.smk):
   and distance over the given rest or bite-plate sweeps, read from their raw files (or
   ``--inputs A.h5 ...``: from ingested sweeps). Sweeps that cannot be read are skipped; none
   left gives method ``per_sweep_mean``;
-- ``--sweep-file IN.h5 --reference reference.json --out OUT.h5 --qc OUT.qc.json``.
+- ``--sweep-file IN.h5 --reference reference.json --out OUT.h5 [--qc OUT.qc.json]``: the QC
+  is in the output's ``/qc`` group; ``--qc`` also writes its scalars as JSON, for a look by
+  hand (the workflow does not: one output file fewer per sweep keeps the DAG cheap).
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ def add_arguments(p):
     p.add_argument("--sweep-file", type=Path, help="the ingested sweep to correct")
     p.add_argument("--reference", type=Path, help="the session's reference.json")
     p.add_argument("--out", required=True, type=Path, help="output .h5 (or reference.json)")
-    p.add_argument("--qc", type=Path, help="per-sweep QC JSON")
+    p.add_argument("--qc", type=Path, help="also write the QC scalars to this JSON file")
     add_options_argument(p)
 
 
@@ -76,12 +78,16 @@ def run(args) -> int:
     opts = parse_options(args)
     if args.reference_only:
         return run_reference(args, opts)
-    if args.sweep_file is None or args.reference is None or args.qc is None:
-        raise SystemExit("headcorrect: --sweep-file, --reference and --qc are required "
+    if args.sweep_file is None or args.reference is None:
+        raise SystemExit("headcorrect: --sweep-file and --reference are required "
                          "unless --reference-only")
-    from pipeline.atomic import write_json
+    from pipeline.atomic import write_json as _write_json
     from pipeline.errors import PipelineError
     from pipeline.headmotion import correct_sweep, qc_scalars
+
+    def write_json(path, doc):
+        if path is not None:
+            _write_json(path, doc)
     from pipeline.sweep import read_sweep, write_sweep
 
     info = step_info(STAGE, opts, [args.sweep_file, args.reference])
