@@ -183,6 +183,42 @@ def evaluate(db, seed_model=None, params=PARAMETERS, k: int = 5, seed: int = 7,
     return rows
 
 
+def seed_rows(db, seed_model, params=PARAMETERS, k: int = 5, seed: int = 7) -> list:
+    """Rows of the seed model (fitted on all patterns, so in-sample) on the same held-out
+    folds as :func:`evaluate`: its predictions only, no refit. With ``evaluate(db, None)``
+    this gives what ``evaluate(db, seed_model)`` gives, in two parts that can run apart (the
+    workflow cross-validates while the models are still being fitted)."""
+    from pipeline.fit import predict, problem_from_db
+
+    folds = _folds(db, k, seed)
+    rows = []
+    for p in params:
+        if p not in seed_model.I:
+            continue
+        errs = []
+        for scheme, held in folds:
+            test = problem_from_db(db, p, patterns_mask=held)
+            if test.n == 0:
+                errs.append((scheme, None))
+                continue
+            role = test.pos - 2 * (int(db.syllable) - 1)
+            e = predict(test, seed_model.I[p], seed_model.D[p]) - test.y
+            errs.append((scheme, (role, {"seed": e})))
+        for scheme in ("kfold", "lovo"):
+            rows += _rows(p, scheme, [e for sc, e in errs if sc == scheme])
+    return rows
+
+
+def in_table_order(rows: list, params=PARAMETERS) -> list:
+    """Cross-validated rows by parameter, scheme (k-fold, leave one vowel out) and model, as
+    :func:`evaluate` orders them."""
+    pi = {p: i for i, p in enumerate(params)}
+    si = {"kfold": 0, "lovo": 1}
+    mi = {m: i for i, m in enumerate(MODELS)}
+    return sorted(rows, key=lambda r: (pi.get(r["param"], len(pi)), si.get(r["scheme"], 2),
+                                       mi.get(r["model"], len(mi))))
+
+
 def fitted_rows(db, model, name: str, params=PARAMETERS) -> list:
     """In-sample RMSE of a fitted model file on the whole database (scheme ``fitted``)."""
     from pipeline.fit import predict, problem_from_db

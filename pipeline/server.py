@@ -118,7 +118,8 @@ def _record_time(argv: list[str], wall_s: float) -> None:
     # a chained job (--then) is named by all its steps
     step = "+".join([argv[0]] + [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--then"]) \
         if argv else ""
-    line = json.dumps({"step": step, "wall_s": round(wall_s, 4),
+    line = json.dumps({"step": step, "end_unix_s": round(time.time(), 3),
+                       "wall_s": round(wall_s, 4),
                        "cpu_s": round(ru.ru_utime + ru.ru_stime, 4)}) + "\n"
     fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
     try:

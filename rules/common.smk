@@ -80,9 +80,18 @@ def start_job_server():
 
 
 def stop_job_server():
+    """The run is over: stop the fork server, and cancel Snakemake's pending re-scheduling
+    timers. Its job rate limiter (--max-jobs-per-timespan, 100/1s by default) arms a 1 s
+    threading.Timer after every scheduling round; the interpreter waits for the last one
+    before it exits, which made every run ~1 s longer than its work (docs/WORKFLOW.md)."""
+    import threading
+
     from pipeline.server import stop
 
     stop(_JOB_SERVER.pop("proc", None), _JOB_SERVER.pop("path", None))
+    for t in threading.enumerate():
+        if isinstance(t, threading.Timer):
+            t.cancel()
 
 
 def opts(section):

@@ -1,5 +1,6 @@
 # The dominance model (seed 2.4) fitted to the pattern database (seed 4.2), per parameter in
-# parallel, by bounded least squares and by the seed's random search; then the evaluation.
+# parallel, by bounded least squares and by the seed's random search; the cross-validation
+# (from the database alone, beside the fits); then the evaluation.
 
 
 rule fit_dominance:
@@ -46,9 +47,33 @@ rule merge_dominance:
         " --json {output.seed_json:q}) > {log:q} 2>&1"
 
 
+rule cross_validate:
+    input:
+        f"{DERIVED}/{{speaker}}/pattern_db.h5",
+    output:
+        f"{DERIVED}/{{speaker}}/cross_validation.json",
+    params:
+        options=opts("fit"),
+    conda:
+        "../envs/pipeline.yaml"
+    log:
+        "logs/{speaker}/cross_validate.log",
+    # it needs only the database: it runs while the models are fitted, and first, since the
+    # evaluation waits for it and it is the longest of them
+    priority: 1
+    threads: 2
+    resources:
+        mem_mb=2000,
+        runtime=20,
+    shell:
+        "python -m pipeline cross-validate --db {input:q} --out {output:q} --threads {threads}"
+        " --options {params.options:q} > {log:q} 2>&1"
+
+
 rule evaluate:
     input:
         db=f"{DERIVED}/{{speaker}}/pattern_db.h5",
+        cv=f"{DERIVED}/{{speaker}}/cross_validation.json",
         model=f"{DERIVED}/{{speaker}}/models/dominance.h5",
         seed_model=f"{DERIVED}/{{speaker}}/models/dominance_seed.h5",
     output:
@@ -66,11 +91,11 @@ rule evaluate:
         "../envs/pipeline.yaml"
     log:
         "logs/{speaker}/evaluate.log",
-    threads: 2
+    threads: 1
     resources:
         mem_mb=2000,
-        runtime=20,
+        runtime=10,
     shell:
-        "python -m pipeline evaluate --db {input.db:q} --model {input.model:q} --seed-model {input.seed_model:q}"
-        " --out {output.csv:q} --json {output.json:q} --plot {output.png:q}"
-        " --threads {threads} --options {params.options:q} > {log:q} 2>&1"
+        "python -m pipeline evaluate --db {input.db:q} --cv {input.cv:q} --model {input.model:q}"
+        " --seed-model {input.seed_model:q} --out {output.csv:q} --json {output.json:q}"
+        " --plot {output.png:q} --options {params.options:q} > {log:q} 2>&1"

@@ -176,6 +176,26 @@ def test_fit_and_evaluate_steps(tmp_path, truth_db):
     assert (tmp_path / "ev.png").stat().st_size > 1000
     assert (tmp_path / "ev.csv").read_text().startswith("param,scheme,model,rmse")
 
+    # the workflow's way: the held-out refits in their own step (beside the fits), then the
+    # evaluation adds the seed and fitted rows: the same table
+    r = subprocess.run(py + ["cross-validate", "--db", str(dbp), "--out", str(tmp_path / "cv.json"),
+                             "--threads", "2", "--options", opts], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    args = ["evaluate", "--db", str(dbp), "--model", str(tmp_path / "dominance.h5"),
+            "--seed-model", str(tmp_path / "dominance_seed.h5"), "--out", str(tmp_path / "ev2.csv"),
+            "--json", str(tmp_path / "ev2.json"), "--plot", str(tmp_path / "ev2.png"),
+            "--options", opts]
+    r = subprocess.run(py + args + ["--cv", str(tmp_path / "cv.json")], capture_output=True,
+                       text=True)
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "ev2.json").read_text())["rows"] == rows
+    assert (tmp_path / "ev2.csv").read_text() == (tmp_path / "ev.csv").read_text()
+    # a cross-validation of another database or other folds is refused, not mixed in
+    other = dict(json.loads(opts), eval_folds=4)
+    r = subprocess.run(py + args[:-1] + [json.dumps(other), "--cv", str(tmp_path / "cv.json")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "config asks for" in r.stderr
+
 
 def test_fit_step_bad_param(tmp_path, truth_db):
     _, _, db = truth_db
