@@ -57,7 +57,7 @@ def jobs_run(log: str) -> dict:
     return counts
 
 
-PER_SWEEP_JOBS = 3  # measure, targets and (one sweep per pattern) qa_pattern
+PER_SWEEP_JOBS = 2  # process_sweep and (one sweep per pattern) qa_pattern
 
 
 def baseline_snakefile(speakers: int, sweeps: int, chain: int = PER_SWEEP_JOBS) -> str:
@@ -180,7 +180,7 @@ def main():
           f"vs {dag[1] - parse[1]:.2f} s for one")
     print(f"  baseline: a trivial {args.speakers}-speaker workflow of the same job count "
           f"({PER_SWEEP_JOBS} jobs per sweep, no work): {floor:.1f} s; ratio {dag[n] / floor:.2f}")
-    per_sweep_rules = {"measure", "targets", "qa_pattern"}
+    per_sweep_rules = {"process_sweep", "qa_pattern"}
     extra = {r: c for r, c in ran.items() if r in per_sweep_rules and c > 1}
     print("only the changed sweep's jobs re-ran:", "yes" if not extra else f"NO {extra}")
     print(f"speed loop at the start / end: {speed0:.2f} s / {machine_speed_s():.2f} s")

@@ -8,7 +8,8 @@ from pathlib import Path
 
 from snakemake.utils import validate
 
-from pipeline.session import find_sessions, load_session, sweep_inputs, sweep_sheet
+from pipeline.session import find_sessions, load_session, sweep_sheet
+from pipeline.session import sweep_inputs as raw_files
 from pipeline.inventory import PARAMETERS, PATTERN_IDS
 
 validate(config, workflow.source_path("../schemas/config.schema.yaml"))
@@ -119,22 +120,14 @@ def session_file(wc):
 
 
 @input_function
-def measure_inputs(wc):
-    """The sweep's raw files that exist (missing ones are the reader's to report) and its
-    video (missing: the lip-width step records the sweep without LipW). The session file is
-    an input of the session's reference, which every measure job waits for."""
+def sweep_inputs(wc):
+    """A sweep's raw files, video and labels file that exist. Missing ones are the steps' to
+    report: the reader rejects the sweep, the lip-width step records it without LipW, the
+    segment step rejects it or uses the annotations."""
     path, sess, _ = SESSIONS[wc.speaker]
     row = ROWS[(wc.speaker, wc.sweep)]
-    return {
-        "raw": [str(p) for p in sweep_inputs(sess, sess.sweep_entry(wc.sweep), existing_only=True)],
-        "video": [row["video"]] if row["video"] and os.path.exists(row["video"]) else [],
-    }
-
-
-@input_function
-def labels_input(wc):
-    p = ROWS[(wc.speaker, wc.sweep)]["labels"]
-    return [p] if p and os.path.exists(p) else []
+    files = [str(p) for p in raw_files(sess, sess.sweep_entry(wc.sweep), existing_only=True)]
+    return files + [row[k] for k in ("video", "labels") if row[k] and os.path.exists(row[k])]
 
 
 def per_sweep(template, speaker, kinds=None):
@@ -193,7 +186,7 @@ def reference_inputs(wc):
     files = [str(path)]
     for s in reference_sweeps(wc):
         if (wc.speaker, s) in ROWS:  # else the step records it as skipped
-            files += [str(p) for p in sweep_inputs(sess, sess.sweep_entry(s), existing_only=True)]
+            files += [str(p) for p in raw_files(sess, sess.sweep_entry(s), existing_only=True)]
     return files
 
 
@@ -201,7 +194,7 @@ def reference_inputs(wc):
 def qa_inputs(wc):
     d = f"{DERIVED}/{wc.speaker}"
     return {
-        # a sweep's last stage: its earlier stages' files come with it (qa_stage_files)
+        # a sweep's last stage: its earlier stages' files come with it (qa_files)
         "targets": [f"{d}/targets/{s}.h5" for s in sweeps_of_pattern(wc.speaker, wc.pattern)],
         # ancient: a plot is redrawn when its own sweep changes, not every time another sweep
         # moves the corpus normalisation (docs/WORKFLOW.md; --forcerun qa_pattern redraws all)

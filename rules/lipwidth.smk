@@ -1,5 +1,5 @@
-# The face-landmark model for lip width (seed 4.1); the per-sweep measurement is the last step
-# of rule `measure` (rules/ingest.smk).
+# The face-landmark model for lip width (seed 4.1); the per-sweep measurement is a step of
+# rule `process_sweep` (rules/sweeps.smk).
 
 MODEL_FILE = "resources/face_landmark.tflite"
 

@@ -41,7 +41,7 @@ if DEMO_MODE:
         output:
             f"{DERIVED}/{{speaker}}/demo_check.json",
         params:
-            # every sweep's measure job is upstream of the database (docs/WORKFLOW.md)
+            # every sweep's job is upstream of the database (docs/WORKFLOW.md)
             lipwidth=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/lipwidth/{{sweep}}.h5", wc.speaker),
             headcorrect=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.h5", wc.speaker),
         conda:

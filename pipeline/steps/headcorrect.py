@@ -1,6 +1,6 @@
 """``python -m pipeline headcorrect``: the session's reference frame, or one corrected sweep.
 
-Two modes (rules/ingest.smk):
+Two modes (rules/sweeps.smk):
 - ``--reference-only --session S --sweeps ID ... --out reference.json``: mean reference angle
   and distance over the given rest or bite-plate sweeps, read from their raw files (or
   ``--inputs A.h5 ...``: from ingested sweeps). Sweeps that cannot be read are skipped; none

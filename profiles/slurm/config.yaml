@@ -21,20 +21,18 @@ default-resources:
   # "" -> the cluster's default partition (sinfo's '*'); export MASSY_SLURM_PARTITION to choose
   slurm_partition: "__import__('os').environ.get('MASSY_SLURM_PARTITION', '')"
 
-# Cluster-only overrides of the rules' own resources. A group job asks for the sum of its
-# layers' runtimes, so the per-sweep steps (1-3 s each) ask for little wall time here.
+# Cluster-only overrides of the rules' own resources: a sweep's job takes 1-3 s, a QA plot
+# less (shorter requests start sooner under backfill).
 set-resources:
-  measure: {runtime: 3}
-  targets: {runtime: 3}
+  process_sweep: {runtime: 4}
   qa_pattern: {runtime: 3}
   report: {mem_mb: 4000, runtime: 30}
 
 # Small jobs travel together. A group job runs its members one after the other (the plugin
 # starts the job's Snakemake with --jobs 1), each through srun and a fresh Snakemake (~3-8 s):
-# so a group is one sweep's chain of dependent steps, or a few independent small jobs.
+# so a group is a short chain of dependent steps (a speaker's database, its evaluation) or a
+# few independent small jobs. A sweep's seven steps are one workflow job already.
 groups:
-  measure: sweep
-  targets: sweep
   normalise: db
   pattern_db: db
   qa_pattern: qa
@@ -42,5 +40,4 @@ groups:
   evaluate: evaluate
   demo_check: evaluate
 group-components:
-  sweep: 1                   # one sweep's measure and targets jobs per SLURM job
   qa: 5                      # 5 patterns' QA plots per SLURM job
