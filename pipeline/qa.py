@@ -42,7 +42,7 @@ FIGSIZE_IN = (16.0, 10.0)
 DPI = 100
 THUMB_WIDTH_PX = 240  # the report's gallery
 STAGES = ("headcorrect", "lipwidth", "segments", "parameters", "targets")
-#: Head-correction QC scalars written in the text panel (others are in the .qc.json).
+#: Head-correction QC scalars in the text panel (the rest are in the sweep's /qc group).
 QC_SHOWN = ("n_masked_rigidity", "rigidity_dev_p95_mm", "rigidity_dev_max_mm", "gaps_filled",
             "gaps_left", "gap_samples_left", "n_invalid_samples", "reference_angle_deg")
 #: The text panel's monospace line width and height at 7 pt in its 400 px column.
