@@ -15,6 +15,21 @@ import tempfile
 from pathlib import Path
 
 
+def _umask() -> int:
+    """This process's umask, read without changing it (Linux shows it in /proc); else set and
+    put back at once."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    old = os.umask(0o022)
+    os.umask(old)
+    return old
+
+
 @contextlib.contextmanager
 def atomic_path(path, suffix: str | None = None):
     """Yield a temporary path next to ``path``; rename it to ``path`` if the block succeeds."""
@@ -32,6 +47,9 @@ def atomic_path(path, suffix: str | None = None):
         yield tmp
         with open(tmp, "rb") as fh:
             os.fsync(fh.fileno())
+        # mkstemp makes the temporary 0600; the output gets the mode any new file gets here
+        # (0644 with the usual umask), so that colleagues and a web server can read results
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     finally:
         if tmp.exists():

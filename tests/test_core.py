@@ -170,3 +170,23 @@ def test_resolve_inside_follows_links_out_of_the_folder(tmp_path):
             resolve_inside(folder, rel, "video", "session.yaml")
     for rel in ("video/b.avi", "video/../video/b.avi", "video/inside.avi", "video/new.avi"):
         assert resolve_inside(folder, rel, "video", "session.yaml") == folder / rel
+
+
+def test_outputs_get_the_mode_of_a_new_file(tmp_path):
+    """Atomic writes go through a 0600 temporary; the output itself follows the umask."""
+    import os
+    import stat
+
+    from pipeline.atomic import write_json, write_text
+
+    old = os.umask(0o022)
+    try:
+        write_text(tmp_path / "a.txt", "x")
+        write_json(tmp_path / "b.json", {"k": 1})
+        os.umask(0o077)
+        write_text(tmp_path / "c.txt", "y")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "a.txt").stat().st_mode) == 0o644
+    assert stat.S_IMODE((tmp_path / "b.json").stat().st_mode) == 0o644
+    assert stat.S_IMODE((tmp_path / "c.txt").stat().st_mode) == 0o600
