@@ -24,7 +24,7 @@ from pipeline import headmotion as H  # noqa: E402
 from pipeline.config import validate  # noqa: E402
 from pipeline.io import read_session_sweep  # noqa: E402
 from pipeline.session import load_session  # noqa: E402
-from pipeline.simulate import simulate_speaker  # noqa: E402
+from pipeline.demo.simulate import simulate_speaker  # noqa: E402
 from pipeline.sweep import write_sweep  # noqa: E402
 
 

@@ -34,7 +34,8 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from pipeline.video import decode_frames  # noqa: E402
-from pipeline import facemesh, videosynth  # noqa: E402
+from pipeline import facemesh  # noqa: E402
+from pipeline.demo import videosynth  # noqa: E402
 from pipeline.steps.fetch_model import ensure_model  # noqa: E402
 
 GRID = ROOT.parent / "shared" / "data" / "real" / "video" / "grid"
@@ -99,12 +100,12 @@ def step_cpu_per_sweep(session, files, model, out_dir: Path, threads: int | None
                        repeats: int) -> list:
     """CPU s of each lipwidth job run by a fork server (the workflow's), ``threads`` cv2
     threads in it (None: OpenCV's default pool)."""
-    from pipeline.server import run_via_server
+    from pipeline.jobserver.server import run_via_server
 
     sock = out_dir / f"server{threads}.sock"
     times = out_dir / f"times{threads}.jsonl"
     pin = f"import cv2; cv2.setNumThreads({threads}); " if threads else ""
-    code = (f"{pin}from pipeline.server import serve; "
+    code = (f"{pin}from pipeline.jobserver.server import serve; "
             f"serve({str(sock)!r}, {os.getpid()}, 600.0)")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     server = subprocess.Popen([sys.executable, "-c", code], cwd=str(ROOT), env=env)

@@ -37,8 +37,8 @@ def main() -> int:
     import matplotlib.pyplot as plt
 
     from pipeline.cli import main as cli_main
-    from pipeline.qa import load_normalisation_doc, load_sweep_qa, render_pattern_qa
-    from pipeline.report import build_report
+    from pipeline.reporting.qa import load_normalisation_doc, load_sweep_qa, render_pattern_qa
+    from pipeline.reporting.report import build_report
     from test_qa import make_corpus
 
     with tempfile.TemporaryDirectory() as tmp:

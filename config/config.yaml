@@ -5,7 +5,7 @@
 raw: raw/demo
 derived: derived
 reports: reports
-# Jobs start in a fork server that imported numpy, h5py, OpenCV... once (pipeline/server.py).
+# Jobs start in a fork server that imported numpy, h5py, OpenCV... once (pipeline/jobserver/server.py).
 fork_server: true
 
 # The virtual speaker: when enabled, the rule simulate_demo writes its corpus into demo.folder.

@@ -14,7 +14,7 @@ def _run(argv: list[str]) -> int:
     if argv[:1] == ["serve"]:
         import argparse
 
-        from pipeline.server import serve
+        from pipeline.jobserver.server import serve
 
         p = argparse.ArgumentParser(prog="python -m pipeline serve",
                                     description="fork server for the workflow's jobs")
@@ -26,9 +26,9 @@ def _run(argv: list[str]) -> int:
         a = p.parse_args(argv[1:])
         serve(a.socket, a.parent, a.idle_s, sessions=a.session)
         return 0
-    path = os.environ.get("MASSY_PIPELINE_SERVER")  # pipeline.server.ENV
+    path = os.environ.get("MASSY_PIPELINE_SERVER")  # pipeline.jobserver.server.ENV
     if path:
-        from pipeline._client import run_via_server
+        from pipeline.jobserver.client import run_via_server
 
         code = run_via_server(path, argv)
         if code is not None:

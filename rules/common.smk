@@ -21,7 +21,7 @@ DEMO_MODE = bool(DEMO["enabled"]) and Path(config["raw"]) == Path(DEMO["folder"]
 
 
 def _demo_sessions():
-    from pipeline.simulate import demo_sessions
+    from pipeline.demo.simulate import demo_sessions
 
     return demo_sessions(DEMO)  # {speaker: session doc}; the files appear when simulated
 
@@ -72,9 +72,9 @@ _JOB_SERVER = {}
 
 
 def start_job_server():
-    """Imports once for all jobs of this run (pipeline/server.py); jobs fall back without it."""
+    """Imports once for all jobs of this run (pipeline/jobserver/server.py); jobs fall back without it."""
     if config["fork_server"] and os.name == "posix":
-        from pipeline.server import start
+        from pipeline.jobserver.server import start
 
         _JOB_SERVER["proc"], _JOB_SERVER["path"] = start(
             sessions=[str(path) for path, _, _ in SESSIONS.values()])
@@ -87,7 +87,7 @@ def stop_job_server():
     before it exits, which made every run ~1 s longer than its work (docs/WORKFLOW.md)."""
     import threading
 
-    from pipeline.server import stop
+    from pipeline.jobserver.server import stop
 
     stop(_JOB_SERVER.pop("proc", None), _JOB_SERVER.pop("path", None))
     for t in threading.enumerate():

@@ -12,7 +12,7 @@ properties:
   fork_server:
     type: boolean
     default: true
-    description: run jobs through one process that has the heavy modules imported (pipeline/server.py)
+    description: run jobs through one process that has the heavy modules imported (pipeline/jobserver/server.py)
   demo:
     type: object
     additionalProperties: false

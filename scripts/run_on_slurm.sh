@@ -36,7 +36,7 @@ snapshot() {
     (cd "$ROOT" && git ls-files -co --exclude-standard -z \
         | tar --null -T - --ignore-failed-read -cf -) | tar -xf - -C "$1"
     [ -d "$ROOT/resources" ] && cp -r "$ROOT/resources" "$1/"
-    cp "$ROOT/scripts/fixture_tiny.yaml" "$1/fixture.yaml"
+    cp "$ROOT/.test/config_tiny/config.yaml" "$1/fixture.yaml"
 }
 snapshot "$WORK/local"
 snapshot "$WORK/slurm"
@@ -72,7 +72,7 @@ echo "SLURM run: $(ms "$t_slurm") s ($n_sbatch SLURM jobs; daemons started and s
 [ $SKIP_LOCAL = 1 ] && exit 0
 
 rc=0
-$PY "$HERE/compare_outputs.py" "$WORK/local/derived" "$WORK/slurm/derived" \
+$PY "$ROOT/tests/helpers/compare_outputs.py" "$WORK/local/derived" "$WORK/slurm/derived" \
     --json "$WORK/compare.json" || rc=$?
 for f in reports/index.html; do
     [ -s "$WORK/slurm/$f" ] || { echo "missing in the SLURM run: $f" >&2; rc=1; }

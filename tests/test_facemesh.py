@@ -8,7 +8,8 @@ import pytest
 cv2 = pytest.importorskip("cv2")
 
 from pipeline.video import decode_frames  # noqa: E402
-from pipeline import facemesh, lipwidth, videosynth  # noqa: E402
+from pipeline import facemesh, lipwidth  # noqa: E402
+from pipeline.demo import videosynth  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 GRID = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "video" / "grid"

@@ -5,10 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from pipeline import faults as F
+from pipeline.demo import faults as F
 from pipeline import headmotion as H
 from pipeline.errors import DataError, InputError
-from pipeline.simulate import demo_sessions
+from pipeline.demo.simulate import demo_sessions
 from pipeline.sweep import Sweep
 
 PATTERNS = ["p-a", "p-ih", "t-e", "t-oh", "k-i", "k-uh", "f-o", "f-oeh", "s-u", "s-yh", "sh-eh",
@@ -154,7 +154,7 @@ def test_reference_slip_rejects_the_sweep_with_its_time():
 
 @pytest.fixture(scope="module")
 def corpus(tmp_path_factory):
-    from pipeline.simulate import simulate_speaker
+    from pipeline.demo.simulate import simulate_speaker
 
     folder = tmp_path_factory.mktemp("faults") / "demo"
     simulate_speaker(folder, "demo", {**CFG, "faults": True})
@@ -261,7 +261,7 @@ def test_fault_corpus_builds_and_every_fault_gets_its_answer(tmp_path):
 
     from test_hardening import copy_project, snakemake
 
-    from pipeline.report import coverage, sweep_flags, sweep_patterns, sweep_statuses
+    from pipeline.reporting.report import coverage, sweep_flags, sweep_patterns, sweep_statuses
     from pipeline.session import safe_sweep_id
 
     def project(name, faults):

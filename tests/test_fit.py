@@ -215,10 +215,10 @@ def test_predict_batched(truth_db):
 
 
 def test_virtual_speaker_truth():
-    """The virtual speaker's own model (pipeline.simulate), noise SD 0.01: the fit reaches the
+    """The virtual speaker's own model (pipeline.demo.simulate), noise SD 0.01: the fit reaches the
     noise floor and the truth wherever the data determine it; in LLipR (every D = 1, ideals 0
     except f) the consonants' D cannot show (their ideal equals every context's)."""
-    from pipeline.simulate import ground_truth_model
+    from pipeline.demo.simulate import ground_truth_model
 
     gt = ground_truth_model()
     I = {p: gt[p]["I"] for p in PARAMETERS}

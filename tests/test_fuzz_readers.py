@@ -1,13 +1,12 @@
 """Binary readers under fuzzing (issue 7 item 5): a valid sweep or the project's own error,
 never another exception, a hang or unbounded memory.
 
-The bounded run (``benchmarks/fuzz_readers.py``: worker process under RLIMIT_AS, per-input
+The bounded run (``tests/helpers/fuzz_readers.py``: worker process under RLIMIT_AS, per-input
 time limit) runs here with a small count; the property tests add round trips of random
 valid data. tests/test_io_fuzz.py mutates every reader's files in-process; this file adds
 the process isolation, random (not only mutated) inputs and the properties.
 """
 
-import importlib.util
 import random
 import tempfile
 from pathlib import Path
@@ -19,11 +18,7 @@ from hypothesis import strategies as st
 
 from pipeline.errors import PipelineError
 
-ROOT = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("fuzz_readers", ROOT / "benchmarks" /
-                                               "fuzz_readers.py")
-FZ = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(FZ)
+from helpers import fuzz_readers as FZ
 
 SETTINGS = settings(max_examples=80, deadline=None, database=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,

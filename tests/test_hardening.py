@@ -92,7 +92,7 @@ def copy_project(dst: Path) -> Path:
 def make_raw(folder: Path, patterns=PATTERNS, ids=None) -> Path:
     """A lab-style raw folder from the virtual speaker (AG100 + TextGrids, no video); ``ids``
     renames the pattern sweeps in session.yaml (the files stay)."""
-    from pipeline.simulate import simulate_speaker
+    from pipeline.demo.simulate import simulate_speaker
 
     cfg = {"enabled": True, "speaker": "lab", "seed": 5, "noise_mm": 0.08,
            "quantisation_mm": 0.25, "head_motion": True, "dropouts": True, "video": False,

@@ -10,7 +10,7 @@ import pytest
 
 from pipeline import headmotion as H
 from pipeline.errors import DataError
-from pipeline.geometry import COILS
+from pipeline.demo.geometry import COILS
 from pipeline.sweep import Sweep, read_status, read_sweep, write_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -24,7 +24,7 @@ def _corpus(tmp_path_factory, name, **cfg):
     """Write a small demo corpus, read it back through the AG100 reader: (sweeps, truth)."""
     from pipeline.io import read_session_sweep
     from pipeline.session import load_session
-    from pipeline.simulate import load_ground_truth, simulate_speaker
+    from pipeline.demo.simulate import load_ground_truth, simulate_speaker
 
     demo = {"seed": 11, "noise_mm": 0.0, "quantisation_mm": 0.0, "dropouts": False,
             "head_motion": True, "video": False, "patterns": PATTERNS, **cfg}
@@ -264,7 +264,7 @@ def test_step_rejects_all_nan_reference_and_passes_rejections_on(tmp_path):
 def test_reference_from_raw_files_equals_reference_from_ingested_sweeps(tmp_path):
     """The workflow's reference step reads the rest trials' raw files itself (rule
     reference_frame); it must give the reference the ingested sweeps give."""
-    from pipeline.simulate import simulate_speaker
+    from pipeline.demo.simulate import simulate_speaker
 
     folder = tmp_path / "demo"
     simulate_speaker(folder, "demo", {"seed": 5, "video": False, "patterns": ["p-a"]})
@@ -296,7 +296,7 @@ def test_bite_plate_occlusal_plane_rotation(plate):
     """A bite-plate trial with plate coils gives the occlusal plane for the final rotation:
     the plate comes out along +x, and every coil of every sweep equals the truth turned by
     minus the plane's head-fixed angle (filters off for the articulators: within 0.05 mm)."""
-    from pipeline.simulate import OCCLUSAL_PLANE_DEG
+    from pipeline.demo.simulate import OCCLUSAL_PLANE_DEG
 
     sweeps, truth = plate
     bp = sweeps["biteplate"]

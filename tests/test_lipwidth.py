@@ -9,7 +9,8 @@ import pytest
 
 cv2 = pytest.importorskip("cv2")
 
-from pipeline import lipwidth, videosynth  # noqa: E402
+from pipeline import lipwidth  # noqa: E402
+from pipeline.demo import videosynth  # noqa: E402
 from pipeline.cli import main  # noqa: E402
 from pipeline.sweep import (Sweep, read_stage_h5, write_rejected, write_stage_h5,  # noqa: E402
                             write_sweep)

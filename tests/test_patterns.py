@@ -1,7 +1,6 @@
 """The pattern database: holes, duplicates, rejected sweeps, HDF5 + CSV; end to end on the
-virtual speaker (small fixture; the full corpus is benchmarks/check_targets_demo.py)."""
+virtual speaker (small fixture; the full corpus is tests/helpers/check_targets_demo.py)."""
 
-import importlib.util
 import sys
 from pathlib import Path
 
@@ -76,12 +75,9 @@ def test_holes_duplicates_and_rejections(tmp_path):
 
 
 def _check_module():
-    spec = importlib.util.spec_from_file_location("check_targets_demo",
-                                                  ROOT / "benchmarks" / "check_targets_demo.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["check_targets_demo"] = mod  # worker processes pickle its functions by name
-    spec.loader.exec_module(mod)
-    return mod
+    from helpers import check_targets_demo
+
+    return check_targets_demo
 
 
 FIXTURE = ["p-a", "t-i", "f-u", "f-a", "k-oe", "l-eh", "sh-y", "ch-i", "x-o", "s-oh"]
@@ -89,7 +85,7 @@ FIXTURE = ["p-a", "t-i", "f-u", "f-a", "k-oe", "l-eh", "sh-y", "ch-i", "x-o", "s
 
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory):
-    pytest.importorskip("pipeline.simulate")
+    pytest.importorskip("pipeline.demo.simulate")
     mod = _check_module()
 
     def plant_fault(raw):
@@ -125,7 +121,7 @@ def test_end_to_end_on_the_virtual_speaker(demo_run):
 
 
 def test_end_to_end_without_labels(tmp_path):
-    pytest.importorskip("pipeline.simulate")
+    pytest.importorskip("pipeline.demo.simulate")
     mod = _check_module()
     res = mod.run_demo(tmp_path, FIXTURE, labels=False, video=False, threads=2)
     ev = mod.evaluate(res, renormalise_truth=True)

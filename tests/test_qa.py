@@ -252,7 +252,7 @@ def test_qa_plot_of_a_good_pattern(corpus):
 
 
 def test_qa_summary_uses_normalisation_and_thumbnails(corpus):
-    from pipeline.qa import load_normalisation_doc, load_sweep_qa, render_pattern_qa
+    from pipeline.reporting.qa import load_normalisation_doc, load_sweep_qa, render_pattern_qa
 
     root, rows = corpus
     d = root / "derived" / "demo"
@@ -269,7 +269,7 @@ def test_qa_summary_uses_normalisation_and_thumbnails(corpus):
 
 
 def test_qa_of_rejected_pattern_says_why(corpus):
-    from pipeline.qa import load_sweep_qa, render_pattern_qa, _status_text
+    from pipeline.reporting.qa import load_sweep_qa, render_pattern_qa, _status_text
 
     root, rows = corpus
     d = root / "derived" / "demo"
@@ -297,7 +297,7 @@ def test_qa_with_everything_missing(tmp_path):
 
 
 def test_two_sweeps_first_valid_drawn_and_other_listed(corpus):
-    from pipeline.qa import choose_sweep, load_sweep_qa, _status_text
+    from pipeline.reporting.qa import choose_sweep, load_sweep_qa, _status_text
 
     root, rows = corpus
     d = root / "derived" / "demo"
@@ -312,7 +312,7 @@ def test_two_sweeps_first_valid_drawn_and_other_listed(corpus):
 
 
 def test_rigidity_deviation_recomputed_without_qc():
-    from pipeline.qa import rigidity_deviation_mm
+    from pipeline.reporting.qa import rigidity_deviation_mm
     from pipeline.sweep import Sweep
 
     n = 100
@@ -326,13 +326,13 @@ def test_rigidity_deviation_recomputed_without_qc():
 
 
 def test_frame_index_uses_fps_and_offset():
-    from pipeline.qa import frame_index
+    from pipeline.reporting.qa import frame_index
 
     assert list(frame_index([0.1, 0.5, 1.02], 25.0, 0.1)) == [0, 10, 23]
 
 
 def test_generic_normalisation_fallback():
-    from pipeline.qa import _generic_normalise
+    from pipeline.reporting.qa import _generic_normalise
 
     sec = {"raw": [72.0, 60.0, 48.0], "norm": [-1.0, 0.0, 1.0]}
     assert np.allclose(_generic_normalise("LipW", [60.0, 54.0, 48.0], sec), [0.0, 0.5, 1.0])
@@ -341,7 +341,7 @@ def test_generic_normalisation_fallback():
 
 
 def test_nice_ticks_and_labels():
-    from pipeline.qa import nice_ticks, tick_labels
+    from pipeline.reporting.qa import nice_ticks, tick_labels
 
     assert list(nice_ticks(0.0, 2.95, 7)) == [0.0, 0.5, 1.0, 1.5, 2.0, 2.5]
     assert list(nice_ticks(-75.0, 35.0, 7)) == [-60.0, -40.0, -20.0, 0.0, 20.0]
@@ -353,7 +353,7 @@ def test_nice_ticks_and_labels():
 def test_canvas_pastes_images_exactly_and_writes_strings():
     import cv2
 
-    from pipeline.qa import Canvas, Panel
+    from pipeline.reporting.qa import Canvas, Panel
 
     cv = Canvas(300, 200)
     p = Panel(cv, (40, 20, 200, 120), (0.0, 1.0), (0.0, 1.0))
@@ -373,7 +373,7 @@ def test_canvas_pastes_images_exactly_and_writes_strings():
 def test_every_panel_of_the_pattern_figure_is_drawn(corpus):
     import cv2
 
-    from pipeline.qa import LAYOUT_PX, load_normalisation_doc, load_sweep_qa, render_pattern_qa
+    from pipeline.reporting.qa import LAYOUT_PX, load_normalisation_doc, load_sweep_qa, render_pattern_qa
 
     root, rows = corpus
     d = root / "derived" / "demo"

@@ -107,7 +107,7 @@ def test_report_sections(built):
 
 
 def test_coverage_lists_each_rejected_sweep_once_with_first_stage(built):
-    from pipeline.report import coverage, sweep_patterns, sweep_statuses
+    from pipeline.reporting.report import coverage, sweep_patterns, sweep_statuses
 
     root, rows, _, _ = built
     st = sweep_statuses(root / "derived", "demo")
@@ -145,7 +145,7 @@ def test_demo_check_passes_on_exact_truth(built):
 
 
 def test_demo_check_fails_beyond_tolerance(built, tmp_path):
-    from pipeline.report import demo_check
+    from pipeline.reporting.report import demo_check
 
     root, rows, _, _ = built
     import test_qa
@@ -229,7 +229,7 @@ def test_report_in_headless_chromium(built, tmp_path):
 
 
 def test_model_loading_both_forms(built, tmp_path):
-    from pipeline.report import load_model_doc
+    from pipeline.reporting.report import load_model_doc
     import test_qa
 
     root, _, _, _ = built
@@ -255,8 +255,8 @@ def test_pattern_of_a_rejected_sweep_from_records_and_session(tmp_path):
     import yaml
 
     from pipeline.config import load_config
-    from pipeline.report import coverage, sweep_patterns, sweep_statuses
-    from pipeline.simulate import demo_sessions
+    from pipeline.reporting.report import coverage, sweep_patterns, sweep_statuses
+    from pipeline.demo.simulate import demo_sessions
     from pipeline.sweep import write_rejected
 
     cfg = load_config(ROOT / "config" / "config.yaml")
@@ -286,7 +286,7 @@ def test_predictions_agree_with_the_fit_module(built):
     """The report's equation-2 predictions are the fit's own (same chains, same positions)."""
     from pipeline.fit import predict, problem_from_db
     from pipeline.patterndb import load_pattern_db
-    from pipeline.report import load_model_doc, predict_db
+    from pipeline.reporting.report import load_model_doc, predict_db
 
     root, _, _, _ = built
     d = root / "derived" / "demo"
@@ -314,7 +314,7 @@ def test_report_with_a_figure_process_is_the_same_page(built):
 def test_gallery_uses_the_qa_steps_thumbnail(tmp_path):
     import base64
 
-    from pipeline.report import qa_thumbnails
+    from pipeline.reporting.report import qa_thumbnails
 
     png, jpg = tmp_path / "p-a.png", tmp_path / "p-a.thumb.jpg"
     png.write_bytes(b"not read")

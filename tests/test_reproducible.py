@@ -2,12 +2,11 @@
 database and model files, and every output records code version, config hash and input hashes.
 
 The comparison rules (content, not bytes, for HDF5; wall-clock ``time_s`` left out) are in
-scripts/compare_outputs.py and docs/REPRODUCIBILITY.md.
+tests/helpers/compare_outputs.py and docs/REPRODUCIBILITY.md.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import shutil
@@ -29,15 +28,7 @@ def _per_sweep(files) -> list:
     return [k for k in files if k.endswith(".h5") and k.split("/")[1] in STAGES]
 
 
-def _load_compare():
-    spec = importlib.util.spec_from_file_location("compare_outputs",
-                                                  ROOT / "scripts" / "compare_outputs.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-cmp = _load_compare()
+from helpers import compare_outputs as cmp  # noqa: E402
 
 
 # ---------------------------------------------------------------------------------------------
@@ -136,7 +127,7 @@ def snapshot_project(dst: Path) -> Path:
     else:
         (dst / "resources" / model.name).write_text(
             json.dumps({"unavailable": "test fixture without video"}))
-    shutil.copy2(ROOT / "scripts" / "fixture_tiny.yaml", dst / "fixture.yaml")
+    shutil.copy2(ROOT / ".test" / "config_tiny" / "config.yaml", dst / "fixture.yaml")
     return dst
 
 

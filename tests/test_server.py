@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from pipeline.server import ENV, run_via_server, start, stop
+from pipeline.jobserver.server import ENV, run_via_server, start, stop
 
 
 @pytest.fixture(scope="module")

@@ -5,8 +5,8 @@ import importlib.util
 import numpy as np
 import pytest
 
-from pipeline import geometry as G
-from pipeline import simulate as S
+from pipeline.demo import geometry as G
+from pipeline.demo import simulate as S
 from pipeline.config import validate
 from pipeline.dominance import dominance_targets
 from pipeline.inventory import PARAM_RANGE, PARAMETERS, PATTERN_IDS, VISEME_IDS, pattern_phones
@@ -191,8 +191,8 @@ def test_full_corpus_without_video(tmp_path):
     assert (tmp_path / "demo" / "DEMOA.PRT").is_file()
 
 
-@pytest.mark.skipif(importlib.util.find_spec("pipeline.videosynth") is None,
-                    reason="pipeline.videosynth (lip-width issue) not available")
+@pytest.mark.skipif(importlib.util.find_spec("pipeline.demo.videosynth") is None,
+                    reason="pipeline.demo.videosynth (lip-width issue) not available")
 def test_video_hook_stores_true_widths(tmp_path):
     cfg = {**SMALL, "video": True, "patterns": ["p-u"]}
     S.simulate_speaker(tmp_path / "v", "demo", cfg)

@@ -9,7 +9,8 @@ cv2 = pytest.importorskip("cv2")
 pytest.importorskip("skimage")
 
 from pipeline.video import decode_frames
-from pipeline import facemesh, lipwidth, videosynth  # noqa: E402
+from pipeline import facemesh, lipwidth  # noqa: E402
+from pipeline.demo import videosynth  # noqa: E402
 
 MODEL = Path(__file__).resolve().parents[1] / "resources" / "face_landmark.tflite"
 

@@ -52,7 +52,7 @@ def target_times(targets: dict) -> list[tuple[float, str]]:
 def _frames_at(video, indices):
     """``{index: BGR frame}``: read up to the last one in order (a sweep's video is short;
     cheaper here than seeking, and exact for any codec)."""
-    from pipeline.qa import read_frames
+    from pipeline.reporting.qa import read_frames
 
     return read_frames(str(video), indices)
 
@@ -92,7 +92,7 @@ def render(sweep: str, lw, lw_note: str, tg, tg_note: str, targets, thumbs, out)
     """Draw the figure with the QA pixel canvas (figure-level artists, strings by PIL)."""
     import numpy as np
 
-    from pipeline.qa import Canvas, Panel, legend, nice_ticks
+    from pipeline.reporting.qa import Canvas, Panel, legend, nice_ticks
 
     tw = max([im.shape[1] for im, _ in thumbs] or [0])
     width = max(MIN_WIDTH_PX, 20 + len(thumbs) * (tw + 8))

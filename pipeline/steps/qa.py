@@ -28,7 +28,7 @@ def _nth(lst, i):
 
 def run(args) -> int:
     setup_logging()
-    from pipeline.qa import load_normalisation_doc, load_sweep_qa, render_pattern_qa
+    from pipeline.reporting.qa import load_normalisation_doc, load_sweep_qa, render_pattern_qa
 
     n = max(len(args.headcorrect), len(args.parameters), len(args.segments), len(args.targets))
     sweeps = []

@@ -30,7 +30,7 @@ def run(args) -> int:
     setup_logging()
     if args.demo_check:
         from pipeline.atomic import write_json
-        from pipeline.report import demo_check
+        from pipeline.reporting.report import demo_check
 
         missing = [n for n in ("db", "truth") if getattr(args, n) is None]
         if missing:
@@ -45,7 +45,7 @@ def run(args) -> int:
                  {k: v.get("pass") for k, v in res["db"].items()}, res["head"].get("pass"),
                  res["lipwidth"].get("pass"))
         return 0
-    from pipeline.report import build_report
+    from pipeline.reporting.report import build_report
 
     build_report(args.derived, args.reports, [s for s in args.speakers if s],
                  [f for f in args.demo_check_files if f], out=args.out,

@@ -18,7 +18,7 @@ def run(args) -> int:
     import time
 
     from pipeline.config import validate
-    from pipeline.simulate import simulate_speaker
+    from pipeline.demo.simulate import simulate_speaker
 
     setup_logging()
     opts = parse_options(args)

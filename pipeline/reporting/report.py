@@ -35,7 +35,7 @@ import numpy as np
 from pipeline.inventory import (CONSONANT_IDS, PARAM_RANGE, PARAMETERS, PATTERN_IDS, VISEME_IDS,
                                 VOWEL_IDS, VOWELS)
 
-log = logging.getLogger("pipeline.report")
+log = logging.getLogger("pipeline.reporting.report")
 
 STAGE_ORDER = ("ingest", "headcorrect", "lipwidth", "segments", "parameters", "targets")
 #: Issue 6 tolerances for the demo check.
@@ -693,7 +693,7 @@ def gather_coil_samples(derived, speaker: str, statuses: dict, norm: dict | None
     width / lip x pairs at the LipW target frames. Only sweeps whose stages are ok."""
     from pipeline.errors import PipelineError
     from pipeline.pca import coil_features
-    from pipeline.qa import normalise_values
+    from pipeline.reporting.qa import normalise_values
     from pipeline.sweep import read_stage_h5, read_sweep
 
     base = Path(derived) / speaker
@@ -1187,7 +1187,7 @@ def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True,
     them here."""
     from pipeline.errors import PipelineError
     from pipeline.patterndb import load_pattern_db
-    from pipeline.qa import load_normalisation_doc
+    from pipeline.reporting.qa import load_normalisation_doc
 
     d = Path(derived) / speaker
     parts = [f'<h2 id="spk-{esc(speaker)}">Speaker {esc(speaker)}</h2>']

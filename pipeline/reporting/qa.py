@@ -28,7 +28,7 @@ import numpy as np
 
 from pipeline.inventory import PARAM_RANGE, PARAMETERS
 
-log = logging.getLogger("pipeline.qa")
+log = logging.getLogger("pipeline.reporting.qa")
 
 #: Default coil plot limits, mm, head frame: ((x_min, x_max), (y_min, y_max)). Wide enough for
 #: the nose root above the incisor and the tongue dorsum behind it on an adult speaker.

@@ -2,7 +2,7 @@
 
 Six normalised motion parameters follow a ground-truth dominance model (equation 2) over each
 CVCVCVCV pattern, with natural phone durations, 60 % holds and smooth transitions
-(``pipeline.trajectory``); ``pipeline.geometry`` turns them into head-fixed coil positions;
+(``pipeline.trajectory``); ``pipeline.demo.geometry`` turns them into head-fixed coil positions;
 slow rigid head motion, sensor noise, 0.25 mm quantisation and short dropouts make the device
 data, written as the AG100 family at 200 Hz with a Praat TextGrid per sweep, ``session.yaml``
 and ``ground_truth.h5`` (read by the workflow only in evaluation). Deterministic for a seed:
@@ -107,7 +107,7 @@ def demo_sessions(demo_cfg: dict) -> dict:
             "sweeps": sweeps,
         }
         if demo_cfg.get("faults"):  # issue 7: a duplicated sweep, an unsafe sweep name
-            from pipeline.faults import fault_session_doc, plan_faults
+            from pipeline.demo.faults import fault_session_doc, plan_faults
 
             doc = fault_session_doc(doc, plan_faults(doc, int(demo_cfg.get("seed", 20031))))
         out[spk] = (f"{spk}/session.yaml", doc)
@@ -260,7 +260,7 @@ def simulate_sweep(row: dict, model: dict, demo_cfg: dict, seed_seq) -> dict:
     """
     import numpy as np
 
-    from pipeline.geometry import coil_positions_mm, rotate_mm
+    from pipeline.demo.geometry import coil_positions_mm, rotate_mm
     from pipeline.inventory import PARAMETERS
     from pipeline.trajectory import hold_intervals, track
 
@@ -332,11 +332,11 @@ def apply_faults(sims: list[dict], demo_cfg: dict, seed: int) -> list[dict]:
     """Hook for the fault corpus: may mutate chosen simulated sweeps before they are written.
 
     With ``demo_cfg["faults"]`` false the clean list is returned unchanged; else the signal
-    faults of ``pipeline.faults.plan_faults`` are applied (slip, dropouts, spikes).
+    faults of ``pipeline.demo.faults.plan_faults`` are applied (slip, dropouts, spikes).
     """
     if not demo_cfg.get("faults"):
         return sims
-    from pipeline.faults import apply_signal_faults, plan_faults
+    from pipeline.demo.faults import apply_signal_faults, plan_faults
 
     clean = next(iter(demo_sessions({**demo_cfg, "faults": False}).values()))[1]
     return apply_signal_faults(sims, plan_faults(clean, seed))
@@ -393,7 +393,7 @@ def _write_sweep_files(folder, sim: dict, entry: dict, video_seed: int) -> dict:
         p = {k: np.interp(frame_t, sim["t_s"], v) for k, v in sim["params"].items()}
         sim["frame_t_s"] = frame_t
         try:
-            from pipeline.videosynth import write_demo_video
+            from pipeline.demo.videosynth import write_demo_video
         except ImportError:
             write_demo_video = None  # the lip-width issue adds it; the hook stays
         if write_demo_video is not None:
@@ -455,7 +455,7 @@ def simulate_speaker(out_folder, speaker: str, demo_cfg: dict, threads: int = 1)
         write_ag100_protocol(out, study, recs, fs_hz=FS_HZ)
     write_ground_truth(out / "ground_truth.h5", model, sims, demo_cfg, speaker)
     if faults:  # file faults (truncations, missing files...) and faults.json / FAULTS.md
-        from pipeline.faults import apply_faults as apply_file_faults, plan_faults
+        from pipeline.demo.faults import apply_faults as apply_file_faults, plan_faults
 
         apply_file_faults(out, clean_doc, plan_faults(clean_doc, seed))
     write_text(out / "session.yaml", yaml.safe_dump(doc, sort_keys=False))
@@ -472,7 +472,7 @@ def write_ground_truth(path, model: dict, sims: list[dict], demo_cfg: dict, spea
     import numpy as np
 
     from pipeline.atomic import atomic_path
-    from pipeline.geometry import COILS, Geometry
+    from pipeline.demo.geometry import COILS, Geometry
 
     sdt = h5py.string_dtype("utf-8")
     with atomic_path(path, suffix=".tmp.h5") as tmp:

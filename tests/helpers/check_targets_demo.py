@@ -1,6 +1,6 @@
 """Check the targets stages on the virtual speaker: the pattern database against the truth.
 
-    python benchmarks/check_targets_demo.py [--patterns p-a,t-i,...] [--no-labels] [--video]
+    python tests/helpers/check_targets_demo.py [--patterns p-a,t-i,...] [--no-labels] [--video]
                                             [--workdir DIR] [--threads N]
 
 Simulates the demo corpus (all 135 patterns unless ``--patterns``), runs every per-sweep step
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
@@ -95,7 +95,7 @@ def run_demo(workdir, patterns=None, labels=True, video=False, threads=1, seed=2
     import yaml
 
     from pipeline.session import load_session, sweep_sheet
-    from pipeline.simulate import simulate_speaker
+    from pipeline.demo.simulate import simulate_speaker
 
     work = Path(workdir)
     raw = work / "raw" / "demo"
@@ -164,7 +164,7 @@ def evaluate(res: dict, renormalise_truth: bool = False) -> dict:
     from pipeline.inventory import CONSONANT_IDS, VOWEL_IDS
     from pipeline.normalise import anchors, normalise
     from pipeline.patterndb import load_pattern_db
-    from pipeline.simulate import load_ground_truth
+    from pipeline.demo.simulate import load_ground_truth
     from pipeline.sweep import read_stage_h5
 
     db = load_pattern_db(res["derived"] / "pattern_db.h5")

@@ -22,10 +22,10 @@ import socket
 import sys
 import time
 
-# the client is pipeline/_client.py (C modules only: every job's Python imports it)
-from pipeline._client import HDR as _HDR
-from pipeline._client import decode_request, run_via_server  # noqa: F401 (API)
-from pipeline._client import recv_exact as _recv_exact
+# the client is pipeline/jobserver/client.py (C modules only: every job's Python imports it)
+from pipeline.jobserver.client import HDR as _HDR
+from pipeline.jobserver.client import decode_request, run_via_server  # noqa: F401 (API)
+from pipeline.jobserver.client import recv_exact as _recv_exact
 
 ENV = "MASSY_PIPELINE_SERVER"
 TIMES_ENV = "MASSY_JOB_TIMES"  # a file: one JSON line per job (step, wall s, CPU s), for benchmarks
@@ -149,7 +149,7 @@ def _warm_up() -> None:
     except Exception:  # only speed is at stake
         pass
     try:  # the QA figures' own first use (their modules, fonts, PIL, PNG encoder): ~0.1 s each
-        from pipeline.qa import warm_up
+        from pipeline.reporting.qa import warm_up
 
         warm_up()
     except Exception:
@@ -163,7 +163,7 @@ def _package_modules() -> list[str]:
 
     import pipeline
 
-    skip = {"pipeline.__main__", "pipeline.server"}
+    skip = {"pipeline.__main__", "pipeline.jobserver.server"}
     return [m.name for m in pkgutil.walk_packages(pipeline.__path__, "pipeline.")
             if m.name not in skip]
 

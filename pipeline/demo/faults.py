@@ -1,7 +1,7 @@
 """The fault corpus (issue 7; docs/HARDENING.md): the virtual speaker's recordings with the
 faults labs meet, each documented beside the corpus in ``faults.json`` and ``FAULTS.md``.
 
-Three kinds of fault, applied at three moments by ``pipeline.simulate`` when ``demo.faults``
+Three kinds of fault, applied at three moments by ``pipeline.demo.simulate`` when ``demo.faults``
 is true:
 
 - session faults change the session document (a duplicated sweep, a sweep name unsafe in
@@ -21,7 +21,7 @@ from __future__ import annotations
 import json
 import random
 
-#: AG100 channel index (0-based) of each demo coil role (pipeline.simulate.CHANNELS).
+#: AG100 channel index (0-based) of each demo coil role (pipeline.demo.simulate.CHANNELS).
 COIL = {"nose": 0, "upper_incisor": 1, "upper_lip": 2, "lower_lip": 3, "jaw": 4,
         "tongue_tip": 5, "tongue_blade": 6, "tongue_dorsum": 7}
 #: Every fault: (name, needs video, what the pipeline should answer). Order = priority when

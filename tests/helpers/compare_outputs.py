@@ -1,7 +1,7 @@
 """Compare two workflow output trees, and check that every output records its provenance.
 
-    python scripts/compare_outputs.py DIR_A DIR_B [--digits N] [--json OUT]
-    python scripts/compare_outputs.py --provenance DIR
+    python tests/helpers/compare_outputs.py DIR_A DIR_B [--digits N] [--json OUT]
+    python tests/helpers/compare_outputs.py --provenance DIR
 
 ``DIR_A``/``DIR_B`` are two ``derived/`` folders built from the same raw data (two local runs, or
 a local and a SLURM run). HDF5 files are compared by content (every group, dataset, dtype,

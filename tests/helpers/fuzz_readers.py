@@ -1,6 +1,6 @@
 """Bounded, seeded fuzz run of the binary readers (issue 7 item 5; docs/HARDENING.md).
 
-    python benchmarks/fuzz_readers.py [--n 10000] [--seed 1] [--readers ag100,est,pos,ssff]
+    python tests/helpers/fuzz_readers.py [--n 10000] [--seed 1] [--readers ag100,est,pos,ssff]
 
 Per reader: ``n`` inputs, half random bytes (with the format's magic or header start half of
 the time) and half mutations of valid files (cuts, flips, inserted bytes and tokens, edited
@@ -26,7 +26,7 @@ import time
 import traceback
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 

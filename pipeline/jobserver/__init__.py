@@ -1,0 +1,1 @@
+"""The fork server that runs the workflow's jobs in pre-imported processes (client, server, the application's hook)."""

@@ -1,0 +1,1 @@
+"""Test helpers shared by tests and by hand-run checks (fuzzer, output comparison, demo check)."""
