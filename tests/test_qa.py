@@ -396,7 +396,7 @@ def test_lipwidth_qa_figure_has_the_track_and_the_thumbnails(corpus, tmp_path):
     import cv2
 
     from pipeline.sweep import read_stage_h5
-    from pipeline.steps import lipwidth_qa
+    from pipeline.reporting import lipwidth_qa
 
     root, rows = corpus
     d = root / "derived" / "demo"

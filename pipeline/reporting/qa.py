@@ -1159,7 +1159,7 @@ def warm_up() -> None:
     import importlib
 
     for mod in ("pipeline.normalise", "pipeline.inventory", "pipeline.atomic",
-                "pipeline.steps.qa", "pipeline.steps.lipwidth_qa", "PIL.ImageDraw"):
+                "pipeline.steps.qa", "pipeline.reporting.lipwidth_qa", "PIL.ImageDraw"):
         try:
             importlib.import_module(mod)
         except ImportError:
