@@ -1,4 +1,4 @@
-"""QA figure per pattern (issue 6 item 2) on fixture files written to the stage contracts.
+"""QA figure per pattern on fixture files written to the stage contracts.
 
 ``make_corpus`` is also used by tests/test_report.py: it writes a small derived/ tree with
 every per-sweep output, the aggregates and a few rejections, as the stages would.
@@ -329,45 +329,6 @@ def test_frame_index_uses_fps_and_offset():
     from pipeline.reporting.qa import frame_index
 
     assert list(frame_index([0.1, 0.5, 1.02], 25.0, 0.1)) == [0, 10, 23]
-
-
-def test_generic_normalisation_fallback():
-    from pipeline.reporting.qa import _generic_normalise
-
-    sec = {"raw": [72.0, 60.0, 48.0], "norm": [-1.0, 0.0, 1.0]}
-    assert np.allclose(_generic_normalise("LipW", [60.0, 54.0, 48.0], sec), [0.0, 0.5, 1.0])
-    assert np.allclose(_generic_normalise("LJawH", [0.0, 5.0], {"raw_min": 0, "raw_max": 10}),
-                       [0.0, 0.5])
-
-
-def test_nice_ticks_and_labels():
-    from pipeline.reporting.qa import nice_ticks, tick_labels
-
-    assert list(nice_ticks(0.0, 2.95, 7)) == [0.0, 0.5, 1.0, 1.5, 2.0, 2.5]
-    assert list(nice_ticks(-75.0, 35.0, 7)) == [-60.0, -40.0, -20.0, 0.0, 20.0]
-    assert len(nice_ticks(57.3, 61.8, 8)) <= 8 and nice_ticks(5.0, 5.0).tolist() == [5.0]
-    assert tick_labels([0.0, 0.5, 1.0]) == ["0.0", "0.5", "1.0"]
-    assert tick_labels([-40.0, 0.0, 40.0]) == ["-40", "0", "40"]
-
-
-def test_canvas_pastes_images_exactly_and_writes_strings():
-    import cv2
-
-    from pipeline.reporting.qa import Canvas, Panel
-
-    cv = Canvas(300, 200)
-    p = Panel(cv, (40, 20, 200, 120), (0.0, 1.0), (0.0, 1.0))
-    p.frame([0.0, 0.5, 1.0], [0.0, 1.0], grid="xy")
-    p.line([0.0, 1.0], [0.0, 1.0], color="#c00")
-    p.ylabel("upwards")
-    cv.text(150, 180, "a string", 9.0, anchor="mm")
-    thumb = np.random.default_rng(0).integers(0, 255, (20, 30, 3), dtype=np.uint8)
-    cv.image(5, 170, thumb)
-    img = cv2.imdecode(np.frombuffer(cv.png(), np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1]
-    assert img.shape == (200, 300, 3)
-    assert np.array_equal(img[170:190, 5:35], thumb)  # not resampled
-    assert (img[172:188, 110:190] < 128).any()  # the string
-    assert (img[60:100, 2:20] < 128).any()  # the rotated label left of the box
 
 
 def test_every_panel_of_the_pattern_figure_is_drawn(corpus):

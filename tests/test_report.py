@@ -238,14 +238,13 @@ def test_model_loading_both_forms(built, tmp_path):
     assert set(m) == set(PARAMETERS)
     assert np.allclose(m["LipH"]["I"], I["LipH"]) and np.allclose(m["LipH"]["D"], D["LipH"])
     assert m["LipH"]["identifiable"].dtype == bool and m["LipH"]["rmse"] == pytest.approx(0.02)
-    # a plain JSON twin with per-viseme dicts, no HDF5 beside it
-    from pipeline.inventory import VISEME_IDS
+    # the JSON twin alone (no HDF5 beside it), read by the same reader
+    from pipeline.fit import load_model, save_model
 
-    doc = {"visemes": list(VISEME_IDS), "parameters": {"LJawH": {
-        "I": {v: 0.5 for v in VISEME_IDS}, "D": {v: 1.0 for v in VISEME_IDS}, "rmse": 0.1}}}
-    (tmp_path / "m.json").write_text(json.dumps(doc))
+    save_model(tmp_path / "full.h5", load_model(root / "derived" / "demo" / "models" /
+                                                "dominance.h5"), json_path=tmp_path / "m.json")
     m2 = load_model_doc(tmp_path / "m.h5")
-    assert list(m2) == ["LJawH"] and np.allclose(m2["LJawH"]["I"], 0.5)
+    assert set(m2) == set(PARAMETERS) and np.allclose(m2["LipH"]["I"], I["LipH"])
     assert load_model_doc(tmp_path / "absent.h5") is None
 
 

@@ -91,7 +91,7 @@ def render(sweep: str, lw, lw_note: str, tg, tg_note: str, targets, thumbs, out)
     """Draw the figure with the QA pixel canvas (figure-level artists, strings by PIL)."""
     import numpy as np
 
-    from pipeline.reporting.qa import Canvas, Panel, legend, nice_ticks
+    from pipeline.reporting.canvas import Canvas, Panel, legend, nice_ticks
 
     tw = max([im.shape[1] for im, _ in thumbs] or [0])
     width = max(MIN_WIDTH_PX, 20 + len(thumbs) * (tw + 8))

@@ -461,69 +461,30 @@ def db_heatmaps_uri(db) -> str:
     return fig_to_data_uri(fig)
 
 
-def _by_viseme(x, visemes):
-    """A per-viseme vector in VISEME_IDS order from a list (in ``visemes`` order) or a dict."""
-    if isinstance(x, dict):
-        return np.array([np.nan if x.get(v) is None else float(x[v]) for v in VISEME_IDS])
-    x = np.asarray(x, float)
-    if len(x) != len(visemes):
-        return None
-    pos = {v: i for i, v in enumerate(visemes)}
-    return np.array([x[pos[v]] if v in pos else np.nan for v in VISEME_IDS])
-
-
 def load_model_doc(path) -> dict | None:
     """``{param: {"I": (24,), "D": (24,), "identifiable": (24,) or None, "rmse", "sse", ...}}``
-    in VISEME_IDS order. Reads with ``pipeline.fit.load_model`` (the HDF5, else its JSON
-    twin); falls back to the plain JSON twin (``dominance.h5`` -> ``dominance.json``)."""
+    in VISEME_IDS order, read with ``pipeline.fit.load_model`` (the HDF5, else its JSON twin
+    ``dominance.h5`` -> ``dominance.json``); None when neither can be read."""
+    from pipeline.errors import PipelineError
+    from pipeline.fit import load_model
+
     p = Path(path)
-    cands = [c for c in (p, p.with_suffix(".json")) if c.is_file()]
-    try:
-        from pipeline.fit import load_model
-    except ImportError:
-        load_model = None
-    if load_model is not None:
-        for cand in cands:
-            try:
-                m = load_model(cand)
-            except Exception as e:  # not a model file: try the next form
-                log.warning("%s: %s", cand, e)
-                continue
-            out = {}
-            for prm in PARAMETERS:
-                if prm not in m.I:
-                    continue
-                rec = {k: v for k, v in (m.fits.get(prm) or {}).items()
-                       if not isinstance(v, (list, dict, np.ndarray))}
-                ident = (m.fits.get(prm) or {}).get("identifiable")
-                rec.update(I=np.asarray(m.I[prm], float), D=np.asarray(m.D[prm], float),
-                           identifiable=None if ident is None else np.asarray(ident, bool))
-                out[prm] = rec
-            if out:
-                return out
-    for cand in cands:
-        if cand.suffix != ".json":
-            continue
+    for cand in (c for c in (p, p.with_suffix(".json")) if c.is_file()):
         try:
-            doc = json.loads(cand.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as e:
+            m = load_model(cand)
+        except (PipelineError, OSError, ValueError, KeyError) as e:  # try the next form
             log.warning("%s: %s", cand, e)
             continue
-        params = doc.get("parameters", doc) if isinstance(doc, dict) else {}
-        visemes = list(doc.get("visemes", VISEME_IDS))
         out = {}
         for prm in PARAMETERS:
-            m = params.get(prm) if isinstance(params, dict) else None
-            if not isinstance(m, dict) or "I" not in m or "D" not in m:
+            if prm not in m.I:
                 continue
-            I, D = _by_viseme(m["I"], visemes), _by_viseme(m["D"], visemes)
-            if I is None or D is None:
-                continue
-            ident = m.get("identifiable")
-            ident = _by_viseme(ident, visemes) if ident is not None else None
-            out[prm] = {**{k: v for k, v in m.items() if not isinstance(v, (list, dict))},
-                        "I": I, "D": D,
-                        "identifiable": None if ident is None else ident.astype(bool)}
+            rec = {k: v for k, v in (m.fits.get(prm) or {}).items()
+                   if not isinstance(v, (list, dict, np.ndarray))}
+            ident = (m.fits.get(prm) or {}).get("identifiable")
+            rec.update(I=np.asarray(m.I[prm], float), D=np.asarray(m.D[prm], float),
+                       identifiable=None if ident is None else np.asarray(ident, bool))
+            out[prm] = rec
         if out:
             return out
     return None
@@ -531,19 +492,14 @@ def load_model_doc(path) -> dict | None:
 
 def predict_db(db, I, D, param: str):
     """``(measured, predicted, role)`` for the database's targets of ``param``: equation 2 on
-    each pattern's chain [C, V] * 4 at the syllable's C and V positions."""
-    from pipeline.dominance import dominance_targets
+    the chains the fit uses (``pipeline.fit.problem_from_db``)."""
+    from pipeline.fit import predict, problem_from_db
 
-    c, v, role, y = db.targets(param)
-    if y.size == 0:
-        return y, y, role
-    nc = len(CONSONANT_IDS)
-    chains = np.empty((c.size, 8), int)
-    chains[:, 0::2] = c[:, None]
-    chains[:, 1::2] = nc + v[:, None]
-    pos = 2 * (int(db.syllable) - 1) + role
-    T = dominance_targets(chains, I, D)
-    return y, T[np.arange(c.size), pos], role
+    prob = problem_from_db(db, param)
+    role = prob.pos - 2 * (int(db.syllable) - 1)
+    if prob.n == 0:
+        return prob.y, prob.y, role
+    return prob.y, predict(prob, I, D), role
 
 
 def models_uri(models: dict) -> str:
