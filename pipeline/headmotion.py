@@ -178,21 +178,6 @@ def lowpass(x: np.ndarray, fs_hz: float, cutoff_hz: float, order: int = 4) -> np
 # device faults: spikes, dropouts that read as values, reference slip (issue 7)
 
 
-def _median5(p0, p1, p2, p3, p4):
-    """Elementwise median of five arrays (a 7-exchange sorting network; NaN-free input)."""
-    def ex(a, b):
-        return np.minimum(a, b), np.maximum(a, b)
-
-    p0, p1 = ex(p0, p1)
-    p3, p4 = ex(p3, p4)
-    p0, p3 = ex(p0, p3)
-    p1, p4 = ex(p1, p4)
-    p1, p2 = ex(p1, p2)
-    p2, p3 = ex(p2, p3)
-    p1, p2 = ex(p1, p2)
-    return p2
-
-
 def find_spikes(pos_mm: np.ndarray, threshold_mm: float, width: int = 5) -> np.ndarray:
     """(n, coils) mask of samples farther than ``threshold_mm`` from the median of the
     ``width`` samples around them (a median/velocity criterion: a real articulator cannot

@@ -191,9 +191,3 @@ def phone_to_visemes(label: str, source: str = "<phone chain>", where: str = "")
                      "a German phone in SAMPA or IPA (see docs/INVENTORY.md)",
                      repr(label))
 
-
-def phone_to_viseme(label: str, source: str = "<phone chain>", where: str = "") -> str | None:
-    """Single viseme id of a phone; None for transparent phones. Diphthongs give their first
-    part (use :func:`phone_to_visemes` to keep both)."""
-    v = phone_to_visemes(label, source, where)
-    return v[0] if v else None

@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.errors import DataError
+from pipeline.lipwidth import lipw_extreme
 from pipeline.parameters import EMA_PARAMETERS
 
 FLAT_TOLERANCE = 0.05  # fraction of the segment's speed range that still counts as "minimum"
@@ -112,37 +113,6 @@ def min_motion_target(t_s, x, seg_start_s: float, seg_end_s: float, smoothing_s:
     return float(t[j]), value
 
 
-def lipw_extreme_local(t_s, width_px, seg_start_s, seg_end_s, neutral_px):
-    """``(value_px, time_s)`` of the frame inside the segment farthest from ``neutral_px``;
-    without a frame inside, the frame nearest the segment's centre. NaN when no frame."""
-    t = np.asarray(t_s, float)
-    w = np.asarray(width_px, float)
-    ok = np.isfinite(w) & np.isfinite(t)
-    t, w = t[ok], w[ok]
-    if len(t) == 0:
-        return np.nan, np.nan
-    inside = np.nonzero((t >= seg_start_s) & (t <= seg_end_s))[0]
-    if len(inside) == 0:
-        c = 0.5 * (seg_start_s + seg_end_s)
-        j = int(np.argmin(np.abs(t - c)))
-        period = np.median(np.diff(t)) if len(t) > 1 else np.inf
-        if abs(t[j] - c) > period:
-            return np.nan, np.nan
-        return float(w[j]), float(t[j])
-    ref = neutral_px if np.isfinite(neutral_px) else np.median(w)
-    j = inside[int(np.argmax(np.abs(w[inside] - ref)))]
-    return float(w[j]), float(t[j])
-
-
-def _lipw_extreme():
-    """The lip-width stage's ``lipw_extreme`` when present, else the local one."""
-    try:
-        from pipeline.lipwidth import lipw_extreme
-        return lipw_extreme
-    except ImportError:
-        return lipw_extreme_local
-
-
 def target_rows(table: dict, mode: str = "pattern", syllable: int = 3) -> list[int]:
     """Rows of a segment table whose targets are measured: the C and V of ``syllable``
     (``pattern``), or every non-pause segment (``all``)."""
@@ -174,7 +144,7 @@ def pick_targets(params: dict, table: dict, rows: list[int], smoothing_s: float 
     for p in EMA_PARAMETERS + ("LipW",):
         out[f"value_{p}"], out[f"time_{p}"] = [], []
     have_lipw = "lipw_frame_px" in params and np.isfinite(params["lipw_frame_px"]).any()
-    extreme = _lipw_extreme() if have_lipw else None
+    extreme = lipw_extreme if have_lipw else None
     for i in rows:
         s, e = float(table["start_s"][i]), float(table["end_s"][i])
         flags = []

@@ -91,15 +91,6 @@ def test_pick_targets_rows_flags_and_lipw():
         tg.pick_targets(params, table, rows, 0.02, source="seg.h5")
 
 
-def test_lipw_extreme_local():
-    ft = np.arange(10) * 0.04
-    w = np.array([60, 60, 55, 50, 52, 60, 61, 70, 60, 60], float)
-    assert tg.lipw_extreme_local(ft, w, 0.05, 0.2, 60.0) == (50.0, pytest.approx(0.12))
-    assert tg.lipw_extreme_local(ft, w, 0.2, 0.3, 60.0)[0] == 70.0
-    v, t = tg.lipw_extreme_local(ft, w, 0.081, 0.099, 60.0)  # no frame inside: nearest frame
-    assert v == 50.0 or v == 55.0
-
-
 def test_targets_step_rejects_and_passes_on(tmp_path):
     from pipeline.cli import main
     from pipeline.sweep import read_stage_h5, read_status, write_rejected, write_stage_h5

@@ -392,16 +392,13 @@ def _write_sweep_files(folder, sim: dict, entry: dict, video_seed: int) -> dict:
         frame_t = VIDEO_OFFSET_S + frames / VIDEO_FPS
         p = {k: np.interp(frame_t, sim["t_s"], v) for k, v in sim["params"].items()}
         sim["frame_t_s"] = frame_t
-        try:
-            from pipeline.demo.videosynth import write_demo_video
-        except ImportError:
-            write_demo_video = None  # the lip-width issue adds it; the hook stays
-        if write_demo_video is not None:
-            (folder / entry["video"]).parent.mkdir(parents=True, exist_ok=True)
-            sim["lipw_px"] = np.asarray(write_demo_video(folder / entry["video"], frame_t,
-                                                         p["LipW"], p["LJawH"], p["LipH"],
-                                                         video_seed), float)
-            sim["video_written"] = True
+        from pipeline.demo.videosynth import write_demo_video
+
+        (folder / entry["video"]).parent.mkdir(parents=True, exist_ok=True)
+        sim["lipw_px"] = np.asarray(write_demo_video(folder / entry["video"], frame_t,
+                                                     p["LipW"], p["LJawH"], p["LipH"],
+                                                     video_seed), float)
+        sim["video_written"] = True
     return sim
 
 

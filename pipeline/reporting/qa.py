@@ -755,10 +755,7 @@ def warm_up() -> None:
 
     for mod in ("pipeline.normalise", "pipeline.inventory", "pipeline.atomic",
                 "pipeline.steps.qa", "pipeline.reporting.lipwidth_qa", "PIL.ImageDraw"):
-        try:
-            importlib.import_module(mod)
-        except ImportError:
-            pass
+        importlib.import_module(mod)
     for size in FONT_SIZES_PT:
         _font(size)
         _font(size, bold=True)
