@@ -79,6 +79,39 @@ def validate(doc: dict, name: str, source: str = "<config>") -> dict:
     return doc
 
 
+@functools.lru_cache(maxsize=None)
+def _section_validator(name: str, section: str):
+    return _defaulting_validator(schema(name)["properties"][section])
+
+
+def section_options(section: str, doc: dict | None = None, source: str = "--options",
+                    name: str = "config") -> dict:
+    """One section of the config (``doc``; empty: all defaults) validated against its part of
+    ``schemas/<name>.schema.yaml``, with the schema's defaults filled in (a new dict). The
+    schema is the one source of the defaults: a step run by hand with a partial section gets
+    the same values as the workflow, and a misspelt key is an error, not ignored."""
+    doc = json.loads(json.dumps(doc or {}))
+    errors = sorted(_section_validator(name, section).iter_errors(doc),
+                    key=lambda e: list(e.absolute_path))
+    if errors:
+        msgs = [f"{'/'.join(map(str, [section, *e.absolute_path]))}: {e.message}" for e in errors]
+        raise ConfigError(f"{source}: invalid {name} section {section!r}:\n  "
+                          + "\n  ".join(msgs))
+    return doc
+
+
+@functools.lru_cache(maxsize=None)
+def _format_defaults_json(fmt: str) -> str:
+    props = schema("session").get("$defs", {}).get(f"{fmt}_options", {}).get("properties", {})
+    return json.dumps({k: v["default"] for k, v in props.items() if "default" in v})
+
+
+def format_defaults(fmt: str) -> dict:
+    """The defaults of a reader's ``format_options``, from the session schema
+    (``$defs/<fmt>_options``): one source for the session file and direct reader calls."""
+    return json.loads(_format_defaults_json(fmt))
+
+
 def load_config(path="config/config.yaml", overrides: dict | None = None) -> dict:
     doc = _load_yaml(path) or {}
     if overrides:

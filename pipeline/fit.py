@@ -38,6 +38,13 @@ NV = len(VISEME_IDS)
 NC = len(CONSONANT_IDS)
 D_MIN = 1e-3  # D = 0 for every viseme of a chain leaves its targets undefined
 CHAIN_LENGTH = 8
+#: scipy.optimize.least_squares settings of the fit (trust-region reflective)
+LEAST_SQUARES = {"x_scale": 1.0, "ftol": 1e-10, "xtol": 1e-10, "gtol": 1e-10, "max_nfev": 200,
+                 "tr_solver": "exact"}
+#: identifiability: residual SD floor, and 3 standard errors at most this for D and I
+SIGMA_FLOOR = 0.01
+D_TOLERANCE = 0.1
+I_TOLERANCE = 0.05
 
 
 @dataclass
@@ -290,8 +297,7 @@ def _finish(prob, x, method, starts, t0, start_sse, opts, info=None) -> FitResul
     s = float(sse(prob, I, D))
     rmse = float(np.sqrt(s / max(prob.n, 1)))
     ident, iident, D_se, I_se = identifiability(
-        prob, x, rmse, opts.get("sigma_floor", 0.01), opts.get("d_tolerance", 0.1),
-        opts.get("i_tolerance", 0.05))
+        prob, x, rmse, SIGMA_FLOOR, D_TOLERANCE, I_TOLERANCE)
     return FitResult(prob.param, I, D, s, rmse, prob.n, method, starts, time.perf_counter() - t0,
                      [float(v) for v in start_sse], ident, iident, D_se, I_se,
                      prob.observed.copy(), info or {})
@@ -304,7 +310,7 @@ def fit_least_squares(prob: Problem, starts: int = 8, seed: int = 7, margin: flo
 
     opts = dict(options or {})
     t0 = time.perf_counter()
-    lb, ub = _bounds(prob.param, margin, opts.get("d_min", D_MIN))
+    lb, ub = _bounds(prob.param, margin, D_MIN)
     rng = np.random.default_rng(seed)
     x0s = [np.clip(seed_start(prob, prob.param), lb, ub)]
     lo, hi = PARAM_RANGE[prob.param]
@@ -339,10 +345,7 @@ def fit_least_squares(prob: Problem, starts: int = 8, seed: int = 7, margin: flo
             best = x0
             continue
         r = least_squares(fun, x0[free], jac=jac, bounds=(lb[free], ub[free]), method="trf",
-                          x_scale=opts.get("x_scale", 1.0), ftol=opts.get("ftol", 1e-10),
-                          xtol=opts.get("xtol", 1e-10), gtol=opts.get("gtol", 1e-10),
-                          max_nfev=opts.get("max_nfev", 200), args=(x0,),
-                          tr_solver=opts.get("tr_solver", "exact"))
+                          args=(x0,), **LEAST_SQUARES)
         s = 2.0 * r.cost
         start_sse.append(s)
         nfev += r.nfev
@@ -369,7 +372,7 @@ def fit_random_search(prob: Problem, seconds: float | None = 30.0,
     if seconds is None and iterations is None:
         raise ValueError("random search needs a time or an iteration budget")
     t0 = time.perf_counter()
-    lb, ub = _bounds(prob.param, margin, opts.get("d_min", D_MIN))
+    lb, ub = _bounds(prob.param, margin, D_MIN)
     span = ub - lb
     rng = np.random.default_rng(seed)
     x = np.clip(seed_start(prob, prob.param), lb, ub)

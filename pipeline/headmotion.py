@@ -26,23 +26,15 @@ import numpy as np
 from pipeline.errors import DataError
 from pipeline.sweep import PLATE_ROLES, finite_xy
 
-DEFAULTS = {
-    "reference_lowpass_hz": 5.0,
-    "articulator_lowpass_hz": 20.0,
-    "filter_order": 4,
-    "rigidity_tolerance_mm": 1.0,
-    "max_gap_s": 0.05,
-    "reference_angle": "session_mean",
-    # issue 7 (docs/HARDENING.md): device faults found before the rigidity check
-    "spike_mm": 5.0,            # spikes: this far from the 5-sample median; lost-coil
-                                # codes: a frozen value entered or left by a larger jump
-    "slip_tolerance_mm": 1.5,   # lasting change of the nose-incisor distance = coil slip
-}
 PER_SWEEP = "per_sweep_mean"
 
 
 def options_with_defaults(opts: dict | None) -> dict:
-    return {**DEFAULTS, **(opts or {})}
+    """The ``headmotion`` options with the config schema's defaults filled in (the schema is
+    their one source: schemas/config.schema.yaml)."""
+    from pipeline.config import section_options
+
+    return section_options("headmotion", opts, "headmotion options")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.errors import PipelineError
+
 REST_S = 0.3            # rest at each end of a sweep used for the neutral width
 MAX_GAP_FRAMES = 3      # gaps up to this long are bridged before smoothing
 MIN_OFFSET_CORR = 0.5   # below it the two apertures agree too little to judge the offset
@@ -215,3 +217,107 @@ def offset_check(frame_t_s, video_aperture_px, ema_t_s, ema_aperture_mm, fps: fl
     frames_off = lag * fps
     return {"lag_s": lag, "corr": r, "frames_off": frames_off, "ok": bool(abs(frames_off) <= 1.0),
             "n": n}
+
+
+# ---------------------------------------------------------------------------------------------
+# one sweep's measurement: tracker, validity, smoothing, neutral width, offset check
+
+
+class VideoMissing(PipelineError):
+    """The sweep has no usable video: recorded as status 'missing', not as a rejection."""
+
+
+def measure(frames, sweep, net, video_opts: dict, opts: dict, model_reason: str = ""):
+    """Datasets and attrs of the lipwidth output for decoded ``frames`` and a sweep.
+
+    With ``mesh_every`` > 1 the net runs on fewer frames (the corners are refined from the
+    image on all); the lip widths are the same, but the interpolated opening makes the
+    offset check warn more often on sweeps with little movement (11 instead of 3 of the 137
+    demo sweeps). So a sweep whose check warns is measured again with the net on every
+    frame, and that check is the one reported.
+    """
+    mesh_every = int(opts["mesh_every"])
+    datasets, attrs = _measure(frames, sweep, net, video_opts, opts, model_reason, mesh_every)
+    if mesh_every > 1 and not attrs["offset_check"].get("ok", True):
+        datasets, attrs = _measure(frames, sweep, net, video_opts, opts, model_reason, 1)
+    return datasets, attrs
+
+
+def _measure(frames, sweep, net, video_opts: dict, opts: dict, model_reason: str,
+             mesh_every: int):
+    import numpy as np
+
+    from pipeline import facemesh
+
+    fps = float(video_opts["fps"])  # the session's video section (its schema's defaults)
+    offset_s = float(video_opts["offset_s"])
+    warnings = []
+    n = len(frames)
+    t = frame_times_s(n, fps, offset_s)
+    sweep_start, sweep_end = float(sweep.t0_s), float(sweep.t0_s + sweep.duration_s)
+    # a camera started a moment after the articulograph is normal; a video that misses
+    # more than max_uncovered_s at either end of the sweep is not this sweep's video
+    slack = float(opts["max_uncovered_s"])
+    if t[0] > sweep_start + slack or t[-1] + 1.0 / fps < sweep_end - slack:
+        raise VideoMissing(f"video shorter than the sweep: frames cover {t[0]:.3f}-"
+                           f"{t[-1] + 1 / fps:.3f} s, the sweep {sweep_start:.3f}-"
+                           f"{sweep_end:.3f} s (video.offset_s {offset_s:g})")
+    method = opts["method"]
+    if method == "mesh" and net is None:
+        raise VideoMissing(f"method 'mesh' asked for but {model_reason}")
+    if net is None and method == "auto":
+        warnings.append(f"{model_reason}: colour fallback used")
+    res = facemesh.track_frames(frames, net=net, face_box=video_opts.get("face_box"),
+                                method=method, mesh_every=mesh_every,
+                                max_step_px=float(opts["mesh_max_step_px"]))
+    found = np.isfinite(res["corners_px"]).all(axis=(1, 2))
+    if found.mean() < float(opts["min_found_fraction"]):
+        raise VideoMissing(f"no face/mouth found in {int((~found).sum())} of {n} frames "
+                           f"(method {method})")
+    used = sorted({m for m in res["frame_method"] if m})
+    if len(used) > 1:
+        k = sum(m == "colour" for m in res["frame_method"])
+        warnings.append(f"colour fallback in {k} of {n} frames")
+    raw = corner_width_px(res["corners_px"])
+    conf = res["confidence"]
+    # the two methods define the corner differently (end of the dark lip line, end of the red):
+    # frames of the minority method keep their raw width but are not valid, so that the
+    # smoothed track never mixes them
+    same = np.array([m == res["method"] for m in res["frame_method"]], dtype=bool)
+    valid = found & same & (conf >= float(opts["min_confidence"]))
+    raw_valid = np.where(valid, raw, np.nan)
+    width = smooth_width(raw_valid, opts["smoothing"], int(opts["smoothing_window"]))
+    neutral = neutral_width_px(t, width, sweep_start, sweep_end, float(opts["rest_s"]))
+    if not np.isfinite(neutral):
+        warnings.append("no valid frame in the rest windows: neutral width unknown")
+    check = {"done": False}
+    if opts["offset_check"]:
+        if res["method"] == "mesh" and sweep.has_role("upper_lip") and sweep.has_role("lower_lip"):
+            ema_ap = lip_aperture_mm(sweep.coil("upper_lip")[:, 1],
+                                              sweep.coil("lower_lip")[:, 1])
+            ema_ap[~(sweep.valid[:, sweep.index("upper_lip")]
+                     & sweep.valid[:, sweep.index("lower_lip")])] = np.nan
+            check = offset_check(t, res["aperture_px"], sweep.t_s, ema_ap, fps)
+            check["done"] = True
+            if not check["ok"]:
+                warnings.append(f"video offset looks off by {check['frames_off']:+.1f} frames "
+                                f"(lag {check['lag_s']:+.3f} s, r={check['corr']:.2f}): "
+                                f"check video.offset_s")
+        else:
+            check["reason"] = "needs the mesh method and both lip coils"
+    datasets = {
+        "frame_t_s": t,
+        "width_px": width,
+        "width_raw_px": raw,
+        "confidence": conf,
+        "corners_px": res["corners_px"],
+        "valid": valid.astype(np.uint8),
+        "aperture_px": res["aperture_px"],
+    }
+    attrs = {"method": res["method"], "fps": fps, "offset_s": offset_s,
+             "neutral_width_px": neutral, "offset_check": check, "warnings": warnings,
+             "smoothing": opts["smoothing"], "smoothing_window": int(opts["smoothing_window"]),
+             "found_fraction": float(found.mean()), "valid_fraction": float(valid.mean()),
+             "n_frames": n, "face_box": video_opts.get("face_box"),
+             "mesh_every": mesh_every}
+    return datasets, attrs

@@ -193,3 +193,31 @@ def load_normalisation(path) -> dict:
     if doc.get("format") != FORMAT or "parameters" not in doc:
         raise InputError(path, "format", repr(FORMAT), repr(doc.get("format")))
     return doc
+
+
+def neutral_values(params: list[tuple[str, dict]], edge_s: float) -> dict:
+    """param -> (median raw rest value, [sweeps]): rest trials when there are any, else the
+    first and last ``edge_s`` of every sweep; LipW falls back to the lip-width stage's
+    per-sweep neutral widths."""
+    from pipeline.inventory import PARAMETERS
+
+    rest = [(s, d) for s, d in params if d["attrs"].get("kind") in ("rest",)]
+    use, whole = (rest, True) if rest else (params, False)
+    out = {}
+    for p in PARAMETERS:
+        vals, sw = [], []
+        for sid, d in use:
+            if p not in d:
+                continue
+            v = rest_values(d["t_s"], d[p], edge_s, whole)
+            if len(v):
+                vals.append(v)
+                sw.append(sid)
+        if not vals and p == "LipW":
+            nv = [(s, d["attrs"].get("lipw_neutral_px", np.nan)) for s, d in params]
+            nv = [(s, float(v)) for s, v in nv if v is not None and np.isfinite(float(v))]
+            if nv:
+                out[p] = (float(np.median([v for _, v in nv])), [s for s, _ in nv])
+                continue
+        out[p] = (float(np.median(np.concatenate(vals))), sw) if vals else (np.nan, [])
+    return out

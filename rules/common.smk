@@ -95,14 +95,16 @@ def stop_job_server():
             t.cancel()
 
 
-def opts(section):
-    """A config section as JSON, passed to steps as --options (changes re-run the rule).
+def opts(*sections):
+    """Config sections as JSON, passed to steps as --options (changes re-run the rule): one
+    section's object, or for several ``{section: object}``.
 
     A constant string, not a function: Snakemake inspects a function's signature for every job.
     It fills wildcards into string params, so a '{' that could read as one (only inside a JSON
     string) is written as the JSON escape \\u007b.
     """
-    text = json.dumps(config.get(section, {}), sort_keys=True)
+    doc = config[sections[0]] if len(sections) == 1 else {s: config[s] for s in sections}
+    text = json.dumps(doc, sort_keys=True)
     return re.sub(r"\{(?=\s*[.\w])", r"\\u007b", text)
 
 

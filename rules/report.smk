@@ -53,7 +53,7 @@ if DEMO_MODE:
             mem_mb=2000,
             runtime=10,
         shell:
-            "python -m pipeline report --demo-check --db {input.db:q} --model {input.model:q}"
+            "python -m pipeline demo-check --db {input.db:q} --model {input.model:q}"
             " --truth {input.truth:q} --headcorrect {params.headcorrect:q}"
             " --lipwidth {params.lipwidth:q} --out {output:q} > {log:q} 2>&1"
 

@@ -1,7 +1,7 @@
 # Per sweep, one job: raw files -> canonical sweep (ingest) -> head-motion corrected sweep ->
 # lip width from the video -> phone segments -> motion parameters (eq. 3a-e) -> target frames
-# (seed 4.1) -> the lip-width QA figure. Seven steps of the package, each writing its own file,
-# chained in one process (`--then`). One job per sweep instead of one per step: Snakemake's
+# (seed 4.1) -> the lip-width QA figure: `python -m pipeline process-sweep` runs the stages in
+# order, each writing its own file. One job per sweep instead of one per stage: Snakemake's
 # cost per job and per file is what the DAG build and every run pay (docs/WORKFLOW.md).
 
 
@@ -23,7 +23,7 @@ rule reference_frame:
         mem_mb=500,
         runtime=5,
     shell:
-        "python -m pipeline headcorrect --reference-only --session {params.session:q}"
+        "python -m pipeline reference-frame --session {params.session:q}"
         " --sweeps {params.sweeps:q} --out {output:q} --options {params.options:q} > {log:q} 2>&1"
 
 
@@ -48,10 +48,7 @@ rule process_sweep:
         ),
     params:
         session=session_file,
-        headmotion=opts("headmotion"),
-        lipwidth=opts("lipwidth"),
-        segments=opts("segments"),
-        targets=opts("targets"),
+        options=opts("headmotion", "lipwidth", "segments", "targets"),
     conda:
         "../envs/pipeline.yaml"
     log:
@@ -61,21 +58,9 @@ rule process_sweep:
         mem_mb=1000,
         runtime=10,
     shell:
-        "python -m pipeline ingest --session {params.session:q} --sweep {wildcards.sweep:q}"
-        " --out {output.ingest:q}"
-        " --then headcorrect --sweep-file {output.ingest:q} --reference {input.reference:q}"
-        " --out {output.headcorrect:q} --options {params.headmotion:q}"
-        " --then lipwidth --session {params.session:q} --sweep {wildcards.sweep:q}"
-        " --sweep-file {output.headcorrect:q} --model {input.model:q} --out {output.lipwidth:q}"
-        " --options {params.lipwidth:q}"
-        " --then segment --session {params.session:q} --sweep {wildcards.sweep:q}"
-        " --sweep-file {output.headcorrect:q} --ingested {output.ingest:q}"
-        " --out {output.segments:q} --options {params.segments:q}"
-        " --then parameters --session {params.session:q} --sweep {wildcards.sweep:q}"
-        " --sweep-file {output.headcorrect:q} --lipwidth {output.lipwidth:q}"
-        " --out {output.parameters:q}"
-        " --then targets --parameters {output.parameters:q} --segments {output.segments:q}"
-        " --out {output.targets:q} --options {params.targets:q}"
-        " --then lipwidth-qa --session {params.session:q} --sweep {wildcards.sweep:q}"
-        " --lipwidth {output.lipwidth:q} --targets {output.targets:q}"
-        " --out {output.lipwidth_qa:q} > {log:q} 2>&1"
+        "python -m pipeline process-sweep --session {params.session:q} --sweep {wildcards.sweep:q}"
+        " --reference {input.reference:q} --model {input.model:q} --ingest {output.ingest:q}"
+        " --headcorrect {output.headcorrect:q} --lipwidth {output.lipwidth:q}"
+        " --segments {output.segments:q} --parameters {output.parameters:q}"
+        " --targets {output.targets:q} --lipwidth-qa {output.lipwidth_qa:q}"
+        " --options {params.options:q} > {log:q} 2>&1"

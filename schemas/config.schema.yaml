@@ -46,9 +46,11 @@ properties:
       rigidity_tolerance_mm: {type: number, exclusiveMinimum: 0, default: 1.0}
       max_gap_s: {type: number, minimum: 0, default: 0.05}
       reference_angle: {enum: [session_mean, bite_plate], default: session_mean}
+      spike_mm: {type: number, exclusiveMinimum: 0, default: 5.0, description: "a sample this far from the median of the 5 around it is a spike; a frozen value entered or left by a larger jump is a lost-coil code (docs/HARDENING.md)"}
+      slip_tolerance_mm: {type: number, exclusiveMinimum: 0, default: 1.5, description: "a lasting change of the nose-incisor distance larger than this is a reference coil slip: the sweep is rejected"}
   lipwidth:
     type: object
-    additionalProperties: true
+    additionalProperties: false
     default: {}
     properties:
       enabled: {type: boolean, default: true}
@@ -65,16 +67,18 @@ properties:
       mesh_max_step_px: {type: number, exclusiveMinimum: 0, default: 1.5, description: "a mouth point moving more than this per frame makes the net run on the skipped frame too"}
   segments:
     type: object
-    additionalProperties: true
+    additionalProperties: false
     default: {}
     properties:
+      mode: {enum: [pattern, all, null], default: null, description: "pattern: the CVCVCVCV phones of the sweep's pattern; all: every labelled phone; null: all for sweeps of kind other, else pattern"}
       auto_when_unlabelled: {type: boolean, default: true}
       auto_lowpass_hz: {type: number, exclusiveMinimum: 0, default: 8.0, description: "low-pass of the automatic segmentation's closure signal"}
   targets:
     type: object
-    additionalProperties: true
+    additionalProperties: false
     default: {}
     properties:
+      mode: {enum: [pattern, all, rest, null], default: null, description: "which segments get targets; null: the segments file's own mode"}
       syllable: {type: integer, minimum: 1, maximum: 4, default: 3}
       velocity_smoothing_s: {type: number, minimum: 0, default: 0.02}
       flat_tolerance: {type: number, minimum: 0, maximum: 1, default: 0.05, description: "fraction of a segment's speed range above its minimum that still counts as minimum motion"}
@@ -82,7 +86,7 @@ properties:
       lipw_core_fraction: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.6, description: central part of a segment searched for the LipW extreme}
   fit:
     type: object
-    additionalProperties: true
+    additionalProperties: false
     default: {}
     properties:
       starts: {type: integer, minimum: 1, default: 8}
@@ -100,14 +104,17 @@ properties:
       ideal_margin: {type: number, minimum: 0, default: 0.25}
       eval_folds: {type: integer, minimum: 2, default: 5}
       eval_starts: {type: integer, minimum: 1, default: 2}
-      abort: {type: [integer, "null"], minimum: 1}
+      abort: {type: [integer, "null"], minimum: 1, default: null, description: "equation 2 over at most this many neighbours of a position (null: the whole chain)"}
   synthesis:
     type: object
-    additionalProperties: true
+    additionalProperties: false
     default: {}
     properties:
       hold_fraction: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.6}
       frame_rate_hz: {type: number, exclusiveMinimum: 0, default: 100}
       hold_fraction_per_param:
-        type: object
+        type: [object, "null"]
         additionalProperties: {type: number, minimum: 0, maximum: 1}
+        default: null
+        description: per parameter, overrides hold_fraction (parameters not named keep it)
+      abort: {type: [integer, "null"], minimum: 1, default: null, description: "as fit.abort, for the dominance model's synthesis"}

@@ -68,3 +68,20 @@ properties:
         labels: {type: string, description: TextGrid, .lab or none}
         video: {type: string}
         comment: {type: string}
+$defs:
+  ag100_options:
+    description: >
+      format_options of the Carstens AG100 reader (docs/FORMATS.md); the reader takes its
+      defaults from here
+    type: object
+    properties:
+      study: {type: string, description: "file prefix of the sweeps that name none"}
+      int_bytes: {enum: [2, 4], default: 2}
+      byte_order: {enum: [little, big], default: little}
+      interleave: {enum: [sample_major, channel_major], default: sample_major}
+      sample_rate_hz: {type: number, exclusiveMinimum: 0, default: 200.0}
+      unit_mm: {type: number, exclusiveMinimum: 0, default: 0.01, description: mm per position count}
+      tilt_unit: {type: number, exclusiveMinimum: 0, default: 0.001, description: per tilt count}
+      x_sign: {enum: [1, -1], default: 1}
+      y_sign: {enum: [1, -1], default: 1}
+      sentinel: {type: integer, description: "marks an invalid value; default the most negative integer"}

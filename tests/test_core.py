@@ -130,24 +130,31 @@ def test_cli_lists_steps(capsys):
     assert "headcorrect" in capsys.readouterr().out
 
 
-def test_cli_chain_runs_steps_in_order_and_stops_at_failure(monkeypatch):
+def test_process_sweep_runs_the_stages_in_order_and_stops_at_failure(monkeypatch, tmp_path):
+    """process-sweep calls each stage's own step with the sweep's files and its config
+    section, in order, and stops at the first stage that fails."""
+    import importlib
+
     import pipeline.cli as cli
+    from pipeline.steps import process_sweep as ps
 
     ran = []
-
-    def fake(argv):
-        ran.append(argv)
-        return 3 if argv[0] == "bad" else 0
-
-    monkeypatch.setattr(cli, "main_one", fake)
-    assert cli.split_chain(["a", "-x", "--then", "b", "--then", "c", "y"]) == \
-        [["a", "-x"], ["b"], ["c", "y"]]
-    assert cli.main(["a", "1", "--then", "b", "2"]) == 0 and ran == [["a", "1"], ["b", "2"]]
-    ran.clear()
-    assert cli.main(["a", "--then", "bad", "--then", "c"]) == 3
-    assert ran == [["a"], ["bad"]]  # c never ran
-    with pytest.raises(SystemExit, match="missing"):
-        cli.main(["a", "--then"])
+    for module in ("ingest", "headcorrect", "lipwidth", "segment", "parameters", "targets",
+                   "lipwidth_qa"):
+        mod = importlib.import_module(f"pipeline.steps.{module}")
+        monkeypatch.setattr(mod, "run", lambda a, m=module: ran.append((m, a)) or
+                            (3 if m == "parameters" else 0))
+    outs = [x for k in ps.OUTPUTS for x in (f"--{k.replace('_', '-')}", str(tmp_path / k))]
+    argv = ["process-sweep", "--session", "s.yaml", "--sweep", "w1", "--reference", "r.json",
+            "--model", "m.tflite", *outs, "--options", json.dumps({"headmotion": {"x": 1}})]
+    assert cli.main(argv) == 3
+    assert [m for m, _ in ran] == ["ingest", "headcorrect", "lipwidth", "segment", "parameters"]
+    hc = ran[1][1]
+    assert hc.sweep_file == tmp_path / "ingest" and hc.out == tmp_path / "headcorrect"
+    assert json.loads(hc.options) == {"x": 1} and json.loads(ran[2][1].options) == {}
+    assert ran[3][1].ingested == tmp_path / "ingest"
+    with pytest.raises(SystemExit, match="sections"):
+        cli.main(argv[:-1] + [json.dumps({"headmotoin": {}})])
 
 
 def test_resolve_inside_follows_links_out_of_the_folder(tmp_path):

@@ -220,9 +220,13 @@ def test_reference_without_sweeps_is_per_sweep():
     np.testing.assert_allclose(out.coil("nose")[10:-10], [[-4.0, 46.0]] * 380, atol=1e-9)
 
 
-def _run_step(*args):
-    return subprocess.run([sys.executable, "-m", "pipeline", "headcorrect", *map(str, args)],
+def _run_step(*args, step="headcorrect"):
+    return subprocess.run([sys.executable, "-m", "pipeline", step, *map(str, args)],
                           cwd=ROOT, capture_output=True, text=True)
+
+
+def _reference_step(*args):
+    return _run_step(*args, step="reference-frame")
 
 
 def test_step_rejects_all_nan_reference_and_passes_rejections_on(tmp_path):
@@ -235,12 +239,12 @@ def test_step_rejects_all_nan_reference_and_passes_rejections_on(tmp_path):
                 "ingest")
     write_sweep(tmp_path / "good.h5", sw, "ingest")
     write_rejected(tmp_path / "up.h5", "ingest", "ingest: truncated file", name="up")
-    r = _run_step("--reference-only", "--inputs", tmp_path / "good.h5", tmp_path / "up.h5",
+    r = _reference_step("--inputs", tmp_path / "good.h5", tmp_path / "up.h5",
                   "--out", tmp_path / "ref.json")
     assert r.returncode == 0, r.stderr
     ref = json.loads((tmp_path / "ref.json").read_text())
     assert ref["method"] == "session_mean" and len(ref["skipped"]) == 1
-    r = _run_step("--reference-only", "--inputs", "--out", tmp_path / "ref0.json")
+    r = _reference_step("--inputs", "--out", tmp_path / "ref0.json")
     assert r.returncode == 0, r.stderr
     assert json.loads((tmp_path / "ref0.json").read_text())["method"] == H.PER_SWEEP
 
@@ -274,9 +278,9 @@ def test_reference_from_raw_files_equals_reference_from_ingested_sweeps(tmp_path
                             "--sweep", sid, "--out", tmp_path / f"{sid}.h5"],
                            cwd=ROOT, capture_output=True, text=True)
         assert r.returncode == 0, r.stderr
-    assert _run_step("--reference-only", "--inputs", tmp_path / "rest1.h5",
+    assert _reference_step("--inputs", tmp_path / "rest1.h5",
                      tmp_path / "rest2.h5", "--out", tmp_path / "a.json").returncode == 0
-    r = _run_step("--reference-only", "--session", sess, "--sweeps", "rest1", "rest2",
+    r = _reference_step("--session", sess, "--sweeps", "rest1", "rest2",
                   "no-such-sweep", "--out", tmp_path / "b.json")
     assert r.returncode == 0, r.stderr
     a = json.loads((tmp_path / "a.json").read_text())

@@ -1,7 +1,6 @@
 """The pattern database: holes, duplicates, rejected sweeps, HDF5 + CSV; end to end on the
 virtual speaker (small fixture; the full corpus is tests/helpers/check_targets_demo.py)."""
 
-import sys
 from pathlib import Path
 
 import numpy as np

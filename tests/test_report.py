@@ -29,7 +29,7 @@ def built(tmp_path_factory):
     gt = write_truth(root, rows, truth)
     check = root / "derived" / "demo" / "demo_check.json"
     d = root / "derived" / "demo"
-    assert main(["report", "--demo-check", "--db", str(d / "pattern_db.h5"),
+    assert main(["demo-check", "--db", str(d / "pattern_db.h5"),
                  "--model", str(d / "models" / "dominance.h5"), "--truth", str(gt),
                  "--headcorrect", *[str(d / "headcorrect" / f"{r['sweep']}.h5") for r in rows],
                  "--lipwidth", *[str(d / "lipwidth" / f"{r['sweep']}.h5") for r in rows],
@@ -145,7 +145,7 @@ def test_demo_check_passes_on_exact_truth(built):
 
 
 def test_demo_check_fails_beyond_tolerance(built, tmp_path):
-    from pipeline.reporting.report import demo_check
+    from pipeline.reporting.demo_check import demo_check
 
     root, rows, _, _ = built
     import test_qa

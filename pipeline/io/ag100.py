@@ -21,25 +21,19 @@ from pipeline.sweep import Sweep
 
 READER = "ag100"
 CHANNELS_PER_FILE = 5
-DEFAULTS = {
-    "int_bytes": 2,
-    "byte_order": "little",
-    "interleave": "sample_major",
-    "sample_rate_hz": 200.0,
-    "unit_mm": 0.01,
-    "tilt_unit": 0.001,
-    "x_sign": 1,
-    "y_sign": 1,
-}
 
 
 def _layout(options: dict | None, where) -> dict:
-    o = {**DEFAULTS, **(options or {})}
-    nb = opt_choice(o, "int_bytes", 2, (2, 4), where)
-    bo = opt_choice(o, "byte_order", "little", ("little", "big"), where)
-    il = opt_choice(o, "interleave", "sample_major", ("sample_major", "channel_major"), where)
-    xs = opt_choice(o, "x_sign", 1, (1, -1), where)
-    ys = opt_choice(o, "y_sign", 1, (1, -1), where)
+    """The record layout from ``format_options``; defaults from the session schema
+    (``$defs/ag100_options``, docs/FORMATS.md)."""
+    from pipeline.config import format_defaults
+
+    o = {**format_defaults(READER), **(options or {})}
+    nb = opt_choice(o, "int_bytes", None, (2, 4), where)
+    bo = opt_choice(o, "byte_order", None, ("little", "big"), where)
+    il = opt_choice(o, "interleave", None, ("sample_major", "channel_major"), where)
+    xs = opt_choice(o, "x_sign", None, (1, -1), where)
+    ys = opt_choice(o, "y_sign", None, (1, -1), where)
     dtype = np.dtype(("<" if bo == "little" else ">") + ("i2" if nb == 2 else "i4"))
     info = np.iinfo(dtype)
     try:
@@ -48,9 +42,9 @@ def _layout(options: dict | None, where) -> dict:
         raise InputError(where, "format option 'sentinel'", "an integer",
                          repr(o.get("sentinel"))) from None
     return {"dtype": dtype, "interleave": il, "sentinel": sentinel, "signs": (xs, ys),
-            "fs_hz": opt_float(o, "sample_rate_hz", 200.0, where, positive=True),
-            "unit_mm": opt_float(o, "unit_mm", 0.01, where, positive=True),
-            "tilt_unit": opt_float(o, "tilt_unit", 0.001, where, positive=True),
+            "fs_hz": opt_float(o, "sample_rate_hz", None, where, positive=True),
+            "unit_mm": opt_float(o, "unit_mm", None, where, positive=True),
+            "tilt_unit": opt_float(o, "tilt_unit", None, where, positive=True),
             "int_min": int(info.min), "int_max": int(info.max)}
 
 

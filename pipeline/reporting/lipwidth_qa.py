@@ -11,13 +11,6 @@ from pipeline.errors import PipelineError
 MAX_THUMBS = 8
 
 
-def add_arguments(p):
-    add_sweep_arguments(p)
-    p.add_argument("--lipwidth", required=True, type=Path, help="the sweep's lipwidth.h5")
-    p.add_argument("--targets", required=True, type=Path, help="the sweep's targets.h5")
-    p.add_argument("--out", required=True, type=Path, help="output .png")
-
-
 def _read(path):
     """``(data, note)``: stage data or None with a line saying why."""
     from pipeline.sweep import read_stage_h5

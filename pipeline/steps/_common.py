@@ -24,14 +24,24 @@ def add_options_argument(p):
                    help="JSON object: this step's config section (the workflow passes it)")
 
 
-def parse_options(args) -> dict:
+def parse_options(args, section: str | None = None) -> dict:
+    """``--options`` as a dict; with ``section``: validated against that config section of
+    the schema, defaults filled in (``pipeline.config.section_options``)."""
     try:
         opts = json.loads(args.options)
     except json.JSONDecodeError as e:
         raise SystemExit(f"--options: expected a JSON object: {e}")
     if not isinstance(opts, dict):
         raise SystemExit("--options: expected a JSON object")
-    return opts
+    if section is None:
+        return opts
+    from pipeline.config import section_options
+    from pipeline.errors import ConfigError
+
+    try:
+        return section_options(section, opts)
+    except ConfigError as e:
+        raise SystemExit(str(e)) from None
 
 
 def add_sweep_arguments(p):

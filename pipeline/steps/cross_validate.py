@@ -18,8 +18,8 @@ def add_arguments(p):
 
 def settings(opts: dict) -> dict:
     """Folds, seed and least-squares starts of the cross-validation, from config ``fit``."""
-    return {"folds": int(opts.get("eval_folds", 5)), "seed": int(opts.get("seed", 7)),
-            "starts": int(opts.get("eval_starts", opts.get("starts", 8)))}
+    return {"folds": int(opts["eval_folds"]), "seed": int(opts["seed"]),
+            "starts": int(opts["eval_starts"])}
 
 
 def cross_validate(db_path, opts: dict, threads: int = 1) -> dict:
@@ -47,7 +47,7 @@ def run(args) -> int:
     from pipeline.errors import PipelineError
 
     setup_logging()
-    opts = parse_options(args)
+    opts = parse_options(args, "fit")
     try:
         doc = cross_validate(args.db, opts, args.threads)
     except PipelineError as e:

@@ -39,7 +39,7 @@ def run(args) -> int:
     from pipeline.steps.cross_validate import cross_validate, settings
 
     setup_logging()
-    opts = parse_options(args)
+    opts = parse_options(args, "fit")
     t0 = time.perf_counter()
     try:
         db = load_pattern_db(args.db)

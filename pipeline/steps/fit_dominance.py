@@ -1,4 +1,5 @@
-"""Steps ``fit-dominance`` (one parameter, both methods) and ``merge-dominance``."""
+"""``python -m pipeline fit-dominance``: the dominance model of one parameter, by bounded least
+squares and by the seed's random search (``merge-dominance`` joins the parameters)."""
 
 from __future__ import annotations
 
@@ -24,13 +25,6 @@ def add_arguments(p):
     add_options_argument(p)
 
 
-def add_merge_arguments(p):
-    p.add_argument("--inputs", required=True, nargs="+", type=Path,
-                   help="per-parameter model files")
-    p.add_argument("--out", required=True, type=Path, help="merged model (HDF5)")
-    p.add_argument("--json", type=Path, default=None, help="merged model (JSON)")
-
-
 def model_meta(db_path, db, method: str, opts: dict) -> dict:
     from pipeline import __version__
     from pipeline.atomic import sha256_file
@@ -51,7 +45,7 @@ def run(args) -> int:
     from pipeline.patterndb import load_pattern_db
 
     setup_logging()
-    opts = parse_options(args)
+    opts = parse_options(args, "fit")
     if args.param not in PARAMETERS:
         print(f"fit-dominance: --param: expected one of {', '.join(PARAMETERS)}, found "
               f"{args.param!r}", file=sys.stderr)
@@ -61,19 +55,19 @@ def run(args) -> int:
     except PipelineError as e:
         print(f"fit-dominance: {e}", file=sys.stderr)
         return 2
-    prob = problem_from_db(db, args.param, abort=opts.get("abort"))
-    seed = int(opts.get("seed", 7))
-    margin = float(opts.get("ideal_margin", 0.25))
+    prob = problem_from_db(db, args.param, abort=opts["abort"])
+    seed = int(opts["seed"])
+    margin = float(opts["ideal_margin"])
     if prob.n == 0:
         # no data (every pattern a hole): nothing to fit, the model says so instead of failing
         log.warning("%s: no targets for %s; writing the start model", args.db, args.param)
-    lsq = fit_least_squares(prob, starts=int(opts.get("starts", 8)), seed=seed, margin=margin,
+    lsq = fit_least_squares(prob, starts=int(opts["starts"]), seed=seed, margin=margin,
                             options=opts)
     log.info("%s least squares: SSE %.6g RMSE %.4g (%d starts, %.2f s)", args.param, lsq.sse,
              lsq.rmse, lsq.starts, lsq.time_s)
     # an iteration budget keeps the baseline reproducible; a time budget is optional
-    secs = opts.get("random_search_seconds")
-    iters = opts.get("random_search_iterations")
+    secs = opts["random_search_seconds"]
+    iters = opts["random_search_iterations"]
     if secs is None and iters is None:
         iters = 1000
     rs = fit_random_search(prob, seconds=None if secs is None else float(secs),
@@ -84,21 +78,4 @@ def run(args) -> int:
     save_model(args.out, model_from_fits([lsq], model_meta(args.db, db, "least_squares", opts)))
     save_model(args.seed_out, model_from_fits([rs], model_meta(args.db, db, "random_search",
                                                                opts)))
-    return 0
-
-
-def run_merge(args) -> int:
-    import sys
-
-    from pipeline.errors import PipelineError
-    from pipeline.fit import merge_models, save_model
-
-    setup_logging()
-    try:
-        model = merge_models(args.inputs)
-    except PipelineError as e:
-        print(f"merge-dominance: {e}", file=sys.stderr)
-        return 2
-    save_model(args.out, model, json_path=args.json)
-    log.info("merged %d parameters into %s", len(model.params), args.out)
     return 0

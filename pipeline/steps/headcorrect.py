@@ -1,13 +1,9 @@
-"""``python -m pipeline headcorrect``: the session's reference frame, or one corrected sweep.
+"""``python -m pipeline headcorrect``: one sweep with the head motion removed.
 
-Two modes (rules/sweeps.smk):
-- ``--reference-only --session S --sweeps ID ... --out reference.json``: mean reference angle
-  and distance over the given rest or bite-plate sweeps, read from their raw files (or
-  ``--inputs A.h5 ...``: from ingested sweeps). Sweeps that cannot be read are skipped; none
-  left gives method ``per_sweep_mean``;
-- ``--sweep-file IN.h5 --reference reference.json --out OUT.h5 [--qc OUT.qc.json]``: the QC
-  is in the output's ``/qc`` group; ``--qc`` also writes its scalars as JSON, for a look by
-  hand (the workflow does not: one output file fewer per sweep keeps the DAG cheap).
+``--sweep-file IN.h5 --reference reference.json --out OUT.h5 [--qc OUT.qc.json]``: the
+reference is the session's (step ``reference-frame``); the QC is in the output's ``/qc``
+group; ``--qc`` also writes its scalars as JSON, for a look by hand (the workflow does not:
+one output file fewer per sweep keeps the DAG cheap).
 """
 
 from __future__ import annotations
@@ -22,65 +18,16 @@ STAGE = "headcorrect"
 
 
 def add_arguments(p):
-    p.add_argument("--reference-only", action="store_true",
-                   help="compute reference.json from --inputs instead of correcting a sweep")
-    p.add_argument("--inputs", nargs="*", default=[], type=Path,
-                   help="ingested reference sweeps (rest or bite-plate trials); may be empty")
-    p.add_argument("--session", type=Path, help="with --sweeps: the session.yaml")
-    p.add_argument("--sweeps", nargs="*", default=[],
-                   help="reference sweep ids, read from the session's raw files")
-    p.add_argument("--sweep-file", type=Path, help="the ingested sweep to correct")
-    p.add_argument("--reference", type=Path, help="the session's reference.json")
-    p.add_argument("--out", required=True, type=Path, help="output .h5 (or reference.json)")
+    p.add_argument("--sweep-file", required=True, type=Path, help="the ingested sweep to correct")
+    p.add_argument("--reference", required=True, type=Path, help="the session's reference.json")
+    p.add_argument("--out", required=True, type=Path, help="output .h5")
     p.add_argument("--qc", type=Path, help="also write the QC scalars to this JSON file")
     add_options_argument(p)
 
 
-def run_reference(args, opts) -> int:
-    from pipeline.atomic import write_json
-    from pipeline.headmotion import reference_from_sweeps
-    from pipeline.sweep import read_sweep
-
-    sweeps, skipped, inputs = [], [], list(args.inputs)
-    for path in args.inputs:
-        sw, status = read_sweep(path)
-        if sw is None:
-            skipped.append({"path": str(path), "reason": status["reason"]})
-            continue
-        sweeps.append(sw)
-    if args.sweeps:
-        from pipeline.errors import PipelineError
-        from pipeline.session import load_session
-        from pipeline.steps.ingest import raw_files, read_entry
-
-        if args.session is None:
-            raise SystemExit("headcorrect: --sweeps needs --session")
-        session = load_session(args.session)
-        for sid in args.sweeps:
-            try:
-                entry = session.sweep_entry(sid)
-                inputs += raw_files(session, entry)
-                sweeps.append(read_entry(session, entry))
-            except PipelineError as e:
-                # the sweep's own ingest job records the same rejection for the report
-                skipped.append({"sweep": sid, "reason": f"ingest: {e}"})
-    ref = reference_from_sweeps(sweeps, opts)
-    ref["skipped"] = skipped
-    ref["info"] = step_info("reference", opts, list(dict.fromkeys(map(str, inputs))))
-    log.info("reference: method %s, angle %s deg from %d sweeps", ref["method"],
-             ref["angle_deg"], len(sweeps))
-    write_json(args.out, ref)
-    return 0
-
-
 def run(args) -> int:
     setup_logging()
-    opts = parse_options(args)
-    if args.reference_only:
-        return run_reference(args, opts)
-    if args.sweep_file is None or args.reference is None:
-        raise SystemExit("headcorrect: --sweep-file and --reference are required "
-                         "unless --reference-only")
+    opts = parse_options(args, "headmotion")
     from pipeline.atomic import write_json as _write_json
     from pipeline.errors import PipelineError
     from pipeline.headmotion import correct_sweep, qc_scalars

@@ -17,41 +17,10 @@ def add_arguments(p):
     p.add_argument("--out", required=True, type=Path, help="normalisation.json")
 
 
-def neutral_values(params: list[tuple[str, dict]], edge_s: float) -> dict:
-    """param -> (median raw rest value, [sweeps]): rest trials when there are any, else the
-    first and last ``edge_s`` of every sweep; LipW falls back to the lip-width stage's
-    per-sweep neutral widths."""
-    import numpy as np
-
-    from pipeline.inventory import PARAMETERS
-    from pipeline.normalise import rest_values
-
-    rest = [(s, d) for s, d in params if d["attrs"].get("kind") in ("rest",)]
-    use, whole = (rest, True) if rest else (params, False)
-    out = {}
-    for p in PARAMETERS:
-        vals, sw = [], []
-        for sid, d in use:
-            if p not in d:
-                continue
-            v = rest_values(d["t_s"], d[p], edge_s, whole)
-            if len(v):
-                vals.append(v)
-                sw.append(sid)
-        if not vals and p == "LipW":
-            nv = [(s, d["attrs"].get("lipw_neutral_px", np.nan)) for s, d in params]
-            nv = [(s, float(v)) for s, v in nv if v is not None and np.isfinite(float(v))]
-            if nv:
-                out[p] = (float(np.median([v for _, v in nv])), [s for s, _ in nv])
-                continue
-        out[p] = (float(np.median(np.concatenate(vals))), sw) if vals else (np.nan, [])
-    return out
-
-
 def run(args) -> int:
     setup_logging()
     from pipeline.atomic import sha256_file, write_json
-    from pipeline.normalise import REST_EDGE_S, build_normalisation
+    from pipeline.normalise import REST_EDGE_S, build_normalisation, neutral_values
     from pipeline.sweep import read_stage_h5
 
     params, targets, estimates, skipped = [], [], {}, {}

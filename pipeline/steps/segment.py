@@ -31,7 +31,7 @@ def segment_sweep(sweep, entry: dict, labels_path, annotations: dict, opts: dict
     t0, t1 = float(t[0]), float(t[-1] + 1.0 / sweep.fs_hz)
     kind = entry.get("kind", "pattern")
     pattern = entry.get("pattern") or None
-    mode = opts.get("mode") or ("all" if kind == "other" else "pattern")
+    mode = opts["mode"] or ("all" if kind == "other" else "pattern")
     attrs = {"kind": kind, "mode": mode, "pattern": pattern or "", "labels": ""}
     if kind in ("rest", "bite_plate"):
         attrs.update(source="rest", mode="rest")
@@ -48,7 +48,7 @@ def segment_sweep(sweep, entry: dict, labels_path, annotations: dict, opts: dict
         table, found = sg.labelled_segments(segs, src, t0, t1, mode, pattern)
         attrs.update(source="annotations")
     else:
-        if not opts.get("auto_when_unlabelled", True):
+        if not opts["auto_when_unlabelled"]:
             raise DataError("no labels (no labels file, no 'phones' annotations) and "
                             "segments.auto_when_unlabelled is off")
         if mode == "all":
@@ -57,7 +57,7 @@ def segment_sweep(sweep, entry: dict, labels_path, annotations: dict, opts: dict
              for r in ("jaw", "upper_lip", "lower_lip", "tongue_tip", "tongue_dorsum")
              if sweep.has_role(r)}
         table, found = sg.auto_segments(t, y, sweep.fs_hz, pattern,
-                                        float(opts.get("auto_lowpass_hz", 8.0)))
+                                        float(opts["auto_lowpass_hz"]))
         attrs.update(source="auto")
     attrs["pattern"] = found or attrs["pattern"]
     return table, attrs
@@ -68,7 +68,7 @@ def run(args) -> int:
     from pipeline.session import load_session, resolve_inside
     from pipeline.sweep import read_status, read_sweep, write_stage_h5
 
-    opts = parse_options(args)
+    opts = parse_options(args, "segments")
     session = load_session(args.session)
     entry = session.sweep_entry(args.sweep)
     labels = (str(resolve_inside(session.folder, entry["labels"], "labels", session.path))

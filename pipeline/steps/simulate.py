@@ -17,13 +17,10 @@ def add_arguments(p):
 def run(args) -> int:
     import time
 
-    from pipeline.config import validate
     from pipeline.demo.simulate import simulate_speaker
 
     setup_logging()
-    opts = parse_options(args)
-    # the demo section's defaults, in case the step runs outside the workflow
-    demo = validate({"demo": opts}, "config", "--options")["demo"]
+    demo = parse_options(args, "demo")
     t = time.perf_counter()
     summary = simulate_speaker(args.out, args.speaker, demo, threads=max(1, args.threads))
     log.info("simulated %s: %d sweeps, %d samples, video %s, in %.1f s", summary["speaker"],

@@ -32,14 +32,14 @@ def _work(args, opts) -> dict:
     from pipeline.patterndb import load_pattern_db
     from pipeline.phonechain import read_phone_file
 
-    rate = float(args.rate if args.rate is not None else opts.get("frame_rate_hz", 100.0))
+    rate = float(args.rate if args.rate is not None else opts["frame_rate_hz"])
     if not rate > 0:
         raise InputError("--rate", "value", "a positive frame rate in Hz", repr(rate))
     hold = args.hold_fraction if args.hold_fraction is not None else \
-        opts.get("hold_fraction_per_param") or opts.get("hold_fraction", 0.6)
+        opts["hold_fraction_per_param"] or opts["hold_fraction"]
     if isinstance(hold, dict):
         hold = {k: float(v) for k, v in hold.items()}
-        hold_default = float(opts.get("hold_fraction", 0.6))
+        hold_default = float(opts["hold_fraction"])
         from pipeline.inventory import PARAMETERS
         hold = {p: hold.get(p, hold_default) for p in PARAMETERS}
         bad = [v for v in hold.values() if not 0 <= v <= 1]
@@ -69,7 +69,7 @@ def _work(args, opts) -> dict:
             raise InputError(args.dominance, "parameters", "all six parameters",
                              f"no {', '.join(missing)}")
         syn = synthesize(chain, "dominance", dominance=dom, rate_hz=rate, hold_fraction=hold,
-                         abort=opts.get("abort"))
+                         abort=opts["abort"])
     else:
         from pipeline.patternmodel import PatternModel
         from pipeline.synthesize import synthesize
@@ -126,7 +126,7 @@ def run(args) -> int:
     from pipeline.errors import PipelineError
 
     try:
-        opts = parse_options(args)
+        opts = parse_options(args, "synthesis")
         res = _work(args, opts)
         _write(args, res)
     except PipelineError as e:

@@ -21,13 +21,12 @@ def targets_of(params: dict, segs: dict, opts: dict, source: str = ""):
     """``(targets table, attrs)`` from the loaded parameters and segments files."""
     import numpy as np
 
-    from pipeline.targets import (FLAT_TOLERANCE, LIPW_CORE_FRACTION, MOTION_CORE_FRACTION,
-                                  pick_targets, target_rows)
+    from pipeline.targets import pick_targets, target_rows
 
     sattrs = segs.get("attrs", {})
     pattrs = params.get("attrs", {})
-    syllable = int(opts.get("syllable", 3))
-    mode = opts.get("mode") or sattrs.get("mode", "pattern")
+    syllable = int(opts["syllable"])
+    mode = opts["mode"] or sattrs.get("mode", "pattern")
     attrs = {"pattern": sattrs.get("pattern", ""), "syllable": syllable, "mode": mode,
              "source": sattrs.get("source", ""), "kind": sattrs.get("kind", "pattern"),
              "lipw_status": pattrs.get("lipw_status", "")}
@@ -36,13 +35,12 @@ def targets_of(params: dict, segs: dict, opts: dict, source: str = ""):
              "syllable": np.asarray(segs["syllable"])}
     rows = [] if mode == "rest" else target_rows(table, mode, syllable)
     out = pick_targets(params, table, rows,
-                       smoothing_s=float(opts.get("velocity_smoothing_s", 0.02)),
-                       flat_tolerance=float(opts.get("flat_tolerance", FLAT_TOLERANCE)),
+                       smoothing_s=float(opts["velocity_smoothing_s"]),
+                       flat_tolerance=float(opts["flat_tolerance"]),
                        lipw_neutral_px=float(pattrs.get("lipw_neutral_px", np.nan)),
                        source=source,
-                       lipw_core_fraction=float(opts.get("lipw_core_fraction",
-                                                         LIPW_CORE_FRACTION)),
-                       core_fraction=float(opts.get("core_fraction", MOTION_CORE_FRACTION)))
+                       lipw_core_fraction=float(opts["lipw_core_fraction"]),
+                       core_fraction=float(opts["core_fraction"]))
     return out, attrs
 
 
@@ -50,7 +48,7 @@ def run(args) -> int:
     setup_logging()
     from pipeline.sweep import read_stage_h5, read_status, write_stage_h5
 
-    opts = parse_options(args)
+    opts = parse_options(args, "targets")
     info = step_info(STAGE, opts, [args.parameters, args.segments])
     pst, sst = read_status(args.parameters), read_status(args.segments)
     for key in ("pattern", "kind"):

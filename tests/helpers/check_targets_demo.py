@@ -124,7 +124,7 @@ def run_demo(workdir, patterns=None, labels=True, video=False, threads=1, seed=2
         _main(["ingest", "--session", session, "--sweep", r["sweep"], "--out",
                d / "ingest" / f"{r['sweep']}.h5"])
     rest = [d / "ingest" / f"{r['sweep']}.h5" for r in rows if r["kind"] in ("rest", "bite_plate")]
-    _main(["headcorrect", "--reference-only", "--inputs", *rest, "--out", d / "reference.json",
+    _main(["reference-frame", "--inputs", *rest, "--out", d / "reference.json",
            "--options", "{}"])
     opts = {}
     if lipw_truth:
