@@ -106,7 +106,8 @@ def step_cpu_per_sweep(session, files, model, out_dir: Path, threads: int | None
     times = out_dir / f"times{threads}.jsonl"
     pin = f"import cv2; cv2.setNumThreads({threads}); " if threads else ""
     code = (f"{pin}from pipeline.jobserver.server import serve; "
-            f"serve({str(sock)!r}, {os.getpid()}, 600.0)")
+            f"from pipeline.jobserver.app import PipelineApp; "
+            f"serve({str(sock)!r}, PipelineApp(), {os.getpid()}, 600.0)")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     server = subprocess.Popen([sys.executable, "-c", code], cwd=str(ROOT), env=env)
     saved = {fd: os.dup(fd) for fd in (1, 2)}

@@ -14,6 +14,7 @@ def _run(argv: list[str]) -> int:
     if argv[:1] == ["serve"]:
         import argparse
 
+        from pipeline.jobserver.app import PipelineApp
         from pipeline.jobserver.server import serve
 
         p = argparse.ArgumentParser(prog="python -m pipeline serve",
@@ -24,7 +25,7 @@ def _run(argv: list[str]) -> int:
         p.add_argument("--session", nargs="*", default=[],
                        help="session files to load once for all jobs (those that exist)")
         a = p.parse_args(argv[1:])
-        serve(a.socket, a.parent, a.idle_s, sessions=a.session)
+        serve(a.socket, PipelineApp(a.session), a.parent, a.idle_s)
         return 0
     path = os.environ.get("MASSY_PIPELINE_SERVER")  # pipeline.jobserver.server.ENV
     if path:

@@ -1,4 +1,4 @@
-"""A fork server that makes the workflow's ~1000 short jobs cheap.
+"""A fork server that makes the workflow's short jobs cheap.
 
 Each job of the workflow is ``python -m pipeline <step> ...``. Most of a short job's time is
 importing numpy, scipy, h5py, OpenCV and matplotlib. During a Snakemake run (``onstart`` in the
@@ -8,6 +8,11 @@ and its stdin/stdout/stderr file descriptors, and the server forks a child that 
 everything imported. The child runs the same ``pipeline.cli.main`` as a direct call would and
 sends back the exit code.
 
+This module manages processes and nothing else: what to import, what to warm up, how to run a
+job and what to record after it are the application's hook, an object with ``preload()``,
+``warm_up()``, ``before_job()``, ``run(argv) -> int`` and ``after_job(argv, wall_s)``
+(the pipeline's: ``pipeline.jobserver.app.PipelineApp``).
+
 Nothing changes when there is no server: the client falls back to running the step itself
 (``MASSY_PIPELINE_SERVER`` unset, the socket gone, or a job on another machine of a cluster).
 The socket lives in a 0700 folder of its own; the server stops when the process that started it
@@ -16,7 +21,6 @@ ends, or after ``idle_s`` without a job.
 
 from __future__ import annotations
 
-import json
 import os
 import socket
 import sys
@@ -28,13 +32,6 @@ from pipeline.jobserver.client import decode_request, run_via_server  # noqa: F4
 from pipeline.jobserver.client import recv_exact as _recv_exact
 
 ENV = "MASSY_PIPELINE_SERVER"
-TIMES_ENV = "MASSY_JOB_TIMES"  # a file: one JSON line per job (step, wall s, CPU s), for benchmarks
-
-PRELOAD = (
-    "numpy", "scipy.signal", "scipy.interpolate", "scipy.optimize", "scipy.ndimage",
-    "h5py", "yaml", "jsonschema", "pandas", "cv2", "matplotlib",
-    "pipeline.cli", "pipeline.sweep", "pipeline.session", "pipeline.config",
-)
 
 
 # ------------------------------------------------------------------------------ server
@@ -56,7 +53,7 @@ def _watch_client(conn) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
-def _child(conn) -> None:
+def _child(conn, app) -> None:
     """In the forked child: take over the client's stdio, environment and cwd, run the step."""
     import signal
 
@@ -76,20 +73,18 @@ def _child(conn) -> None:
         os.environ.clear()
         os.environ.update(req["env"])
         os.environ.pop(ENV, None)  # a step that starts `python -m pipeline` runs it directly
-        _job_threads()
+        app.before_job()
         sys.argv = ["python -m pipeline", *req["argv"]]
-        from pipeline.cli import main
-
         t0 = time.perf_counter()
         try:
-            code = int(main(req["argv"]) or 0)
+            code = int(app.run(req["argv"]) or 0)
         except SystemExit as e:
             if isinstance(e.code, str):
                 sys.stderr.write(e.code + "\n")
                 code = 1
             else:
                 code = int(e.code or 0)
-        _record_time(req["argv"], time.perf_counter() - t0)
+        app.after_job(req["argv"], time.perf_counter() - t0)
     except BaseException:  # a bug in the step: report it like a direct run would
         import traceback
 
@@ -108,113 +103,18 @@ def _child(conn) -> None:
         os._exit(code & 0xFF)
 
 
-def _record_time(argv: list[str], wall_s: float) -> None:
-    path = os.environ.get(TIMES_ENV)
-    if not path:
-        return
-    import resource
-
-    ru = resource.getrusage(resource.RUSAGE_SELF)
-    # a chained job (--then) is named by all its steps
-    step = "+".join([argv[0]] + [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--then"]) \
-        if argv else ""
-    line = json.dumps({"step": step, "end_unix_s": round(time.time(), 3),
-                       "wall_s": round(wall_s, 4),
-                       "cpu_s": round(ru.ru_utime + ru.ru_stime, 4)}) + "\n"
-    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-    try:
-        os.write(fd, line.encode())  # one short O_APPEND write: lines of parallel jobs never mix
-    finally:
-        os.close(fd)
-
-
-def _warm_up() -> None:
-    """Pay once the first-use costs every plotting job would pay again (fonts, the Agg
-    renderer, PNG writing, the QA figures' modules and PIL fonts): about 0.1 s of each of the
-    ~270 QA jobs."""
-    try:
-        import io
-
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(2, 2))
-        ax.plot([0, 1], [0, 1], label="a")
-        ax.set_title("warm-up")
-        ax.legend(loc="upper right")
-        fig.savefig(io.BytesIO(), format="png")
-        plt.close(fig)
-    except Exception:  # only speed is at stake
-        pass
-    try:  # the QA figures' own first use (their modules, fonts, PIL, PNG encoder): ~0.1 s each
-        from pipeline.reporting.qa import warm_up
-
-        warm_up()
-    except Exception:
-        pass
-
-
-def _package_modules() -> list[str]:
-    """Every module of the package (the steps import theirs lazily): loaded once here, a job
-    does not compile them again (no bytecode cache when PYTHONDONTWRITEBYTECODE is set)."""
-    import pkgutil
-
-    import pipeline
-
-    skip = {"pipeline.__main__", "pipeline.jobserver.server"}
-    return [m.name for m in pkgutil.walk_packages(pipeline.__path__, "pipeline.")
-            if m.name not in skip]
-
-
-def _load_sessions(paths) -> None:
-    """Parse and validate the workflow's session files once (~25 ms each time a job would):
-    ``load_session`` in a job then finds them in its cache, keyed by path, size and
-    modification time, so a changed or new file is read again."""
-    from pipeline.session import load_session
-
-    for p in paths:
-        try:
-            if os.path.isfile(p):
-                load_session(p)
-        except Exception:  # a bad session is the job's to report
-            pass
-
-
-def _job_threads() -> None:
-    """A job gets one core (the rules' ``threads: 1``): OpenCV, imported in the parent with its
-    own pool, is held to the job's OPENCV_FOR_THREADS_NUM (its two threads cost the lip-width
-    step 0.2 s of CPU per sweep on 2 busy cores)."""
-    cv2 = sys.modules.get("cv2")
-    if cv2 is not None:
-        try:
-            cv2.setNumThreads(int(os.environ.get("OPENCV_FOR_THREADS_NUM", "1")))
-        except (ValueError, AttributeError):
-            pass
-
-
-def serve(path: str, parent_pid: int | None = None, idle_s: float = 3600.0,
-          preload=PRELOAD, sessions=()) -> None:
-    """Import ``preload``, then fork one child per connection until the parent is gone."""
+def serve(path: str, app, parent_pid: int | None = None, idle_s: float = 3600.0) -> None:
+    """Import ``app.preload()`` and call ``app.warm_up()``, then fork one child per
+    connection (which runs ``app.run(argv)``) until the parent is gone."""
     import importlib
     import signal
 
-    os.environ.setdefault("MPLBACKEND", "Agg")
-    os.environ.setdefault("OPENCV_FOR_THREADS_NUM", "1")
-    for mod in (*preload, *_package_modules()):
+    for mod in app.preload():
         try:
             importlib.import_module(mod)
         except Exception:  # a missing optional module only costs speed
             pass
-    _warm_up()
-    _load_sessions(sessions)
-    try:  # the provenance's source hash: the code as it is when the run starts
-        from pipeline.steps._common import code_version
-
-        code_version()
-    except Exception:
-        pass
+    app.warm_up()
     signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # children are reaped by the kernel
 
     def _terminate(signum, frame):
@@ -250,7 +150,7 @@ def serve(path: str, parent_pid: int | None = None, idle_s: float = 3600.0,
             if pid == 0:
                 sock.close()
                 conn.settimeout(None)
-                _child(conn)
+                _child(conn, app)
             conn.close()
     finally:
         sock.close()
@@ -278,9 +178,9 @@ def _alive(pid: int) -> bool:
 
 
 def launch(parent_pid: int | None = None, sessions=()):
-    """Start a server in the background and return ``(Popen, socket path)`` at once: it
-    imports while the caller goes on (the workflow launches it while Snakemake builds its DAG).
-    :func:`wait_ready` then points this process's jobs at it."""
+    """Start a server (``python -m pipeline serve``) in the background and return ``(Popen,
+    socket path)`` at once: it imports while the caller goes on (the workflow launches it
+    while Snakemake builds its DAG). :func:`wait_ready` then points this process's jobs at it."""
     import subprocess
     import tempfile
 
