@@ -1,4 +1,4 @@
-"""The HTML report (issue 6, item 3) and the check against the virtual speaker's truth.
+"""The HTML report, from Jinja2 templates (``pipeline/reporting/templates/``).
 
 ``reports/index.html`` is one self-contained file: CSS inline, figures inlined as base64 PNG,
 no scripts, no external URLs; the only links are anchors inside the page and relative links to
@@ -23,7 +23,6 @@ Everything may be missing or rejected: a section says what is missing instead of
 from __future__ import annotations
 
 import base64
-import html
 import io
 import json
 import logging
@@ -31,6 +30,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+from markupsafe import Markup
 
 from pipeline.inventory import (CONSONANT_IDS, PARAM_RANGE, PARAMETERS, PATTERN_IDS, VISEME_IDS,
                                 VOWEL_IDS, VOWELS)
@@ -46,10 +46,6 @@ PCA_SAMPLES_PER_SWEEP = 150
 # small helpers
 
 
-def esc(x) -> str:
-    return html.escape(str(x), quote=True)
-
-
 def fmt(x, nd: int = 3) -> str:
     if x is None:
         return "–"
@@ -61,7 +57,7 @@ def fmt(x, nd: int = 3) -> str:
         if not np.isfinite(x):
             return "–"
         return f"{x:.{nd}g}" if abs(x) >= 1e4 or (x and abs(x) < 1e-3) else f"{x:.{nd}f}"
-    return esc(x)
+    return str(x)
 
 
 def fig_to_data_uri(fig, dpi: int = 72) -> str:
@@ -120,23 +116,6 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def _table(headers, rows, cls: str = "") -> str:
-    out = [f'<table class="{cls}"><thead><tr>']
-    out += [f"<th>{esc(h)}</th>" for h in headers]
-    out.append("</tr></thead><tbody>")
-    for r in rows:
-        out.append("<tr>" + "".join(c if isinstance(c, str) and c.startswith("<td")
-                                    else f"<td>{c}</td>" for c in r) + "</tr>")
-    out.append("</tbody></table>")
-    return "".join(out)
-
-
-def _img(uri: str | None, alt: str, cls: str = "fig") -> str:
-    if not uri:
-        return f'<p class="missing">figure not available: {esc(alt)}</p>'
-    return f'<img class="{cls}" src="{uri}" alt="{esc(alt)}">'
 
 
 # ---------------------------------------------------------------------------------------------
@@ -338,98 +317,74 @@ def sweep_flags(derived, speaker: str) -> list[dict]:
     return rows
 
 
-def sweep_flags_html(rows: list[dict]) -> str:
-    if not rows:
-        return "<p>Nothing was repaired or flagged in the sweeps kept.</p>"
-    return (f"<h4>Repaired or flagged, kept ({len(rows)})</h4>"
-            + _table(["sweep", "stage", "what"],
-                     [[esc(r["sweep"]), esc(r["stage"]), esc(r["what"])] for r in rows], "list"))
-
-
-def coverage_html(cov: dict, db=None, qa_links: dict | None = None) -> str:
+def coverage_context(cov: dict, db=None, qa_links: dict | None = None,
+                     flags: list[dict] = ()) -> dict:
+    """The coverage section's template context: the 9 x 15 grid (cells linked to their QA
+    plot), the rejected sweeps, the sweeps without lip width (one row per reason) and what was
+    repaired or flagged in the sweeps kept."""
     qa_links = qa_links or {}
     reasons = {}
     for r in cov["rejections"]:
         reasons.setdefault(r["pattern"], r["stage"])
     lip_warn = {w["pattern"] for w in cov["warnings"]}
-    out = ['<table class="grid"><thead><tr><th></th>']
-    out += [f'<th title="{esc(VOWELS[v][0])}">{esc(v)}</th>' for v in VOWEL_IDS]
-    out.append("</tr></thead><tbody>")
+    grid = []
     for c in CONSONANT_IDS:
-        out.append(f"<tr><th>{esc(c)}</th>")
+        cells = []
         for v in VOWEL_IDS:
             p = f"{c}-{v}"
             state = cov["grid"][p]
             label = {"present": "ok", "rejected": reasons.get(p, "rej"), "absent": "·",
                      "hole": "hole"}[state]
             if state == "present" and p in lip_warn:
-                label = "ok, no LipW"
-                state = "warn"
-            title = p + (f": {db.holes[p]}" if db is not None and p in db.holes else "")
-            cell = esc(label)
-            if p in qa_links:
-                cell = f'<a href="{esc(qa_links[p])}">{cell}</a>'
-            out.append(f'<td class="{state}" title="{esc(title)}">{cell}</td>')
-        out.append("</tr>")
-    out.append("</tbody></table>")
-    out.append('<p class="legend"><span class="present">ok</span> usable sweep '
-               '<span class="warn">ok, no LipW</span> no lip width '
-               '<span class="rejected">stage</span> every sweep rejected (first rejecting stage) '
-               '<span class="hole">hole</span> not in the database '
-               '<span class="absent">·</span> not recorded</p>')
-    out.append(f"<p>{cov['n_sweeps']} sweeps; {cov['n_present']} of 135 patterns present, "
-               f"{cov['n_rejected']} rejected, {cov['n_absent']} not recorded.</p>")
-    if cov["rejections"]:
-        by_stage = {}
-        for r in cov["rejections"]:
-            by_stage[r["stage"]] = by_stage.get(r["stage"], 0) + 1
-        out.append(f"<h4>Rejected sweeps ({len(cov['rejections'])}: "
-                   + ", ".join(f"{n} at {esc(s)}" for s, n in by_stage.items()) + ")</h4>")
-        out.append(_table(["sweep", "pattern", "first rejecting stage", "reason"],
-                          [[esc(r["sweep"]), esc(r["pattern"]), esc(r["stage"]),
-                            esc(r["reason"])] for r in cov["rejections"]], "list"))
-    else:
-        out.append("<p>No sweep was rejected.</p>")
-    if cov["warnings"]:
-        # many sweeps usually share one reason (no video at all): one row per reason
-        groups: dict = {}
-        for w in cov["warnings"]:
-            groups.setdefault(w["reason"], []).append(w["sweep"])
-        out.append(f"<h4>Warnings: sweeps without lip width ({len(cov['warnings'])})</h4>")
-        out.append(_table(["reason", "sweeps", "which"],
-                          [[esc(reason), str(len(sw)), esc(", ".join(sw))]
-                           for reason, sw in groups.items()], "list"))
-    return "".join(out)
+                label, state = "ok, no LipW", "warn"
+            cells.append({"state": state, "label": label, "href": qa_links.get(p),
+                          "title": p + (f": {db.holes[p]}" if db is not None and p in db.holes
+                                        else "")})
+        grid.append({"consonant": c, "cells": cells})
+    by_stage: dict = {}
+    for r in cov["rejections"]:
+        by_stage[r["stage"]] = by_stage.get(r["stage"], 0) + 1
+    # many sweeps usually share one reason (no video at all): one row per reason
+    groups: dict = {}
+    for w in cov["warnings"]:
+        groups.setdefault(w["reason"], []).append(w["sweep"])
+    return {"cov": cov, "grid": grid, "by_stage": by_stage,
+            "vowels": [{"id": v, "title": VOWELS[v][0]} for v in VOWEL_IDS],
+            "rejection_rows": [[r["sweep"], r["pattern"], r["stage"], r["reason"]]
+                               for r in cov["rejections"]],
+            "warning_rows": [[reason, str(len(sw)), ", ".join(sw)]
+                             for reason, sw in groups.items()],
+            "flag_rows": [[r["sweep"], r["stage"], r["what"]] for r in flags]}
 
 
 # ---------------------------------------------------------------------------------------------
 # normalisation
 
 
-def normalisation_html(norm: dict | None) -> str:
+def normalisation_rows(norm: dict | None) -> list | None:
+    """Table rows of the normalisation anchors per parameter; None without a normalisation."""
     if not norm:
-        return '<p class="missing">normalisation.json missing or unreadable.</p>'
+        return None
     params = norm.get("parameters", norm)
     rows = []
     for p in PARAMETERS:
         m = params.get(p) if isinstance(params, dict) else None
         if not isinstance(m, dict):
-            rows.append([esc(p), '<td class="missing" colspan="5">no mapping</td>'])
+            rows.append([p, {"cls": "missing", "colspan": 5, "text": "no mapping"}])
             continue
         anchors = m.get("raw_at", {})
         if isinstance(anchors, dict):
             a = ", ".join(f"{k}: {fmt(v)}" for k, v in
                           sorted(anchors.items(), key=lambda kv: float(kv[0])))
         else:
-            a = esc(anchors)
+            a = str(anchors)
         set_by = m.get("set_by", {})
         sb = ", ".join(f"{k}: {v}" for k, v in sorted(set_by.items())) \
             if isinstance(set_by, dict) else ""
-        bad = "" if m.get("usable", True) else f' <b>unusable: {esc(m.get("reason", ""))}</b>'
-        rows.append([esc(p), esc(m.get("scheme", "")), esc(m.get("units", "")), a,
-                     fmt(m.get("neutral")), esc(sb) + bad])
-    return _table(["parameter", "scheme", "raw units", "raw value at normalised anchor",
-                   "neutral (raw)", "set by sweeps"], rows, "list")
+        if not m.get("usable", True):
+            sb = Markup("{} <b>unusable: {}</b>").format(sb, m.get("reason", ""))
+        rows.append([p, m.get("scheme", ""), m.get("units", ""), a, fmt(m.get("neutral")), sb])
+    return rows
 
 
 # ---------------------------------------------------------------------------------------------
@@ -533,16 +488,16 @@ def models_uri(models: dict) -> str:
     return fig_to_data_uri(fig)
 
 
-def models_table(models: dict) -> str:
+def models_rows(models: dict) -> tuple[list, list]:
+    """``(headers, rows)``: RMSE and SSE per parameter of each fitted model."""
     rows = []
     for p in PARAMETERS:
-        row = [esc(p)]
-        for n, m in models.items():
+        row = [p]
+        for m in models.values():
             mm = (m or {}).get(p, {})
             row += [fmt(mm.get("rmse")), fmt(mm.get("sse"))]
         rows.append(row)
-    heads = ["parameter"] + [f"{n} {k}" for n in models for k in ("RMSE", "SSE")]
-    return _table(heads, rows, "list")
+    return ["parameter"] + [f"{n} {k}" for n in models for k in ("RMSE", "SSE")], rows
 
 
 def measured_vs_predicted(db, models: dict):
@@ -558,7 +513,7 @@ def measured_vs_predicted(db, models: dict):
     for ax, p in zip(axes.ravel(), PARAMETERS):
         lo, hi = PARAM_RANGE[p]
         ax.plot([lo, hi], [lo, hi], color="#999", lw=0.8)
-        row = [esc(p)]
+        row = [p]
         for k, (n, m) in enumerate(models.items()):
             if not m or p not in m:
                 row += ["–", "–"]
@@ -587,53 +542,49 @@ def measured_vs_predicted(db, models: dict):
 # evaluation
 
 
-def evaluation_html(derived, reports, speaker: str) -> str:
+def evaluation_context(derived, reports, speaker: str) -> dict:
+    """The evaluation section: RMSE per parameter and model (held-out patterns), the whole
+    evaluation.csv folded away, and the evaluation plot."""
     d = Path(derived) / speaker
-    out = []
     csv = d / "evaluation.csv"
-    if csv.is_file():
-        try:
-            import pandas as pd
-
-            df = pd.read_csv(csv)
-            cols = {c.lower(): c for c in df.columns}
-            piv = None
-            pcol = cols.get("param") or cols.get("parameter")
-            mcol = cols.get("model")
-            vcol = cols.get("rmse")
-            if pcol and mcol and vcol:
-                idx = [pcol] + [c for c in df.columns
-                                if c.lower() in ("scheme", "cv", "fold_scheme")]
-                try:
-                    piv = df.pivot_table(index=idx, columns=mcol, values=vcol, aggfunc="mean")
-                except (ValueError, TypeError):
-                    piv = None
-            if piv is not None:
-                out.append("<p>RMSE (normalised units) per parameter and model on held-out "
-                           "patterns:</p>")
-                icol = cols.get("in_sample")
-                if icol is not None:
-                    scol = cols.get("scheme")
-                    sch = df[scol] if scol else [""] * len(df)
-                    ins = sorted({f"{m} ({s})" if s else str(m)
-                                  for m, s, f in zip(df[mcol], sch, df[icol])
-                                  if str(f).lower() in ("true", "1")})
-                    if ins:
-                        out.append(f"<p>In-sample (not held out, evaluated as fitted): "
-                                   f"{esc(', '.join(ins))}.</p>")
-                out.append(piv.to_html(float_format=lambda v: f"{v:.4f}", classes="list",
-                                       border=0))
-            show = df if len(df) <= 300 else df.head(300)
-            out.append(f"<details><summary>evaluation.csv ({len(df)} rows)</summary>"
-                       + show.to_html(index=False, classes="list", border=0,
-                                      float_format=lambda v: f"{v:.4g}") + "</details>")
-        except Exception as e:  # a malformed CSV: say so
-            out.append(f'<p class="missing">evaluation.csv unreadable: {esc(e)}</p>')
-    else:
-        out.append('<p class="missing">evaluation.csv missing.</p>')
     png = Path(reports) / "figures" / speaker / "evaluation.png"
-    out.append(_img(png_file_to_data_uri(png, max_width=1200), f"evaluation plot {png}"))
-    return "".join(out)
+    out = {"has_csv": csv.is_file(), "png": str(png),
+           "uri": png_file_to_data_uri(png, max_width=1200)}
+    if not csv.is_file():
+        return out
+    try:
+        import pandas as pd
+
+        df = pd.read_csv(csv)
+        cols = {c.lower(): c for c in df.columns}
+        piv = None
+        pcol = cols.get("param") or cols.get("parameter")
+        mcol = cols.get("model")
+        vcol = cols.get("rmse")
+        if pcol and mcol and vcol:
+            idx = [pcol] + [c for c in df.columns if c.lower() in ("scheme", "cv", "fold_scheme")]
+            try:
+                piv = df.pivot_table(index=idx, columns=mcol, values=vcol, aggfunc="mean")
+            except (ValueError, TypeError):
+                piv = None
+        if piv is not None:
+            icol = cols.get("in_sample")
+            if icol is not None:
+                scol = cols.get("scheme")
+                sch = df[scol] if scol else [""] * len(df)
+                out["in_sample"] = sorted({f"{m} ({s})" if s else str(m)
+                                           for m, s, f in zip(df[mcol], sch, df[icol])
+                                           if str(f).lower() in ("true", "1")})
+            # pandas writes escaped HTML tables
+            out["pivot"] = Markup(piv.to_html(float_format=lambda v: f"{v:.4f}", classes="list",
+                                              border=0))
+        show = df if len(df) <= 300 else df.head(300)
+        out["n_rows"] = len(df)
+        out["full"] = Markup(show.to_html(index=False, classes="list", border=0,
+                                          float_format=lambda v: f"{v:.4g}"))
+    except Exception as e:  # a malformed CSV: say so
+        out["error"] = f"evaluation.csv unreadable: {e}"
+    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -718,16 +669,17 @@ def gather_coil_samples(derived, speaker: str, statuses: dict, norm: dict | None
                         "lower_lip_x": cat(llx_s)}}
 
 
-def pca_html(samples: dict) -> str:
+def pca_context(samples: dict) -> dict:
+    """The PCA section: explained variance, correlations with the parameters, loadings."""
     from pipeline.pca import component_parameter_correlation, components_for, pca
 
     X = samples["X"]
     if X.size == 0:
-        return '<p class="missing">No head-corrected sweep with parameters: no PCA.</p>'
+        return {"error": "No head-corrected sweep with parameters: no PCA."}
     try:
         res = pca(X)
     except ValueError as e:
-        return f'<p class="missing">PCA not possible: {esc(e)}</p>'
+        return {"error": f"PCA not possible: {e}"}
     r, pnames = component_parameter_correlation(res["scores"], samples["params"])
     k95 = components_for(res["explained_ratio"], 0.95)
     plt = _plt()
@@ -770,28 +722,17 @@ def pca_html(samples: dict) -> str:
         if np.isfinite(col).any():
             k = int(np.nanargmax(col))
             # components are uncorrelated: R^2 over a set of them is the sum of their r^2
-            best.append([esc(p), f"PC{k + 1}", fmt(r[k, j]),
+            best.append([p, f"PC{k + 1}", fmt(r[k, j]),
                          fmt(float(np.sqrt(np.nansum(r[:k95, j] ** 2)))),
                          fmt(float(np.sqrt(np.nansum(r[:, j] ** 2))))])
     cum = np.cumsum(ratio)
-    return (f"<p>{res['n_used']} complete samples of {samples['n_sweeps']} sweeps "
-            f"({len(samples['names'])} coordinates: {esc(', '.join(samples['names']))}); "
-            f"covariance PCA in mm. Explained variance: "
-            + ", ".join(f"PC{i + 1} {ratio[i]:.1%}" for i in range(min(6, len(ratio))))
-            + f"; {k95} components reach 95 % "
-              f"(cumulative after 6: {cum[min(5, len(cum) - 1)]:.1%}).</p>"
-            + _img(uri, "PCA of the coil data")
-            + f"<p>How well each parameter is carried by the components: the strongest "
-              f"component, its r, and the multiple correlation R with the first {k95} "
-              f"components (those reaching 95 %) and with all (the parameters are nearly linear "
-              f"in the coil coordinates, so R over all components is close to 1 by "
-              f"construction; R with the first few says whether the coil data's main "
-              f"dimensions are the seed's parameters).</p>"
-            + _table(["parameter", "best component", "r", f"R (first {k95})", "R (all)"], best,
-                     "list"))
+    return {"n_used": res["n_used"], "n_sweeps": samples["n_sweeps"], "names": samples["names"],
+            "explained": [f"PC{i + 1} {ratio[i]:.1%}" for i in range(min(6, len(ratio)))],
+            "k95": k95, "cum6": f"{cum[min(5, len(cum) - 1)]:.1%}", "uri": uri, "rows": best}
 
 
-def lip_protrusion_html(samples: dict) -> str:
+def lip_protrusion_context(samples: dict) -> dict:
+    """Lip width (video) against lip protrusion (coil x), at the targets and overall."""
     from pipeline.pca import width_protrusion_correlation
 
     tg = samples["targets"]
@@ -799,14 +740,14 @@ def lip_protrusion_html(samples: dict) -> str:
     n_pairs = int((np.isfinite(tg["width_px"]) & np.isfinite(tg["upper_lip_x"])).sum()
                   + (np.isfinite(ss["width_px"]) & np.isfinite(ss["upper_lip_x"])).sum())
     if n_pairs < 3:
-        return ('<p class="missing">No lip width (video) together with head-corrected lip coils '
-                'in any usable sweep: the correlation cannot be computed. See the lip width '
-                'warnings in the coverage section.</p>')
+        return {"error": "No lip width (video) together with head-corrected lip coils in any "
+                         "usable sweep: the correlation cannot be computed. See the lip width "
+                         "warnings in the coverage section."}
     ct = width_protrusion_correlation(tg["width_px"], tg["upper_lip_x"], tg["lower_lip_x"])
     cs = width_protrusion_correlation(ss["width_px"], ss["upper_lip_x"], ss["lower_lip_x"])
     rows = []
     for k in ("upper_lip_x", "lower_lip_x", "mean_lip_x"):
-        rows.append([esc(k), fmt(ct[k]["r"]), fmt(ct[k]["n"]), fmt(cs[k]["r"]), fmt(cs[k]["n"])])
+        rows.append([k, fmt(ct[k]["r"]), fmt(ct[k]["n"]), fmt(cs[k]["r"]), fmt(cs[k]["n"])])
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
     fig.subplots_adjust(left=0.07, right=0.98, top=0.9, bottom=0.13, wspace=0.25)
@@ -824,71 +765,66 @@ def lip_protrusion_html(samples: dict) -> str:
     r = ct["mean_lip_x"]["r"] if np.isfinite(ct["mean_lip_x"]["r"]) else cs["mean_lip_x"]["r"]
     verdict = ("supports" if np.isfinite(r) and r < -0.3 else
                "does not support" if np.isfinite(r) and r > 0 else "is inconclusive on")
-    return (f"<p>The seed assumed that spreading and protrusion are negatively correlated "
-            f"(wide lips retracted, narrow lips protruded). Here r(width, mean lip x) = "
-            f"{fmt(r)}: the data {verdict} that assumption.</p>"
-            + _table(["lip coil x", "r at targets", "n", "r over all samples", "n"], rows, "list")
-            + _img(uri, "lip width vs lip protrusion"))
+    return {"r": fmt(r), "verdict": verdict, "rows": rows, "uri": uri}
 
 
-def demo_check_html(path) -> str:
+def demo_check_context(path) -> dict:
+    """One demo_check.json as the demo section's table."""
     p = Path(path)
     try:
         doc = json.loads(p.read_text(encoding="utf-8"))
     except (OSError, ValueError) as e:
-        return f'<p class="missing">{esc(p)}: {esc(e)}</p>'
+        return {"error": f"{p}: {e}"}
 
     def verdict(v):
-        return ('<td class="present">pass</td>' if v is True else
-                '<td class="rejected">FAIL</td>' if v is False else '<td class="absent">n/a</td>')
+        return ({"cls": "present", "text": "pass"} if v is True else
+                {"cls": "rejected", "text": "FAIL"} if v is False else
+                {"cls": "absent", "text": "n/a"})
 
     rows = []
     for prm, d in doc.get("db", {}).items():
-        rows.append([f"pattern DB {esc(prm)}: RMSE vs true targets", fmt(d.get("rmse"), 4),
-                     f"&le; {fmt(doc['tolerances']['db_rmse'])}", verdict(d.get("pass"))])
+        rows.append([f"pattern DB {prm}: RMSE vs true targets", fmt(d.get("rmse"), 4),
+                     f"≤ {fmt(doc['tolerances']['db_rmse'])}", verdict(d.get("pass"))])
     h = doc.get("head", {})
     rows.append(["head correction: RMS vs true head-fixed coils (mm)", fmt(h.get("rms_mm"), 4),
-                 f"&le; {fmt(doc['tolerances']['head_rms_mm'])}", verdict(h.get("pass"))])
+                 f"≤ {fmt(doc['tolerances']['head_rms_mm'])}", verdict(h.get("pass"))])
     lw = doc.get("lipwidth", {})
     rows.append(["lip width: median |error| (px)", fmt(lw.get("median_abs_px"), 4),
-                 f"&le; {fmt(doc['tolerances']['lipw_median_abs_px'])}", verdict(lw.get("pass"))])
+                 f"≤ {fmt(doc['tolerances']['lipw_median_abs_px'])}", verdict(lw.get("pass"))])
     for prm, d in doc.get("db", {}).items():
         if d.get("rmse_affine") is not None:
-            rows[[r[0] for r in rows].index(f"pattern DB {esc(prm)}: RMSE vs true targets")][1] += \
+            rows[[r[0] for r in rows].index(f"pattern DB {prm}: RMSE vs true targets")][1] += \
                 f" (after affine map: {fmt(d.get('rmse_affine'), 4)})"
-    notes = "".join(f"<p class=\"missing\">{esc(n)}</p>" for n in doc.get("notes", []))
-    dom = [[esc(k), fmt(v.get("I_rmse"), 4), fmt(v.get("D_rmse"), 4)]
+    dom = [[k, fmt(v.get("I_rmse"), 4), fmt(v.get("D_rmse"), 4)]
            for k, v in doc.get("dominance", {}).items()]
-    return (f"<p>Overall: <b>{'pass' if doc.get('pass') else 'FAIL'}</b> "
-            f"({esc(p.name)}; head: {h.get('n_sweeps', 0)} sweeps, aligned median "
-            f"{fmt(h.get('median_aligned_rms_mm'), 3)} mm; lip width: {lw.get('n_sweeps', 0)} "
-            f"sweeps)</p>"
-            + _table(["check", "value", "tolerance", "result"], rows, "list") + notes
-            + "<p>Fitted dominance model vs the true one (RMSE over the 24 visemes; D is "
-              "not identifiable where a viseme's dominance hardly changes the targets):</p>"
-            + _table(["parameter", "I RMSE", "D RMSE"], dom, "list"))
+    return {"passed": bool(doc.get("pass")), "name": p.name, "head_sweeps": h.get("n_sweeps", 0),
+            "head_median": fmt(h.get("median_aligned_rms_mm"), 3),
+            "lip_sweeps": lw.get("n_sweeps", 0), "rows": rows, "notes": doc.get("notes", []),
+            "dominance": dom}
 
 
 # ---------------------------------------------------------------------------------------------
-# the page
+# the page: Jinja2 templates (pipeline/reporting/templates/), one per section
 
-CSS = """
-body{font-family:Helvetica,Arial,sans-serif;margin:1.5em auto;max-width:1400px;color:#222;
-line-height:1.35;padding:0 1em}
-h1{font-size:1.7em}h2{border-bottom:2px solid #444;padding-bottom:.2em;margin-top:1.8em}
-h3{margin-top:1.4em}nav ul{columns:3}
-table{border-collapse:collapse;margin:.5em 0;font-size:.85em}
-th,td{border:1px solid #ccc;padding:2px 6px;text-align:left;vertical-align:top}
-table.grid td,table.grid th{text-align:center;min-width:3.2em;font-size:.9em}
-td.present,span.present{background:#b7e1b0}td.warn,span.warn{background:#f9e0a0}
-td.rejected,span.rejected{background:#f4a6a6}td.absent,span.absent{background:#eee;color:#888}
-td.hole,span.hole{background:#d9c6f0}.legend span{padding:1px 6px;margin-right:4px}
-img.fig{max-width:100%;border:1px solid #ddd;margin:.4em 0}
-.missing{color:#a40;font-style:italic}
-.gallery{display:flex;flex-wrap:wrap;gap:6px}.gallery figure{margin:0;width:244px;font-size:.75em}
-.gallery img{width:240px;border:1px solid #ccc}
-details{margin:.4em 0}code{background:#f4f4f4;padding:0 3px}
-"""
+
+_ENV = []
+
+
+def environment():
+    """The templates' Jinja2 environment (autoescaped; ``fmt`` as a filter)."""
+    if not _ENV:
+        import jinja2
+
+        env = jinja2.Environment(
+            loader=jinja2.FileSystemLoader(str(Path(__file__).with_name("templates"))),
+            autoescape=True, trim_blocks=True, lstrip_blocks=True, keep_trailing_newline=True)
+        env.filters["fmt"] = fmt
+        _ENV.append(env)
+    return _ENV[0]
+
+
+def render(template: str, **context) -> str:
+    return environment().get_template(template).render(**context)
 
 
 def qa_thumbnails(paths) -> list:
@@ -918,112 +854,149 @@ def _later(pool, fn, *args):
     return pool.submit(fn, *args) if pool is not None else _Done(fn, *args)
 
 
-def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True,
-                    pool=None) -> tuple[str, dict]:
-    """The HTML of one speaker and a summary dict (counts) for the page header.
+class SpeakerData:
+    """What the sections of one speaker read, loaded once (:func:`load_speaker`): the
+    derived and reports folders, the pattern database, the fitted models, the sweep statuses
+    and patterns, the coverage, the normalisation, the QA plots, and the figures being drawn
+    (futures: ``.result()``)."""
 
-    pool: an executor for the database and model figures and the QA thumbnails, which are
-    then made (3 s for 135 patterns) while this process reads the per-sweep files; None makes
-    them here."""
+    def __init__(self, **kw):
+        self.__dict__.update(kw)
+
+
+def load_speaker(derived, reports, speaker: str, qa_thumbs: bool = True,
+                 pool=None) -> SpeakerData:
+    """Read one speaker's outputs. pool: an executor for the database and model figures and
+    the QA thumbnails, which are then made (3 s for 135 patterns) while this process reads the
+    per-sweep files; None makes them here."""
     from pipeline.errors import PipelineError
     from pipeline.patterndb import load_pattern_db
     from pipeline.reporting.qa import load_normalisation_doc
 
     d = Path(derived) / speaker
-    parts = [f'<h2 id="spk-{esc(speaker)}">Speaker {esc(speaker)}</h2>']
-    db = None
+    notes, db = [], None
     if (d / "pattern_db.h5").is_file():
         try:
             db = load_pattern_db(d / "pattern_db.h5")
         except PipelineError as e:
-            parts.append(f'<p class="missing">pattern_db.h5 unreadable: {esc(e)}</p>')
+            notes.append(f"pattern_db.h5 unreadable: {e}")
     models = {}
     for label, fname in (("least squares", "dominance.h5"), ("random search (seed)",
                                                               "dominance_seed.h5")):
         m = load_model_doc(d / "models" / fname)
         if m:
             models[label] = m
-    heat_fig = _later(pool, db_heatmaps_uri, db) if db is not None else None
-    models_fig = _later(pool, models_uri, models) if models else None
-    mvp_fig = _later(pool, measured_vs_predicted, db, models) if db is not None and models \
-        else None
     qa_dir = Path(reports) / "qa" / speaker
     qa_links = {p: f"qa/{speaker}/{p}.png" for p in PATTERN_IDS if (qa_dir / f"{p}.png").is_file()}
-    thumbs = _later(pool, qa_thumbnails, [qa_dir / f"{p}.png" for p in qa_links]) \
-        if qa_thumbs and qa_links else None
-    statuses = sweep_statuses(derived, speaker)
-    patterns = sweep_patterns(derived, speaker, statuses, db)
-    cov = coverage(statuses, patterns, db)
-    norm = load_normalisation_doc(d / "normalisation.json")
+    s = SpeakerData(
+        derived=derived, reports=reports, speaker=speaker, notes=notes, db=db, models=models,
+        qa_dir=qa_dir, qa_links=qa_links, qa_thumbs=qa_thumbs,
+        heat_fig=_later(pool, db_heatmaps_uri, db) if db is not None else None,
+        models_fig=_later(pool, models_uri, models) if models else None,
+        mvp_fig=_later(pool, measured_vs_predicted, db, models) if db is not None and models
+        else None,
+        thumbs=_later(pool, qa_thumbnails, [qa_dir / f"{p}.png" for p in qa_links])
+        if qa_thumbs and qa_links else None)
+    s.statuses = sweep_statuses(derived, speaker)
+    s.patterns = sweep_patterns(derived, speaker, s.statuses, db)
+    s.cov = coverage(s.statuses, s.patterns, db)
+    s.norm = load_normalisation_doc(d / "normalisation.json")
     # this process's own long part first, while the pool draws the figures
-    samples = gather_coil_samples(derived, speaker, statuses, norm)
-    pca_part, lip_part = pca_html(samples), lip_protrusion_html(samples)
+    s.samples = gather_coil_samples(derived, speaker, s.statuses, s.norm)
+    s.pca = pca_context(s.samples)
+    s.lip_protrusion = lip_protrusion_context(s.samples)
+    return s
 
-    parts.append(f'<h3 id="cov-{esc(speaker)}">Corpus coverage</h3>')
-    parts.append(coverage_html(cov, db, qa_links))
-    parts.append(sweep_flags_html(sweep_flags(derived, speaker)))
 
-    parts.append("<h3>Normalisation ranges</h3>")
-    parts.append("<p>Raw values (per-sweep parameter units) at the normalised anchors of each "
-                 "parameter (seed 2.1); the mapping is piecewise linear through them.</p>")
-    parts.append(normalisation_html(norm))
+# ---------------------------------------------------------------------------------------------
+# the sections of a speaker: each a template and a function SpeakerData -> its context
 
-    parts.append("<h3>Pattern database</h3>")
-    if db is not None:
-        parts.append(f"<p>{int(db.present.sum())} of 135 patterns present; targets of syllable "
-                     f"{db.syllable}. Holes: {len(db.holes)}.</p>")
-        parts.append(_img(heat_fig.result(), "pattern database heat maps"))
-    else:
-        parts.append('<p class="missing">pattern_db.h5 missing.</p>')
 
-    parts.append("<h3>Dominance model: ideal I and dominance D per viseme</h3>")
-    if models:
-        parts.append("<p>Left of the grey line the 9 consonant visemes, right the 15 vowels. "
-                     "Hatched, pale D bars: not identifiable from the data (the fit's "
-                     "profile standard error is too large).</p>")
-        parts.append(models_table(models))
-        parts.append(_img(models_fig.result(), "I and D per viseme"))
-    else:
-        parts.append('<p class="missing">No fitted model (models/dominance.json, '
-                     'dominance_seed.json) found.</p>')
+class Section:
+    """One section of a speaker: ``templates/<template>`` rendered with ``context(data)``
+    (a dict; None leaves the section out), under the heading ``title``. ``anchor``: the
+    heading's id, ``<anchor>-<speaker>``, for links into the page."""
 
-    parts.append("<h3>Measured vs predicted targets</h3>")
-    if db is not None and models:
-        uri, rows = mvp_fig.result()
-        heads = ["parameter"] + [f"{n} {k}" for n in models for k in ("RMSE", "r")]
-        parts.append("<p>Equation 2 with the fitted I, D on each pattern's chain "
-                     "[C V]&times;4, at the C and V of the database's syllable, against the "
-                     "measured targets (fit data, not held out: see the evaluation).</p>")
-        parts.append(_table(heads, rows, "list"))
-        parts.append(_img(uri, "measured vs predicted"))
-    else:
-        parts.append('<p class="missing">Needs the pattern database and a fitted model.</p>')
+    def __init__(self, template: str, title: str, context, anchor: str = ""):
+        self.template, self.title, self.context, self.anchor = template, title, context, anchor
 
-    parts.append("<h3>Evaluation</h3>")
-    parts.append(evaluation_html(derived, reports, speaker))
 
-    parts.append("<h3>Beyond the seed: principal components of the coil data</h3>")
-    parts.append(pca_part)
-    parts.append("<h3>Beyond the seed: lip width (video) vs lip protrusion (articulograph)</h3>")
-    parts.append(lip_part)
+def _coverage(s: SpeakerData) -> dict:
+    return coverage_context(s.cov, s.db, s.qa_links, sweep_flags(s.derived, s.speaker))
 
-    if qa_thumbs:
-        parts.append(f"<h3>QA plots ({len(qa_links)})</h3>")
-        if qa_links:
-            figs = []
-            for (p, rel), uri in zip(qa_links.items(), thumbs.result()):
-                state = cov["grid"][p]
-                sweeps = [sw for sw, pat in patterns.items() if pat == p]
-                lw = " ".join(f'<a href="qa/{esc(speaker)}/lipwidth/{esc(sw)}.png">lip width '
-                              f'{esc(sw)}</a>' for sw in sweeps
-                              if (qa_dir / "lipwidth" / f"{sw}.png").is_file())
-                figs.append(f'<figure><a href="{esc(rel)}">{_img(uri, p, "thumb")}</a>'
-                            f'<figcaption>{esc(p)} ({esc(state)}) {lw}</figcaption></figure>')
-            parts.append('<div class="gallery">' + "".join(figs) + "</div>")
-        else:
-            parts.append('<p class="missing">No QA plots found.</p>')
-    return "".join(parts), {"speaker": speaker, **{k: v for k, v in cov.items()
-                                                   if k.startswith("n_")}}
+
+def _database(s: SpeakerData) -> dict:
+    if s.db is None:
+        return {"db": None}
+    return {"db": {"n_present": int(s.db.present.sum()), "syllable": s.db.syllable,
+                   "n_holes": len(s.db.holes)}, "uri": s.heat_fig.result()}
+
+
+def _models(s: SpeakerData) -> dict:
+    if not s.models:
+        return {"rows": []}
+    headers, rows = models_rows(s.models)
+    return {"headers": headers, "rows": rows, "uri": s.models_fig.result()}
+
+
+def _predictions(s: SpeakerData) -> dict:
+    if s.db is None or not s.models:
+        return {"rows": []}
+    uri, rows = s.mvp_fig.result()
+    return {"headers": ["parameter"] + [f"{n} {k}" for n in s.models for k in ("RMSE", "r")],
+            "rows": rows, "uri": uri}
+
+
+def _gallery(s: SpeakerData) -> dict | None:
+    if not s.qa_thumbs:
+        return None
+    figures = []
+    uris = s.thumbs.result() if s.thumbs is not None else []
+    for (p, rel), uri in zip(s.qa_links.items(), uris):
+        sweeps = [sw for sw, pat in s.patterns.items() if pat == p]
+        figures.append({"pattern": p, "href": rel, "uri": uri, "state": s.cov["grid"][p],
+                        "lipwidth": [(sw, f"qa/{s.speaker}/lipwidth/{sw}.png") for sw in sweeps
+                                     if (s.qa_dir / "lipwidth" / f"{sw}.png").is_file()]})
+    return {"figures": figures}
+
+
+#: The sections of every speaker, in page order. To add one: write its template in
+#: pipeline/reporting/templates/, a function SpeakerData -> context dict in a module of its
+#: own, and append a Section here (docs/REPORT.md).
+SPEAKER_SECTIONS = [
+    Section("coverage.html.j2", "Corpus coverage", _coverage, anchor="cov"),
+    Section("normalisation.html.j2", "Normalisation ranges",
+            lambda s: {"rows": normalisation_rows(s.norm)}),
+    Section("database.html.j2", "Pattern database", _database),
+    Section("models.html.j2", "Dominance model: ideal I and dominance D per viseme", _models),
+    Section("predictions.html.j2", "Measured vs predicted targets", _predictions),
+    Section("evaluation.html.j2", "Evaluation",
+            lambda s: evaluation_context(s.derived, s.reports, s.speaker)),
+    Section("pca.html.j2", "Beyond the seed: principal components of the coil data",
+            lambda s: s.pca),
+    Section("lip_protrusion.html.j2",
+            "Beyond the seed: lip width (video) vs lip protrusion (articulograph)",
+            lambda s: s.lip_protrusion),
+    Section("gallery.html.j2", "QA plots", _gallery),
+]
+
+
+def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True,
+                    pool=None) -> tuple[str, dict]:
+    """The HTML of one speaker and a summary dict (counts) for the page header."""
+    s = load_speaker(derived, reports, speaker, qa_thumbs, pool)
+    parts = []
+    for sec in SPEAKER_SECTIONS:
+        ctx = sec.context(s)
+        if ctx is None:
+            continue
+        title = sec.title
+        if sec.template == "gallery.html.j2":
+            title = f"{title} ({len(ctx['figures'])})"
+        parts.append({"title": title, "anchor": f"{sec.anchor}-{speaker}" if sec.anchor else "",
+                      "html": Markup(render(sec.template, speaker=speaker, **ctx))})
+    html_ = render("speaker.html.j2", speaker=speaker, notes=s.notes, sections=parts)
+    return html_, {"speaker": speaker, **{k: v for k, v in s.cov.items() if k.startswith("n_")}}
 
 
 def _speaker_or_failure(derived, reports, spk: str, pool):
@@ -1031,8 +1004,8 @@ def _speaker_or_failure(derived, reports, spk: str, pool):
         return speaker_section(derived, reports, spk, pool=pool)
     except Exception as e:  # one speaker's broken files must not hide the others
         log.exception("speaker %s", spk)
-        return (f'<h2>Speaker {esc(spk)}</h2><p class="missing">section failed: '
-                f'{esc(type(e).__name__)}: {esc(e)}</p>', {"speaker": spk})
+        return (render("failed_speaker.html.j2", speaker=spk,
+                       error=f"{type(e).__name__}: {e}"), {"speaker": spk})
 
 
 def build_report(derived, reports, speakers, demo_check_files=(), out=None,
@@ -1044,7 +1017,7 @@ def build_report(derived, reports, speakers, demo_check_files=(), out=None,
     from pipeline import __version__
     from pipeline.atomic import write_text
 
-    body, summaries = [], []
+    bodies, summaries = [], []
     with contextlib.ExitStack() as stack:
         pool = None
         if threads > 1 and os.name == "posix":
@@ -1054,28 +1027,14 @@ def build_report(derived, reports, speakers, demo_check_files=(), out=None,
             pool = stack.enter_context(ProcessPoolExecutor(
                 max_workers=threads - 1, mp_context=mp.get_context("fork")))
         for spk in speakers:
-            body_part, summ = _speaker_or_failure(derived, reports, spk, pool)
-            body.append(body_part)
+            body, summ = _speaker_or_failure(derived, reports, spk, pool)
+            bodies.append(Markup(body))
             summaries.append(summ)
-    demo = [f for f in demo_check_files if f]
-    if demo:
-        body.append('<h2 id="demo">Check against the virtual speaker\'s ground truth</h2>')
-        for f in demo:
-            body.append(f"<h3>{esc(Path(f).parent.name)}</h3>" + demo_check_html(f))
-    nav = "".join(f'<li><a href="#spk-{esc(s["speaker"])}">{esc(s["speaker"])}</a>: '
-                  f'{s.get("n_present", "?")} patterns present, {s.get("n_rejected", "?")} '
-                  f'rejected</li>' for s in summaries)
-    if demo:
-        nav += '<li><a href="#demo">demo check</a></li>'
-    page = ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
-            "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
-            "<title>MASSY articulation pipeline report</title>"
-            f"<style>{CSS}</style></head><body>"
-            "<h1>MASSY articulation pipeline: report</h1>"
-            "<p>EMA and video to the pattern database and the dominance model of MASSY's "
-            "visual articulation module (Fagel &amp; Clemens, AVSP 2003). "
-            f"Code version {esc(__version__)}; derived data from <code>{esc(derived)}</code>.</p>"
-            f"<nav><ul>{nav}</ul></nav>" + "".join(body) + "</body></html>\n")
+    demo = [{"name": Path(f).parent.name,
+             "html": Markup(render("demo_check.html.j2", **demo_check_context(f)))}
+            for f in demo_check_files if f]
+    page = render("page.html.j2", version=__version__, derived=str(derived),
+                  summaries=summaries, speakers=bodies, demo=demo)
     if out is not None:
         write_text(out, page)
     return page
