@@ -1,4 +1,4 @@
-"""The dominance fit: bounded least squares vs the seed's random search (issue 5, item 9).
+"""The dominance fit: bounded least squares vs the seed's random search (docs/MODELS.md).
 
     python benchmarks/bench_fit.py [--db pattern_db.h5] [--factor 100] [--starts 8] [--jobs 2]
 

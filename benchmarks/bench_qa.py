@@ -1,4 +1,4 @@
-"""Speed of the QA figures and the report on the test fixture (issue 6: < 1 s per QA plot).
+"""Speed of the QA figures and the report on the test fixture (goal: < 1 s per QA plot).
 
     python benchmarks/bench_qa.py [--repeat 5] [--keep DIR]
 

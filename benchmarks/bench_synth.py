@@ -1,4 +1,4 @@
-"""Synthesis speed: 10 minutes of phones to six tracks at 100 Hz (issue 5, item 9).
+"""Synthesis speed: 10 minutes of phones to six tracks at 100 Hz (docs/MODELS.md).
 
     python benchmarks/bench_synth.py [--minutes 10] [--rate 100] [--repeat 3]
 

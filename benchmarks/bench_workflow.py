@@ -1,4 +1,4 @@
-"""Workflow speed on the 135-sweep demo corpus (issue 6, item 4).
+"""Workflow speed on the 135-sweep demo corpus (docs/WORKFLOW.md).
 
     python benchmarks/bench_workflow.py [--keep DIR] [--speakers 10]
 

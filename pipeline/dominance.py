@@ -1,4 +1,4 @@
-"""The dominance model (seed 2.4, equation 2; METHOD.md section 4).
+"""The dominance model (seed 2.4, equation 2; docs/MODELS.md).
 
 Per motion parameter each viseme v has an ideal position ``I[v]`` and a dominance
 ``D[v]`` in [0, 1], equal to the left and to the right. For the viseme at position n of a chain

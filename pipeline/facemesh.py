@@ -1,6 +1,6 @@
 """Lip corners per video frame: MediaPipe's face mesh run in OpenCV's dnn, refined from the image.
 
-The model (``face_landmark.tflite``, 468 points, METHOD.md section 8) takes a 192x192 RGB crop
+The model (``face_landmark.tflite``, 468 points, docs/LIPWIDTH.md) takes a 192x192 RGB crop
 scaled to 0..1 and returns the points in crop pixels (``conv2d_21``) and a face-presence logit
 (``conv2d_31``). The face is found once (Haar cascade, or the session's fixed ``face_box``); then
 the crop follows the previous frame's mesh, and the face is looked for again when the presence

@@ -1,4 +1,4 @@
-"""Fitting the dominance model to the pattern database (seed 4.2; METHOD.md section 4).
+"""Fitting the dominance model to the pattern database (seed 4.2; docs/MODELS.md).
 
 Per parameter the unknowns are x = (I_1..I_24, D_1..D_24) in ``inventory.VISEME_IDS`` order;
 the data are the measured targets of the database: the consonant and the vowel of syllable

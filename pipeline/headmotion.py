@@ -1,4 +1,4 @@
-"""Head-motion removal (seed 3.1; METHOD.md 8): a head-fixed frame from the two references.
+"""Head-motion removal (seed 3.1; docs/HEADMOTION.md): a head-fixed frame from the two references.
 
 Per sample, the 2D rigid transform that puts the upper-incisor reference at the origin and the
 nose-root -> upper-incisor direction at the reference angle is applied to every coil. Two points
@@ -167,7 +167,7 @@ def lowpass(x: np.ndarray, fs_hz: float, cutoff_hz: float, order: int = 4) -> np
 
 
 # ---------------------------------------------------------------------------------------------
-# device faults: spikes, dropouts that read as values, reference slip (issue 7)
+# device faults: spikes, dropouts that read as values, reference slip (docs/HARDENING.md)
 
 
 def find_spikes(pos_mm: np.ndarray, threshold_mm: float, width: int = 5) -> np.ndarray:
@@ -408,7 +408,7 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
     n = pos.shape[0]
     i_n, i_i = _check_references(roles, pos, name)
 
-    # device faults first (issue 7): lost-coil codes and spikes become gaps, a slipped
+    # device faults first: lost-coil codes and spikes become gaps, a slipped
     # reference coil rejects the sweep (its frame would change mid-sweep)
     # plate coils only matter in the bite-plate trial (the reference); elsewhere they read zeros
     used = [j for j, r in enumerate(roles) if r != "other" and r not in PLATE_ROLES]

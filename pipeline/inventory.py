@@ -1,4 +1,4 @@
-"""Phones, visemes and the six motion parameters (seed 2.1, 2.2, 3.2; METHOD.md 1-2).
+"""Phones, visemes and the six motion parameters (seed 2.1, 2.2, 3.2; docs/INVENTORY.md).
 
 Viseme ids are short lowercase ASCII slugs, safe in file names on case-insensitive file
 systems (SAMPA ``E`` and ``e`` would collide there). Pattern ids are ``<consonant>-<vowel>``.

@@ -1,4 +1,4 @@
-"""The pattern selection model (seed 2.3, equation 1; METHOD.md section 3).
+"""The pattern selection model (seed 2.3, equation 1; docs/MODELS.md).
 
 For a consonant C with nearest preceding vowel Vl at distance dl and nearest following vowel Vr
 at distance dr (distances counted in visemes along the chain):

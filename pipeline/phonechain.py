@@ -1,4 +1,4 @@
-"""Phone chains to viseme chains (seed 2.2, 2.3; METHOD.md section 2).
+"""Phone chains to viseme chains (seed 2.2, 2.3; docs/INVENTORY.md).
 
 A phone chain is a list of ``(phone, duration_s)`` in SAMPA or IPA. Each phone maps to visemes
 through :func:`pipeline.inventory.phone_to_visemes`:

@@ -176,7 +176,7 @@ def _load_session(path: Path) -> Session:
 
 
 def ag100_files(session: Session, entry: dict) -> dict[str, Path]:
-    """The AG100 files of one sweep: coords 0NN/1NN, tilt TNN/UNN, protocol PRT (METHOD.md 6).
+    """The AG100 files of one sweep: coords 0NN/1NN, tilt TNN/UNN, protocol PRT (docs/FORMATS.md).
 
     Returned whether they exist or not; readers decide which are required.
     """
@@ -194,7 +194,7 @@ def ag100_files(session: Session, entry: dict) -> dict[str, Path]:
 
 def duplicate_of(session: Session, entry: dict) -> str | None:
     """The id of an earlier sweep of the session that names the same recording (AG100 study
-    and number, or file) as ``entry``, else None: a copied session line (issue 7)."""
+    and number, or file) as ``entry``, else None: a copied session line."""
     def key(e):
         if session.format == "ag100":
             study = e.get("study") or session.doc.get("format_options", {}).get("study")

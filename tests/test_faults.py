@@ -1,4 +1,4 @@
-"""The fault corpus (issue 7): the plan, the injected faults, and their detection per stage."""
+"""The fault corpus: the plan, the injected faults, and their detection per stage."""
 
 import json
 

@@ -1,4 +1,4 @@
-"""Binary readers under fuzzing (issue 7 item 5): a valid sweep or the project's own error,
+"""Binary readers under fuzzing: a valid sweep or the project's own error,
 never another exception, a hang or unbounded memory.
 
 The bounded run (``tests/helpers/fuzz_readers.py``: worker process under RLIMIT_AS, per-input

@@ -1,4 +1,4 @@
-"""Nothing lost, nothing half-written, untrusted input stays data (issue 7, items 3 and 4).
+"""Nothing lost, nothing half-written, untrusted input stays data (docs/HARDENING.md).
 
 The workflow tests run Snakemake in a temporary copy of the project on a tiny lab-style raw
 folder (two patterns from the virtual speaker, no video, a 1 s random search):

@@ -1,4 +1,4 @@
-"""The HTML report and the demo check (issue 6 item 3) on fixture files; Chromium check."""
+"""The HTML report and the demo check on fixture files; Chromium check."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Reproducibility (issue 6, item 6): two runs from the same raw data give the same pattern
+"""Reproducibility: two runs from the same raw data give the same pattern
 database and model files, and every output records code version, config hash and input hashes.
 
 The comparison rules (content, not bytes, for HDF5; wall-clock ``time_s`` left out) are in

@@ -1,4 +1,4 @@
-"""The SLURM profile and the single-node cluster test (issue 6, item 5; docs/CLUSTER.md).
+"""The SLURM profile and the single-node cluster test (docs/CLUSTER.md).
 
 The cluster run needs root, Debian's slurm-wlm and munge, and MASSY_SLURM_TEST=1 (it starts
 daemons and takes minutes); without them it is skipped. The profile checks always run.

@@ -1,4 +1,4 @@
-"""The fault corpus (issue 7; docs/HARDENING.md): the virtual speaker's recordings with the
+"""The fault corpus (docs/HARDENING.md): the virtual speaker's recordings with the
 faults labs meet, each documented beside the corpus in ``faults.json`` and ``FAULTS.md``.
 
 Three kinds of fault, applied at three moments by ``pipeline.demo.simulate`` when ``demo.faults``

@@ -1,7 +1,7 @@
 """Midsagittal geometry of the virtual speaker: normalised parameters -> coil positions (mm).
 
 Head-fixed frame (docs/ARCHITECTURE.md): upper incisor at the origin, x anterior, y superior.
-The geometry is built so that equations 3a-e (METHOD.md 5) with the session's calibration
+The geometry is built so that equations 3a-e (docs/TARGETS.md, pipeline/parameters.py) with the session's calibration
 constants recover each parameter exactly up to an affine map (docs/VIRTUAL_SPEAKER.md):
 
 - the jaw coil rotates about a condyle; the rotation angle is chosen so that jaw Y falls

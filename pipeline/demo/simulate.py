@@ -1,4 +1,4 @@
-"""The virtual speaker (issue 2 item 5; docs/VIRTUAL_SPEAKER.md): a demo corpus with a truth.
+"""The virtual speaker (docs/VIRTUAL_SPEAKER.md): a demo corpus with a truth.
 
 Six normalised motion parameters follow a ground-truth dominance model (equation 2) over each
 CVCVCVCV pattern, with natural phone durations, 60 % holds and smooth transitions
@@ -106,7 +106,7 @@ def demo_sessions(demo_cfg: dict) -> dict:
             "reference": {"bite_plate": "biteplate" if demo_cfg.get("bite_plate") else None},
             "sweeps": sweeps,
         }
-        if demo_cfg.get("faults"):  # issue 7: a duplicated sweep, an unsafe sweep name
+        if demo_cfg.get("faults"):  # a duplicated sweep, an unsafe sweep name
             from pipeline.demo.faults import fault_session_doc, plan_faults
 
             doc = fault_session_doc(doc, plan_faults(doc, int(demo_cfg.get("seed", 20031))))
@@ -325,7 +325,7 @@ def simulate_sweep(row: dict, model: dict, demo_cfg: dict, seed_seq) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------
-# faults hook (issue 7)
+# faults hook (docs/HARDENING.md)
 
 
 def apply_faults(sims: list[dict], demo_cfg: dict, seed: int) -> list[dict]:

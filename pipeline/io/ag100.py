@@ -1,4 +1,4 @@
-"""Carstens AG100 sweep family (METHOD.md 6): STUDY.0NN/1NN coordinates, .TNN/.UNN tilt,
+"""Carstens AG100 sweep family (docs/FORMATS.md): STUDY.0NN/1NN coordinates, .TNN/.UNN tilt,
 STUDY.PRT protocol.
 
 The binary record layout is not publicly documented, so it comes from ``format_options``

@@ -5,7 +5,7 @@ frames: time (s), a break flag when ``BreaksPresent`` is true (1 = frame present
 then ``NumChannels`` values; ascii (one frame a line) or binary float32 (``ByteOrder`` 01
 little, 10 big). Channels named ``<coil>_x`` / ``<coil>_y`` pair into coils. Values are in
 ``unit_mm`` (default 0.01 mm, MOCHA's unit); MOCHA's x grows backwards, so ``x_sign`` defaults
-to -1 (x anterior). A body without header is read as MOCHA's layout (METHOD.md 6).
+to -1 (x anterior). A body without header is read as MOCHA's layout (docs/FORMATS.md).
 """
 
 from __future__ import annotations

@@ -73,7 +73,7 @@ def read_ssff(path) -> dict:
         raise InputError(path, "header", "at least one Column line", "none")
     names = [c[0] for c in cols]
     twice = sorted({x for x in names if names.count(x) > 1})
-    if twice:  # numpy refuses a record type with a repeated field (issue 7 fuzzing)
+    if twice:  # numpy refuses a record type with a repeated field (found by fuzzing)
         raise InputError(path, "header", "distinct Column names", f"{twice[:4]} repeated")
     machine = keys.get("Machine", "IBM-PC").upper()
     order = ">" if machine.startswith(BIG_ENDIAN) else "<"

@@ -132,7 +132,7 @@ def _with_truth(paths, read, truth: dict, key: str, per: dict, missing_note: str
         yield name, data, t
 
 def demo_check(db_path, model_path, truth_path, headcorrect=(), lipwidth=()) -> dict:
-    """Compare the pipeline's outputs with the virtual speaker's ground truth (issue 6)."""
+    """Compare the pipeline's outputs with the virtual speaker's ground truth."""
     from pipeline.errors import PipelineError
     from pipeline.patterndb import load_pattern_db
     from pipeline.sweep import read_stage_h5, read_sweep

@@ -1,4 +1,4 @@
-"""QA figure of one CVCVCVCV pattern (issue 6, item 2): does a lab trust this sweep?
+"""QA figure of one CVCVCVCV pattern: does a lab trust this sweep? (docs/REPORT.md)
 
 One PNG per pattern, about 1600 x 1000 px, with fixed axes so that patterns compare at a glance:
 

@@ -262,7 +262,7 @@ def coverage(statuses: dict, patterns: dict, db=None) -> dict:
 
 
 def sweep_flags(derived, speaker: str) -> list[dict]:
-    """What was repaired or flagged in sweeps that were not rejected (issue 7): reader
+    """What was repaired or flagged in sweeps that were not rejected (docs/HARDENING.md): reader
     warnings, head correction's repairs (spikes, lost-coil codes), filled and left gaps, lip
     width warnings. ``[{"sweep", "stage", "what"}]``, one row per finding."""
     import json

@@ -1,6 +1,6 @@
 """``python -m pipeline fetch-model --out resources/face_landmark.tflite``: the face-mesh model.
 
-The file ships inside the PyPI wheel ``mediapipe==0.10.21`` (METHOD.md section 8). The wheel
+The file ships inside the PyPI wheel ``mediapipe==0.10.21`` (docs/LIPWIDTH.md). The wheel
 is downloaded with pip into a temporary folder (never installed: it would replace OpenCV), the
 one file is taken out with zipfile, its SHA-256 checked, and written atomically.
 

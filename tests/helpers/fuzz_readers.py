@@ -1,4 +1,4 @@
-"""Bounded, seeded fuzz run of the binary readers (issue 7 item 5; docs/HARDENING.md).
+"""Bounded, seeded fuzz run of the binary readers (docs/HARDENING.md).
 
     python tests/helpers/fuzz_readers.py [--n 10000] [--seed 1] [--readers ag100,est,pos,ssff]
 
