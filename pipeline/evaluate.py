@@ -95,11 +95,12 @@ def _folds(db, k: int, seed: int) -> list:
 def fold_errors(db, param: str, held, seed_model=None, seed: int = 7, starts: int = 4,
                 fit_options: dict | None = None):
     """``(role, {model: errors})`` of one held-out fold, or None when it holds no target."""
+    from pipeline.config import section_options
     from pipeline.fit import fit_least_squares, predict, problem_from_db
 
-    opts = dict(fit_options or {})
-    margin = float(opts.get("ideal_margin", 0.25))
-    test = problem_from_db(db, param, patterns_mask=held, abort=opts.get("abort"))
+    opts = section_options("fit", fit_options, "fit options")  # the schema's defaults
+    margin = float(opts["ideal_margin"])
+    test = problem_from_db(db, param, patterns_mask=held, abort=opts["abort"])
     if test.n == 0:
         return None
     c, vv = test.chains[:, 0], test.chains[:, 1] - len(CONSONANT_IDS)
@@ -107,7 +108,7 @@ def fold_errors(db, param: str, held, seed_model=None, seed: int = 7, starts: in
     train = without(db, held)
     err = {"baseline": _baseline(train, param, c, vv, role) - y,
            "pattern": _pattern(train, param, c, vv, role) - y}
-    fit = fit_least_squares(problem_from_db(train, param, abort=opts.get("abort")),
+    fit = fit_least_squares(problem_from_db(train, param, abort=opts["abort"]),
                             starts=starts, seed=seed, margin=margin, options=opts)
     err["dominance"] = predict(test, fit.I, fit.D) - y
     if seed_model is not None:

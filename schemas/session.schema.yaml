@@ -85,3 +85,28 @@ $defs:
       x_sign: {enum: [1, -1], default: 1}
       y_sign: {enum: [1, -1], default: 1}
       sentinel: {type: integer, description: "marks an invalid value; default the most negative integer"}
+  est_options:
+    description: format_options of the EST / MOCHA reader (docs/FORMATS.md)
+    type: object
+    properties:
+      unit_mm: {type: number, exclusiveMinimum: 0, default: 0.01, description: mm per unit of the file}
+      x_sign: {enum: [1, -1], default: -1, description: "MOCHA's x grows backwards"}
+      y_sign: {enum: [1, -1], default: 1}
+      sample_rate_hz: {type: number, exclusiveMinimum: 0}
+      name_roles: {type: boolean, default: true, description: coil roles from known channel names}
+  ndi_tsv_options:
+    type: object
+    properties:
+      sample_rate_hz: {type: number, exclusiveMinimum: 0}
+      name_roles: {type: boolean, default: true, description: coil roles from known channel names}
+  mview_options:
+    type: object
+    properties:
+      variable: {type: string, description: "the MAT file's variable (default: the file's stem)"}
+      name_roles: {type: boolean, default: true, description: coil roles from known channel names}
+  ssff_options:
+    type: object
+    properties:
+      tracks: {type: array, items: {type: string}}
+      zero_is_missing: {type: boolean, default: true, description: "samples that are all 0 are padding (invalid)"}
+      name_roles: {type: boolean, default: true, description: coil roles from known channel names}

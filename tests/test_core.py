@@ -197,3 +197,35 @@ def test_outputs_get_the_mode_of_a_new_file(tmp_path):
     assert stat.S_IMODE((tmp_path / "a.txt").stat().st_mode) == 0o644
     assert stat.S_IMODE((tmp_path / "b.json").stat().st_mode) == 0o644
     assert stat.S_IMODE((tmp_path / "c.txt").stat().st_mode) == 0o600
+
+
+def test_config_sections_take_their_defaults_from_the_schema_and_reject_unknown_keys():
+    """The schema is the one source of defaults: a step's partial section gets the workflow's
+    values, a misspelt key is an error, and no section lets unknown keys through."""
+    from pathlib import Path
+
+    from pipeline.config import format_defaults, schema, section_options
+
+    config_yaml = Path(__file__).resolve().parents[1] / "config" / "config.yaml"
+    cfg = load_config(config_yaml)
+    for name, sec in schema("config")["properties"].items():
+        if sec.get("type") == "object":
+            assert sec.get("additionalProperties") is False, name
+            assert section_options(name, {}) == load_config(config_yaml, {name: {}})[name]
+    assert section_options("headmotion", {"max_gap_s": 0.1})["spike_mm"] == \
+        cfg["headmotion"]["spike_mm"]
+    with pytest.raises(ConfigError, match="sylable"):
+        section_options("targets", {"sylable": 3})
+    with pytest.raises(ConfigError, match="sylable"):
+        load_config(config_yaml, {"targets": {"sylable": 3}})
+    assert format_defaults("ag100")["int_bytes"] == 2 and "sentinel" not in format_defaults("ag100")
+
+
+def test_no_default_dicts_or_literal_fallbacks_for_config_options():
+    import re
+    from pathlib import Path
+
+    for path in (Path(__file__).resolve().parents[1] / "pipeline").rglob("*.py"):
+        text = path.read_text(encoding="utf-8")
+        assert not re.search(r"^DEFAULTS\s*=", text, re.M), path
+        assert not re.search(r"\bopts\.get\(\"[a-z_]+\", [^)]", text), path

@@ -169,12 +169,14 @@ def read_est_sweep(path, channel_map: dict | None = None, options: dict | None =
     the time column; 500 Hz for a one-frame body), ``name_roles`` (True: MOCHA coil names the
     channel map does not name get their usual role, e.g. li -> jaw, bn -> nose).
     """
-    opts = dict(options or {})
+    from pipeline.config import format_defaults
+
+    opts = {**format_defaults("est"), **(options or {})}  # defaults: the session schema
     fr = read_est_frames(path)
     path = Path(path)
-    unit = opt_float(opts, "unit_mm", 0.01, path, positive=True)
-    xs = opt_choice(opts, "x_sign", -1, (1, -1), path)
-    ys = opt_choice(opts, "y_sign", 1, (1, -1), path)
+    unit = opt_float(opts, "unit_mm", None, path, positive=True)
+    xs = opt_choice(opts, "x_sign", None, (1, -1), path)
+    ys = opt_choice(opts, "y_sign", None, (1, -1), path)
     if "sample_rate_hz" in opts:
         fs_hz = opt_float(opts, "sample_rate_hz", None, path, positive=True)
     else:
@@ -206,7 +208,7 @@ def read_est_sweep(path, channel_map: dict | None = None, options: dict | None =
     valid = np.isfinite(pos).all(axis=2) & fr["present"][:, None]
 
     roles = roles_for(names, list(range(1, len(names) + 1)), channel_map, path,
-                      aliases=bool(opts.get("name_roles", True)))
+                      aliases=bool(opts["name_roles"]))
     t0 = float(fr["t_s"][0]) if n and np.isfinite(fr["t_s"][0]) else 0.0
     extra = {}
     if others:

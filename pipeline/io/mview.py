@@ -71,7 +71,9 @@ def read_mview_sweep(path, channel_map: dict | None = None, options: dict | None
                      root=None) -> Sweep:
     """Read an mview .mat file as a sweep; sensors share one rate and length (else InputError)."""
     path = require_file(path, "mview .mat")
-    opts = dict(options or {})
+    from pipeline.config import format_defaults
+
+    opts = {**format_defaults("mview"), **(options or {})}  # defaults: the session schema
     m = loadmat_v5(path)
     var = opts.get("variable") or path.stem
     structs = {k: v for k, v in m.items() if _is_struct(v)}
@@ -121,7 +123,7 @@ def read_mview_sweep(path, channel_map: dict | None = None, options: dict | None
     if "SENTENCE" in e0:
         attrs["sentence"] = _string(e0["SENTENCE"])
     roles = roles_for(names, list(range(1, len(names) + 1)), channel_map, path,
-                      aliases=bool(opts.get("name_roles", True)))
+                      aliases=bool(opts["name_roles"]))
     return Sweep(pos_mm=pos, coil_names=names, roles=roles, fs_hz=rates[0], name=name,
                  speaker=speaker, annotations=ann, extra=extra, attrs=attrs,
                  provenance=provenance(READER, [path], opts, root=root))

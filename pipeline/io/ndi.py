@@ -87,7 +87,9 @@ def read_ndi_sweep(path, channel_map: dict | None = None, options: dict | None =
                    root=None) -> Sweep:
     """Read an NDI Wave .tsv export as a sweep (positions projected with ``axes``)."""
     path = Path(path)
-    opts = dict(options or {})
+    from pipeline.config import format_defaults
+
+    opts = {**format_defaults("ndi_tsv"), **(options or {})}  # defaults: the session schema
     header, a = read_ndi_table(path)
     names, numbers = _sensor_names(path, header)
     n, k = len(a), len(names)
@@ -105,7 +107,7 @@ def read_ndi_sweep(path, channel_map: dict | None = None, options: dict | None =
     lateral = remaining_axis(axes, DEFAULT_AXES, path)
     extra = {"z_mm": xyz[..., lateral], "status": s[..., 1], "quaternion": s[..., 5:9],
              "device_t_s": t}
-    roles = roles_for(names, numbers, channel_map, path, aliases=bool(opts.get("name_roles", True)))
+    roles = roles_for(names, numbers, channel_map, path, aliases=bool(opts["name_roles"]))
     t0 = float(t[0]) if np.isfinite(t[0]) else 0.0
     attrs = {"axes": {**DEFAULT_AXES, **(axes or {})}, "sensor_numbers": numbers}
     return Sweep(pos_mm=pos, coil_names=names, roles=roles, fs_hz=fs_hz, t0_s=t0, valid=valid,

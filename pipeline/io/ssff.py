@@ -119,7 +119,9 @@ def read_ssff_sweep(stem, channel_map: dict | None = None, options: dict | None 
     SSFF files with position columns). Coils are named by extension (``t_tip``); the channel
     map may use the extension or the column prefix (``tt``)."""
     stem = Path(stem)
-    opts = dict(options or {})
+    from pipeline.config import format_defaults
+
+    opts = {**format_defaults("ssff"), **(options or {})}  # defaults: the session schema
     wanted = opts.get("tracks")
     if wanted is not None and (not isinstance(wanted, list)
                                or not all(isinstance(t, str) and t and "/" not in t
@@ -160,7 +162,7 @@ def read_ssff_sweep(stem, channel_map: dict | None = None, options: dict | None 
                     for _, pre, tr in coils], axis=1)
     pos = project_3d(xyz, axes, DEFAULT_AXES, stem)
     valid = np.isfinite(xyz).all(axis=2)
-    if opts.get("zero_is_missing", True):
+    if opts["zero_is_missing"]:
         valid &= np.any(xyz != 0, axis=2)
     names = [f.suffix[1:] for f, _, _ in coils]
     prefixes = [pre for _, pre, _ in coils]
@@ -171,7 +173,7 @@ def read_ssff_sweep(stem, channel_map: dict | None = None, options: dict | None 
             role = cmap.pop(pre)
             cmap.setdefault(nm, role)
     roles = roles_for(names, list(range(1, len(names) + 1)), cmap, stem,
-                      aliases=bool(opts.get("name_roles", True)))
+                      aliases=bool(opts["name_roles"]))
     extra = {"z_mm": xyz[..., remaining_axis(axes, DEFAULT_AXES, stem)]}
     attrs = {"axes": {**DEFAULT_AXES, **(axes or {})}, "column_prefixes": prefixes,
              "skipped_files": skipped}
