@@ -13,15 +13,66 @@ SCHEMA_DIR = Path(__file__).resolve().parents[1] / "schemas"
 
 
 def _safe_load(stream):
-    """``yaml.safe_load`` with libyaml's parser when present: the same safe constructor (no
-    Python tags), 8x faster on a 137-sweep session."""
-    import yaml
-
-    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)(stream)
+    """``yaml.safe_load`` with libyaml's parser when present (the same safe constructor, no
+    Python tags, 8x faster on a 137-sweep session), refusing what a safe load accepts but a
+    session or config file must not have: a key given twice in one mapping (the later one
+    would win without a word) and an alias of a mapping or list (``*name``: shared objects
+    that every copy and walk of the document expands, a billion-laughs file grows to
+    gigabytes), and merge keys (``<<``, which copy an aliased mapping). Aliases of scalars
+    stay allowed: they cannot multiply."""
+    loader = _strict_loader_class()(stream)
     try:
         return loader.get_single_data()
     finally:
         loader.dispose()
+
+
+@functools.lru_cache(maxsize=None)
+def _strict_loader_class():
+    import yaml
+    from yaml.constructor import ConstructorError
+
+    base = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+    class StrictLoader(base):
+        def construct_object(self, node, deep=False):
+            # the composer hands an alias over as the anchored node itself: a collection
+            # node met a second time is an alias of it
+            if node in self.constructed_objects and not isinstance(node, yaml.ScalarNode):
+                raise ConstructorError(
+                    None, None, f"an alias (*name) of the {node.id} anchored at line "
+                    f"{node.start_mark.line + 1}: expected no aliases of mappings or lists",
+                    node.start_mark)
+            return super().construct_object(node, deep=deep)
+
+        def construct_mapping(self, node, deep=False):
+            if isinstance(node, yaml.MappingNode):
+                seen = {}
+                for key_node, _ in node.value:
+                    if key_node.tag == "tag:yaml.org,2002:merge":
+                        # a merge copies the aliased mapping's pairs without constructing it:
+                        # chained merges multiply like aliases do
+                        raise ConstructorError(
+                            None, None, f"a merge key (<<) on line {key_node.start_mark.line + 1}"
+                            f": expected plain keys (merge keys are not read)",
+                            key_node.start_mark)
+                    if not isinstance(key_node, yaml.ScalarNode):
+                        continue
+                    key = self.construct_object(key_node)
+                    try:
+                        hash(key)
+                    except TypeError:
+                        continue
+                    line = key_node.start_mark.line + 1
+                    if key in seen:
+                        raise ConstructorError(
+                            None, None, f"key {key!r} on line {line} repeats the key of line "
+                            f"{seen[key]}: expected each key once in a mapping",
+                            key_node.start_mark)
+                    seen[key] = line
+            return super().construct_mapping(node, deep=deep)
+
+    return StrictLoader
 
 
 def _load_yaml(path):

@@ -239,8 +239,9 @@ def fitted_rows(db, model, name: str, params=PARAMETERS) -> list:
     return rows
 
 
-def plot(rows: list, path) -> None:
-    """Grouped bars: RMSE per parameter and model, one panel per scheme."""
+def plot(rows: list, path, no_data: str = "") -> None:
+    """Grouped bars: RMSE per parameter and model, one panel per scheme; without rows, one
+    panel that says ``no_data`` (why there is nothing to evaluate)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -249,6 +250,14 @@ def plot(rows: list, path) -> None:
     from pipeline.atomic import atomic_path
 
     schemes = [s for s in ("kfold", "lovo", "fitted") if any(r["scheme"] == s for r in rows)]
+    if not schemes:
+        fig, ax = plt.subplots(figsize=(9, 2.0))
+        ax.axis("off")
+        ax.text(0.5, 0.5, no_data or "no data", ha="center", va="center", wrap=True)
+        with atomic_path(path, suffix=".tmp.png") as tmp:
+            fig.savefig(tmp, format="png", dpi=100)
+        plt.close(fig)
+        return
     fig, axes = plt.subplots(len(schemes), 1, figsize=(9, 3.2 * len(schemes)), squeeze=False)
     for ax, s in zip(axes[:, 0], schemes):
         models = [m for m in dict.fromkeys(r["model"] for r in rows if r["scheme"] == s)]

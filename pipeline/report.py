@@ -639,6 +639,12 @@ def evaluation_html(derived, reports, speaker: str) -> str:
     d = Path(derived) / speaker
     out = []
     csv = d / "evaluation.csv"
+    try:  # the evaluation says why it has no rows (nothing left to evaluate)
+        no_data = json.loads((d / "evaluation.json").read_text(encoding="utf-8")).get("no_data")
+    except (OSError, ValueError, AttributeError):
+        no_data = None
+    if no_data:
+        out.append(f'<p class="missing">Evaluation: {esc(no_data)}.</p>')
     if csv.is_file():
         try:
             import pandas as pd

@@ -153,6 +153,8 @@ def _copy_plain(x):
 def _load_session(path: Path) -> Session:
     doc = _load_yaml(path)
     validate(doc, "session", str(path))
+    check_channel_roles(doc, path)
+    check_patterns(doc, path)
     seen = {}
     for i, s in enumerate(doc["sweeps"]):
         sid = safe_sweep_id(s["id"])
@@ -175,6 +177,38 @@ def _load_session(path: Path) -> Session:
     return Session(path, doc)
 
 
+#: Roles that several channels may share (unused or unnamed coils).
+SHARED_ROLES = ("other",)
+
+
+def check_channel_roles(doc: dict, source) -> None:
+    """Refuse a channel map that gives one coil role to two channels: every stage reads a
+    role from one coil, and which of the two it would be is an accident of the file's
+    order (jaw height read from the lower-lip coil)."""
+    first: dict = {}
+    for key, role in (doc.get("channels") or {}).items():
+        role = str(role)
+        if role in first and role not in SHARED_ROLES:
+            raise ConfigError(f"{source}: channels: role {role!r} given to channel {first[role]!r} "
+                              f"and to channel {key!r}: expected each coil role on one channel")
+        first.setdefault(role, key)
+
+
+def check_patterns(doc: dict, source) -> None:
+    """Refuse a pattern id the inventory does not have (docs/INVENTORY.md), naming the sweep
+    and the valid ids: its targets could not enter the pattern database."""
+    from pipeline.inventory import CONSONANT_IDS, PATTERN_IDS, VOWEL_IDS
+
+    valid = set(PATTERN_IDS)
+    for i, s in enumerate(doc.get("sweeps") or []):
+        pat = s.get("pattern")
+        if pat is not None and pat not in valid:
+            raise ConfigError(f"{source}: sweeps[{i}] ({s.get('id')!r}) pattern {pat!r}: "
+                              f"expected a pattern id <consonant>-<vowel> of the inventory "
+                              f"(consonants {', '.join(CONSONANT_IDS)}; vowels "
+                              f"{', '.join(VOWEL_IDS)}; e.g. p-a, k-uh)")
+
+
 def ag100_files(session: Session, entry: dict) -> dict[str, Path]:
     """The AG100 files of one sweep: coords 0NN/1NN, tilt TNN/UNN, protocol PRT (METHOD.md 6).
 
@@ -192,14 +226,35 @@ def ag100_files(session: Session, entry: dict) -> dict[str, Path]:
     }
 
 
+def link_leaves(folder, path) -> bool:
+    """True when ``path`` is a symbolic link whose target lies outside ``folder`` (the
+    files a sweep's name derives from, such as AG100's ``STUDY.0NN``, are not paths of the
+    session file and are checked here, where they are read)."""
+    return os.path.islink(path) and not Path(os.path.realpath(path)).is_relative_to(
+        _resolved(os.path.abspath(folder)))
+
+
+def refuse_link_out(session: Session, path, what: str) -> None:
+    """InputError for a raw file that is a link out of the session folder."""
+    if link_leaves(session.folder, path):
+        from pipeline.errors import InputError
+
+        raise InputError(path, what, f"a file inside {session.folder} (links that leave the "
+                         f"session folder are refused)",
+                         f"a symbolic link to {os.path.realpath(path)}")
+
+
 def duplicate_of(session: Session, entry: dict) -> str | None:
     """The id of an earlier sweep of the session that names the same recording (AG100 study
-    and number, or file) as ``entry``, else None: a copied session line (issue 7)."""
+    and number, or file) as ``entry``, else None: a copied session line. Paths are compared
+    resolved (``./DEMOA`` and ``DEMOA``, or a link to the same file, are one recording)."""
+    folder = os.path.abspath(session.folder)
+
     def key(e):
         if session.format == "ag100":
             study = e.get("study") or session.doc.get("format_options", {}).get("study")
-            return ("ag100", str(study), int(e["number"]))
-        return ("file", str(Path(e["file"])))
+            return ("ag100", _resolved_sub(folder, str(study)), int(e["number"]))
+        return ("file", _resolved_sub(folder, str(e["file"])))
 
     mine = key(entry)
     for e in session.doc["sweeps"]:
@@ -221,7 +276,8 @@ def sweep_inputs(session: Session, entry: dict, existing_only: bool = True) -> l
             stem = files[0]
             files = sorted(stem.parent.glob(stem.name + ".*")) or files
     if existing_only:
-        files = [f for f in files if os.path.exists(f)]
+        # a link out of the folder is the reader's to refuse (the sweep is rejected)
+        files = [f for f in files if os.path.exists(f) and not link_leaves(session.folder, f)]
     return files
 
 
@@ -247,5 +303,19 @@ def find_sessions(raw) -> list[Path]:
     """``raw/session.yaml``, or ``raw/*/session.yaml`` (one per speaker), sorted."""
     raw = Path(raw)
     if (raw / SESSION_FILE).exists():
-        return [raw / SESSION_FILE]
-    return sorted(raw.glob(f"*/{SESSION_FILE}"))
+        found = [raw / SESSION_FILE]
+    else:
+        found = sorted(raw.glob(f"*/{SESSION_FILE}"))
+    for p in found:
+        check_utf8_path(p.parent, "speaker folder")
+    return found
+
+
+def check_utf8_path(path, what: str) -> None:
+    """Refuse a path whose name is not UTF-8 (Python holds the undecodable bytes as lone
+    surrogates): its outputs' names, Snakemake's lock and the report could not be written."""
+    try:
+        str(path).encode("utf-8")
+    except UnicodeEncodeError:
+        raise ConfigError(f"{os.fsencode(path)!r}: {what}: expected a UTF-8 name, found bytes "
+                          f"that are not UTF-8 (rename the folder)") from None

@@ -61,7 +61,11 @@ def test_protocol_comment_rate_and_count(tmp_path):
     s = read_ag100_sweep(_files(tmp_path), {}, {})
     assert s.attrs["comment"] == "p-a pattern sweep" and s.attrs["start_s"] == 12.5
     assert s.fs_hz == 250.0 and s.t0_s == 0.0 and "tilt" not in s.extra
-    assert read_ag100_sweep(_files(tmp_path), {}, {"sample_rate_hz": 200}).fs_hz == 200.0
+    assert read_ag100_sweep(_files(tmp_path), {}, {"sample_rate_hz": 250}).fs_hz == 250.0
+    # a session rate the protocol contradicts is an error naming both
+    with pytest.raises(InputError, match=r"ST\.PRT: system parameter sample_rate_hz: "
+                                         r"expected the session's sample_rate_hz 200 Hz.*250 Hz"):
+        read_ag100_sweep(_files(tmp_path), {}, {"sample_rate_hz": 200})
 
 
 def test_protocol_lying_about_sample_count(tmp_path):

@@ -25,7 +25,7 @@ def read_session_sweep(session, entry: dict):
     Returns a ``Sweep`` named by the safe sweep id, for the session's speaker, with roles from
     the session's ``channels`` map. Raises InputError for files that are missing or malformed.
     """
-    from pipeline.session import ag100_files, resolve_inside, safe_sweep_id
+    from pipeline.session import ag100_files, refuse_link_out, resolve_inside, safe_sweep_id
 
     fmt = session.format
     cmap = session.doc.get("channels") or {}
@@ -35,7 +35,10 @@ def read_session_sweep(session, entry: dict):
     if fmt == "ag100":
         from pipeline.io.ag100 import read_ag100_sweep
 
-        sw = read_ag100_sweep(ag100_files(session, entry), cmap, opts,
+        files = ag100_files(session, entry)
+        for what, p in files.items():
+            refuse_link_out(session, p, what)
+        sw = read_ag100_sweep(files, cmap, opts,
                               number=int(entry["number"]), **kw)
     else:
         path = resolve_inside(session.folder, entry["file"], "file", session.path)
@@ -58,6 +61,8 @@ def read_session_sweep(session, entry: dict):
         elif fmt == "ssff":
             from pipeline.io.ssff import read_ssff_sweep
 
+            for p in path.parent.glob(path.name + ".*"):  # one file per coil
+                refuse_link_out(session, p, "SSFF track file")
             sw = read_ssff_sweep(path, cmap, opts, axes=axes, **kw)
         else:
             raise InputError(session.path, "format", f"one of {FORMATS}", repr(fmt))

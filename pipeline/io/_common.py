@@ -92,6 +92,19 @@ def rate_from_times(t_s: np.ndarray, where, default: float | None = None) -> flo
     return float(near) if abs(near - fs) <= 0.02 * near else fs
 
 
+def agree_rate(given_hz: float, file_hz: float, where, field: str,
+               tolerance: float = 0.01) -> float:
+    """The session's sample rate (``sample_rate_hz``, session or format option) when the
+    file's own ``field`` agrees within ``tolerance`` (relative); an InputError naming both
+    values when they disagree: one of them is wrong, and the session winning silently would
+    put every time (labels, video, targets) off by their ratio."""
+    if abs(given_hz - file_hz) > tolerance * file_hz:
+        raise InputError(where, field, f"the session's sample_rate_hz {given_hz:g} Hz (within "
+                         f"{tolerance:.0%})", f"{file_hz:g} Hz in the file: one of them is "
+                         f"wrong (leave sample_rate_hz out to use the file's)")
+    return given_hz
+
+
 def sources(paths, root=None) -> list[dict]:
     return [source_record(p, root) for p in paths if Path(p).is_file()]
 

@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import InputError
-from pipeline.io._common import opt_choice, opt_float, provenance, require_file, roles_for
+from pipeline.io._common import (agree_rate, opt_choice, opt_float, provenance, require_file,
+                                 roles_for)
 from pipeline.sweep import Sweep
 
 READER = "ag100"
@@ -286,15 +287,17 @@ def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None
     t0_s = 0.0
     if proto is not None:
         used.append(Path(prt))
-        if "sample_rate_hz" not in opts and "sample_rate_hz" in proto["system"]:
+        if "sample_rate_hz" in proto["system"]:
             try:
-                fs_hz = float(proto["system"]["sample_rate_hz"])
+                prt_hz = float(proto["system"]["sample_rate_hz"])
             except ValueError:
                 raise InputError(prt, "system parameter sample_rate_hz", "a number",
                                  repr(proto["system"]["sample_rate_hz"])) from None
-            if not (np.isfinite(fs_hz) and fs_hz > 0):
+            if not (np.isfinite(prt_hz) and prt_hz > 0):
                 raise InputError(prt, "system parameter sample_rate_hz", "a positive rate",
                                  repr(proto["system"]["sample_rate_hz"]))
+            fs_hz = agree_rate(fs_hz, prt_hz, prt, "system parameter sample_rate_hz") \
+                if "sample_rate_hz" in opts else prt_hz
         rec = proto["sweeps"].get(number) if number is not None else None
         if rec is not None:
             if rec["n_samples"] != n:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import InputError
-from pipeline.io._common import (MAX_CHANNELS, check_count, opt_choice, opt_float, provenance,
+from pipeline.io._common import (MAX_CHANNELS, agree_rate, check_count, opt_choice, opt_float, provenance,
                                  rate_from_times, require_file, roles_for)
 from pipeline.sweep import Sweep
 
@@ -177,6 +177,12 @@ def read_est_sweep(path, channel_map: dict | None = None, options: dict | None =
     ys = opt_choice(opts, "y_sign", 1, (1, -1), path)
     if "sample_rate_hz" in opts:
         fs_hz = opt_float(opts, "sample_rate_hz", None, path, positive=True)
+        try:
+            file_hz = rate_from_times(fr["t_s"], path)
+        except InputError:  # no usable time column: the option is the only rate
+            file_hz = None
+        if file_hz is not None:
+            fs_hz = agree_rate(fs_hz, file_hz, path, "time column", tolerance=0.02)
     else:
         fs_hz = rate_from_times(fr["t_s"], path, MOCHA_FS_HZ)
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import InputError
-from pipeline.io._common import (opt_float, project_3d, provenance, rate_from_times,
+from pipeline.io._common import (agree_rate, opt_float, project_3d, provenance, rate_from_times,
                                  remaining_axis, require_file, roles_for)
 from pipeline.sweep import Sweep
 
@@ -96,6 +96,12 @@ def read_ndi_sweep(path, channel_map: dict | None = None, options: dict | None =
     t = a[:, 0]
     if "sample_rate_hz" in opts:
         fs_hz = opt_float(opts, "sample_rate_hz", None, path, positive=True)
+        try:
+            file_hz = rate_from_times(t, path)
+        except InputError:  # no usable time column: the option is the only rate
+            file_hz = None
+        if file_hz is not None:
+            fs_hz = agree_rate(fs_hz, file_hz, path, "time column", tolerance=0.02)
     else:
         fs_hz = rate_from_times(t, path)
     s = a[:, LEADING:].reshape(n, k, PER_SENSOR)

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import InputError
-from pipeline.io._common import (MAX_CHANNELS, check_count, opt_float, project_3d, provenance,
+from pipeline.io._common import (MAX_CHANNELS, agree_rate, check_count, opt_float, project_3d, provenance,
                                  remaining_axis, require_file, roles_for)
 from pipeline.sweep import Sweep
 
@@ -76,6 +76,10 @@ def read_pos_sweep(path, channel_map: dict | None = None, options: dict | None =
         n_ch = AG500_CHANNELS
     if "sample_rate_hz" in opts:
         fs_hz = opt_float(opts, "sample_rate_hz", None, path, positive=True)
+        if "SamplingFrequencyHz" in keys:
+            fs_hz = agree_rate(fs_hz, opt_float(keys, "SamplingFrequencyHz", None, path,
+                                                positive=True), path,
+                               "header SamplingFrequencyHz")
     elif "SamplingFrequencyHz" in keys:
         fs_hz = opt_float(keys, "SamplingFrequencyHz", None, path, positive=True)
     elif off:

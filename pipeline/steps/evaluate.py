@@ -67,6 +67,11 @@ def run(args) -> int:
     rows += fitted_rows(db, model, "dominance") + fitted_rows(db, seed_model, "seed")
     elapsed = float(cv.get("time_s", 0.0)) + time.perf_counter() - t0
     log.info("evaluated %d rows in %.1f s", len(rows), elapsed)
+    no_data = "" if rows else (
+        f"no data: {args.db} holds no pattern with targets (every sweep rejected or no "
+        f"pattern left; the report lists the rejections), nothing to evaluate")
+    if no_data:
+        log.warning("%s", no_data)
 
     def fmt(v):
         return f"{v:.6g}" if isinstance(v, float) else str(v)
@@ -76,7 +81,7 @@ def run(args) -> int:
     inputs = [args.db, args.model, args.seed_model] + ([args.cv] if args.cv else [])
     write_json(args.json, {
         "rows": rows, "folds": st["folds"], "seed": st["seed"], "starts": st["starts"],
-        "time_s": elapsed,
+        "time_s": elapsed, **({"no_data": no_data} if no_data else {}),
         "db": str(args.db), "db_sha256": sha256_file(args.db),
         "model": str(args.model), "seed_model": str(args.seed_model),
         "code_version": code_version(),
@@ -85,5 +90,5 @@ def run(args) -> int:
                  "seed: the random-search model as fitted on all patterns (in-sample); "
                  "baseline: each viseme's mean training target; fitted: in-sample RMSE of "
                  "the model files"})
-    plot(rows, args.plot)
+    plot(rows, args.plot, no_data)
     return 0
