@@ -261,9 +261,12 @@ def find_frozen(pos_mm: np.ndarray, jump_mm: float) -> list[tuple[int, int, int]
 
 def find_reference_slip(nose_mm, incisor_mm, fs_hz: float, tolerance_mm: float,
                         window_s: float = 0.25):
-    """A lasting step of the nose-incisor distance: ``(sample, step_mm)`` of the largest
-    change of its running median (``window_s``) when that exceeds ``tolerance_mm``, else None.
-    Short excursions (spikes, a loose sample) do not move a running median."""
+    """A lasting change of the nose-incisor distance: when its running median (``window_s``)
+    spans more than ``tolerance_mm`` over the sweep, ``(sample, step_mm, span_mm,
+    before_mm, after_mm)``: the sample of the running median's largest one-sample change, the
+    step there (medians of a window after minus before), the span that was tested, and the
+    median distance before and after that sample; else None. Short excursions (spikes, a
+    loose sample) do not move a running median."""
     v = reference_vector_mm(nose_mm, incisor_mm)
     d = np.hypot(v[:, 0], v[:, 1])
     ok = np.isfinite(d)
@@ -283,7 +286,8 @@ def find_reference_slip(nose_mm, incisor_mm, fs_hz: float, tolerance_mm: float,
     # a running median keeps a step sharp: its largest one-sample change is the slip
     k = h + int(np.argmax(np.abs(np.diff(core))))
     step = float(np.median(dd[k + 1:k + 1 + w]) - np.median(dd[max(0, k + 1 - w):k + 1]))
-    return int(idx[k + 1]), step
+    return (int(idx[k + 1]), step, float(core.max() - core.min()),
+            float(np.median(dd[:k + 1])), float(np.median(dd[k + 1:])))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -450,9 +454,12 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
                         "start_s": k / fs_hz, "end_s": (k + 1) / fs_hz})
     slip = find_reference_slip(pos[:, i_n], pos[:, i_i], fs_hz, float(o["slip_tolerance_mm"]))
     if slip is not None:
-        raise DataError(f"sweep {name!r}: reference coil slipped at {slip[0] / fs_hz:.3f} s "
-                        f"(sample {slip[0]}): the nose-incisor distance changes by "
-                        f"{slip[1]:+.2f} mm and stays (tolerance {o['slip_tolerance_mm']} mm)")
+        k, step, span, before, after = slip
+        raise DataError(f"sweep {name!r}: reference coil slipped at {k / fs_hz:.3f} s "
+                        f"(sample {k}): the nose-incisor distance (its 0.25 s running median) "
+                        f"spans {span:.2f} mm over the sweep, more than slip_tolerance_mm "
+                        f"{o['slip_tolerance_mm']:g} mm; median {before:.2f} mm before and "
+                        f"{after:.2f} mm after, a step of {step:+.2f} mm there")
 
     # rigidity on the raw references: a loose coil shows as a changing distance
     dev, bad, med = rigidity(pos[:, i_n], pos[:, i_i], o["rigidity_tolerance_mm"])

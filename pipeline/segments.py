@@ -30,7 +30,9 @@ UNKNOWN = "?"
 
 
 def read_textgrid(path, tier: str = "phones") -> list[tuple[float, float, str]]:
-    """Intervals of tier ``tier`` (else the first interval tier) of a Praat TextGrid."""
+    """Intervals of tier ``tier`` of a Praat TextGrid; without such a tier, of the first
+    interval tier whose labels are all phones (or pauses). A TextGrid with neither is an
+    InputError naming the tiers it has and the first label of each that is not a phone."""
     from praatio import textgrid
 
     try:
@@ -43,8 +45,29 @@ def read_textgrid(path, tier: str = "phones") -> list[tuple[float, float, str]]:
     interval = [n for n in names if tg.getTier(n).tierType == textgrid.INTERVAL_TIER]
     if not interval:
         raise InputError(path, "tiers", "an interval tier of phones", f"tiers {names}")
-    chosen = tier if tier in interval else interval[0]
-    return [(float(e.start), float(e.end), str(e.label)) for e in tg.getTier(chosen).entries]
+    def entries(name):
+        return [(float(e.start), float(e.end), str(e.label)) for e in tg.getTier(name).entries]
+
+    if tier in interval:
+        return entries(tier)
+    not_phones = []
+    for name in interval:
+        segs = entries(name)
+        bad = next((lab for _, _, lab in segs if lab.strip() and not _is_phone(lab)), None)
+        if bad is None:
+            return segs
+        not_phones.append(f"tier {name!r} has {bad!r}")
+    raise InputError(path, "tiers", f"an interval tier named {tier!r}, or one whose labels are "
+                     f"German phones (SAMPA or IPA, docs/INVENTORY.md)",
+                     f"tiers {names} ({'; '.join(not_phones)}, not a phone)")
+
+
+def _is_phone(label: str) -> bool:
+    try:
+        phone_to_visemes(label)
+    except InputError:
+        return False
+    return True
 
 
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"

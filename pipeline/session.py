@@ -202,7 +202,7 @@ def check_patterns(doc: dict, source) -> None:
     valid = set(PATTERN_IDS)
     for i, s in enumerate(doc.get("sweeps") or []):
         pat = s.get("pattern")
-        if pat is not None and pat not in valid:
+        if pat and pat not in valid:  # empty: the labels or the kinematics decide
             raise ConfigError(f"{source}: sweeps[{i}] ({s.get('id')!r}) pattern {pat!r}: "
                               f"expected a pattern id <consonant>-<vowel> of the inventory "
                               f"(consonants {', '.join(CONSONANT_IDS)}; vowels "

@@ -32,7 +32,8 @@ def _moving_mean(x, window: int):
     if window <= 1:
         return x.copy()
     ok = np.isfinite(x)
-    k = np.ones(window)
+    # a window longer than the track would make "same" convolution longer than the track
+    k = np.ones(min(int(window), len(x)))
     num = np.convolve(np.where(ok, x, 0.0), k, mode="same")
     cnt = np.convolve(ok.astype(float), k, mode="same")
     with np.errstate(invalid="ignore", divide="ignore"):

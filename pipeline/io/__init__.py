@@ -9,6 +9,10 @@ from __future__ import annotations
 from pipeline.errors import InputError
 
 FORMATS = ("ag100", "est", "pos", "ndi_tsv", "mview", "ssff")
+#: Sample rates (Hz) a session's sweeps may have: articulographs record at 100-1250 Hz, optical
+#: trackers up to a few kHz; outside this a rate is a typing or unit error (1 MHz made a rest
+#: trial 1 ms long, 1 Hz a pattern 10 minutes).
+RATE_RANGE_HZ = (10.0, 10000.0)
 
 
 def session_options(session) -> dict:
@@ -66,9 +70,16 @@ def read_session_sweep(session, entry: dict):
             sw = read_ssff_sweep(path, cmap, opts, axes=axes, **kw)
         else:
             raise InputError(session.path, "format", f"one of {FORMATS}", repr(fmt))
+    src = sw.provenance.get("sources") or [{"path": str(session.path)}]
     if sw.n_samples == 0:
-        src = sw.provenance.get("sources") or [{"path": str(session.path)}]
         raise InputError(src[0]["path"], "samples", "at least one sample", "none")
+    lo, hi = RATE_RANGE_HZ
+    if not lo <= sw.fs_hz <= hi:
+        given = "sample_rate_hz" in opts
+        raise InputError(session.path if given else src[0]["path"],
+                         "sample_rate_hz" if given else "sample rate",
+                         f"an articulograph's rate between {lo:g} and {hi:g} Hz",
+                         f"{sw.fs_hz:g} Hz")
     if entry.get("comment") and "comment" not in sw.attrs:
         sw.attrs["comment"] = entry["comment"]
     for key in ("kind", "pattern", "phones"):

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.errors import InputError
+from pipeline.errors import InputError, not_a_file
 from pipeline.sweep import ALL_ROLES, source_record
 
 #: Upper bound for counts read from a header before the file size is known to back them.
@@ -66,6 +66,13 @@ def roles_for(names: list[str], numbers: list[int], channel_map: dict | None, wh
         if role is None and aliases:
             role = NAME_ROLES.get(str(name).strip().lower())
         roles.append(role or "other")
+    first: dict = {}
+    for name, role in zip(names, roles):
+        if role in first and role != "other":
+            raise InputError(where, f"channels {first[role]!r} and {name!r}",
+                             f"one channel per coil role (the session's channels map or the "
+                             f"usual coil names)", f"both read as {role!r}")
+        first.setdefault(role, name)
     return roles
 
 
@@ -118,7 +125,7 @@ def provenance(reader: str, paths, options: dict, root=None, **more) -> dict:
 def require_file(path, what: str) -> Path:
     p = Path(path)
     if not p.is_file():
-        raise InputError(p, "file", f"the {what} file", "no such file")
+        raise InputError(p, "file", f"the {what} file", not_a_file(p))
     return p
 
 

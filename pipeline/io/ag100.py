@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.errors import InputError
+from pipeline.errors import InputError, not_a_file
 from pipeline.io._common import (agree_rate, opt_choice, opt_float, provenance, require_file,
                                  roles_for)
 from pipeline.sweep import Sweep
@@ -254,7 +254,7 @@ def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None
         used.append(c2)
     elif need_6_10:
         raise InputError(c2 or c1, "file", "the AG100 coordinates of channels 6-10 (the channel "
-                         "map uses channels 6-10)", "no such file")
+                         "map uses channels 6-10)", not_a_file(c2 or c1))
     n = len(blocks[0])
     n_coils = 5 * len(blocks)
     pos = np.concatenate([b.reshape(n, 5, 2) for b in blocks], axis=1) * lay["unit_mm"]

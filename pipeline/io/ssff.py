@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.errors import InputError
+from pipeline.errors import InputError, not_a_file
 from pipeline.io._common import (MAX_CHANNELS, check_count, opt_float, project_3d, provenance,
                                  remaining_axis, roles_for)
 from pipeline.sweep import Sweep
@@ -131,7 +131,7 @@ def read_ssff_sweep(stem, channel_map: dict | None = None, options: dict | None 
         for f in files:
             if not f.is_file():
                 raise InputError(f, "file", "the SSFF track listed in format_options.tracks",
-                                 "no such file")
+                                 not_a_file(f))
     else:
         files = track_files(stem)
     coils, skipped = [], []

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pipeline.errors import PipelineError
+from pipeline.errors import PipelineError, not_a_file
 from pipeline.steps._common import (add_options_argument, add_sweep_arguments, log,
                                     parse_options, setup_logging, step_info, upstream_rejected)
 
@@ -67,10 +67,17 @@ def read_video(path, fps_expected: float, fps_tolerance: float = 0.01):
 
     p = Path(path)
     if not p.is_file():
-        raise VideoMissing(f"{p}: video file not found")
+        raise VideoMissing(f"{p}: video file not found: {not_a_file(p)}")
+    image = _image_kind(p)
+    if image:  # FFmpeg decodes a still image as a one-frame "video" at 25 fps
+        raise VideoMissing(f"{p}: not a decodable video: the file is a {image} image (one "
+                           f"still frame), not a video container")
     frames, fps, claimed = decode_frames(p)
     if not frames:
-        raise VideoMissing(f"{p}: unreadable video (no frame could be decoded)")
+        raise VideoMissing(f"{p}: not a decodable video (no frame could be decoded)")
+    if len(frames) == 1 and claimed <= 1:
+        raise VideoMissing(f"{p}: not a decodable video: one frame, no frame count (a still "
+                           f"image?)")
     if claimed > 0 and len(frames) < claimed - max(1, int(0.02 * claimed)):
         raise VideoMissing(f"{p}: truncated video: the file announces {claimed} frames, "
                            f"only {len(frames)} could be decoded")
@@ -78,6 +85,19 @@ def read_video(path, fps_expected: float, fps_tolerance: float = 0.01):
         raise VideoMissing(f"{p}: frame rate {fps:g} fps disagrees with the session's "
                            f"video.fps {fps_expected:g}")
     return frames, fps
+
+
+#: Leading bytes of still-image files.
+_IMAGE_MAGIC = ((b"\x89PNG\r\n\x1a\n", "PNG"), (b"\xff\xd8\xff", "JPEG"), (b"GIF8", "GIF"),
+                (b"BM", "BMP"), (b"II*\x00", "TIFF"), (b"MM\x00*", "TIFF"))
+
+
+def _image_kind(path) -> str:
+    with open(path, "rb") as fh:
+        head = fh.read(16)
+    if head[:4] == b"RIFF" and head[8:12] == b"WEBP":
+        return "WebP"
+    return next((kind for magic, kind in _IMAGE_MAGIC if head.startswith(magic)), "")
 
 
 def measure(frames, sweep, net, video_opts: dict, opts: dict, model_reason: str = ""):

@@ -25,7 +25,7 @@ def segment_sweep(sweep, entry: dict, labels_path, annotations: dict, opts: dict
     import numpy as np
 
     from pipeline import segments as sg
-    from pipeline.errors import DataError, InputError
+    from pipeline.errors import DataError, InputError, not_a_file
 
     t = sweep.t_s
     t0, t1 = float(t[0]), float(t[-1] + 1.0 / sweep.fs_hz)
@@ -39,7 +39,7 @@ def segment_sweep(sweep, entry: dict, labels_path, annotations: dict, opts: dict
     if labels_path is not None:
         if not Path(labels_path).is_file():
             raise InputError(labels_path, "file", "the labels file the session names",
-                             "no such file")
+                             not_a_file(labels_path))
         segs = sg.read_labels(labels_path)
         table, found = sg.labelled_segments(segs, labels_path, t0, t1, mode, pattern)
         attrs.update(source="labels", labels=str(labels_path))
