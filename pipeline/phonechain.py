@@ -23,6 +23,11 @@ from pipeline.errors import InputError
 from pipeline.inventory import PAUSE, phone_to_visemes
 
 
+#: The longest phone (s) a chain may hold: MBROLA phones last milliseconds, pauses seconds;
+#: longer is a typing or unit error (one phone of 1e9 ms asked for 10^8 frames).
+MAX_PHONE_S = 600.0
+
+
 @dataclass
 class VisemeChain:
     """Visemes with their time intervals; ``phone_index`` points into the phone chain."""
@@ -52,11 +57,11 @@ def viseme_chain(phones, source: str = "<phone chain>", lines=None) -> VisemeCha
     except (TypeError, ValueError):
         i = next(k for k, (_, d) in enumerate(phones) if not _is_number(d))
         raise InputError(source, where(i), "a duration in s", repr(phones[i][1])) from None
-    bad = ~(np.isfinite(dur) & (dur > 0))
+    bad = ~(np.isfinite(dur) & (dur > 0) & (dur <= MAX_PHONE_S))
     if bad.any():
         i = int(np.argmax(bad))
-        raise InputError(source, where(i), f"a positive duration for phone {names[i]!r}",
-                         repr(float(dur[i])))
+        raise InputError(source, where(i), f"a positive duration of at most {MAX_PHONE_S:g} s "
+                         f"for phone {names[i]!r}", f"{float(dur[i]):g} s")
     # map each distinct label once (long chains repeat a few dozen phones)
     table = {}
     for i, name in enumerate(names):
@@ -89,29 +94,42 @@ def _number(tok: str, source, where, what):
         raise InputError(source, where, what, repr(tok)) from None
 
 
-def parse_phone_text(text: str, source: str = "<input>"):
-    """Parse MBROLA ``.pho`` or ``phone duration_ms`` lines.
+#: Separators of MBROLA pitch points: ``50 120`` and ``(50,120)`` are the same point.
+_PITCH_SEPARATORS = str.maketrans({"(": " ", ")": " ", ",": " "})
 
-    Lines: ``phone duration_ms [pos% pitch_hz ...]``; pitch pairs are ignored; ``;`` starts a
-    comment; blank lines are skipped. Returns ``(phones, lines)``: a list of
-    ``(phone, duration_s)`` and the 1-based line number of each. Raises InputError naming the
-    line for a missing or non-numeric duration and for an empty chain.
+
+def parse_phone_text(text: str, source: str = "<input>", pauses=()):
+    """Parse MBROLA ``.pho`` or ``phone duration_ms`` lines, as MBROLA reads them.
+
+    Lines: ``phone duration_ms [pitch points]``, a pitch point being ``pos% Hz`` or
+    ``(pos%,Hz)``; pitch is ignored. ``;`` starts a comment; blank lines and MBROLA's flush
+    lines (``#``) are skipped; line ends may be LF, CRLF or CR, and NUL bytes (left by some
+    editors and converters) are dropped. ``pauses``: further phone symbols read as pauses (a
+    voice's own breath or noise symbols; common ones are in docs/INVENTORY.md). Returns
+    ``(phones, lines)``: a list of ``(phone, duration_s)`` and the 1-based line number of
+    each. Raises InputError naming the line for a missing or non-numeric duration, an odd
+    pitch point and for an empty chain.
     """
     phones, lines = [], []
+    pauses = set(pauses)
+    text = text.replace("\x00", "")
     for no, line in enumerate(text.splitlines(), start=1):
         body = line.split(";", 1)[0].strip()
-        if not body:
+        if not body or body == "#":
             continue
-        tok = body.split()
+        tok = body.split(None, 2)
         where = f"line {no}"
         if len(tok) < 2:
-            raise InputError(source, where, "'phone duration_ms [pitch pairs]'", repr(body))
+            raise InputError(source, where, "'phone duration_ms [pitch points]'", repr(body))
         dur_ms = _number(tok[1], source, where, "a duration in ms")
-        if len(tok) > 2 and (len(tok) - 2) % 2:
-            raise InputError(source, where, "pitch as (position %, Hz) pairs",
-                             f"{len(tok) - 2} numbers")
-        for x in tok[2:]:
-            _number(x, source, where, "a number in a pitch pair")
+        pitch = tok[2].translate(_PITCH_SEPARATORS).split() if len(tok) > 2 else []
+        if len(pitch) % 2:
+            raise InputError(source, where, "pitch as (position %, Hz) points",
+                             f"{len(pitch)} numbers")
+        for x in pitch:
+            _number(x, source, where, "a number in a pitch point")
+        if tok[0] in pauses:
+            tok[0] = "_"
         phones.append((tok[0], dur_ms / 1000.0))
         lines.append(no)
     if not phones:
@@ -119,15 +137,21 @@ def parse_phone_text(text: str, source: str = "<input>"):
     return phones, lines
 
 
-def read_phone_file(path, text: str | None = None) -> VisemeChain:
-    """Read and map a phone file (``text`` given: its content, e.g. from stdin)."""
+def read_phone_file(path, text: str | None = None, pauses=()) -> VisemeChain:
+    """Read and map a phone file (``text`` given: its content, e.g. from stdin; ``pauses``:
+    see :func:`parse_phone_text`)."""
     if text is None:
         try:
-            with open(path, encoding="utf-8") as fh:
-                text = fh.read()
-        except (OSError, UnicodeDecodeError) as e:
-            raise InputError(path, "file", "a readable UTF-8 phone file", str(e)) from None
-    phones, lines = parse_phone_text(text, str(path))
+            with open(path, "rb") as fh:
+                data = fh.read()
+        except OSError as e:
+            raise InputError(path, "file", "a readable phone file", str(e)) from None
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError:
+            # MBROLA reads bytes: voices' files carry Latin-1 comments; SAMPA is ASCII
+            text = data.decode("latin-1")
+    phones, lines = parse_phone_text(text, str(path), pauses)
     return viseme_chain(phones, str(path), lines)
 
 

@@ -16,8 +16,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pipeline.dominance import chain_targets, with_pause
+from pipeline.errors import InputError
 from pipeline.inventory import NEUTRAL, PARAM_RANGE, PARAMETERS, PAUSE, VISEME_IDS
 from pipeline.trajectory import frame_times, hold_intervals, track_many
+
+#: Frames one synthesis may write (6 tracks of float64: 0.5 GB; 28 h at 100 Hz).
+MAX_FRAMES = 10_000_000
 
 _INDEX = {v: i for i, v in enumerate(VISEME_IDS)}
 _INDEX[PAUSE] = len(VISEME_IDS)
@@ -41,6 +45,16 @@ def dominance_chain_targets(visemes, I: dict, D: dict, params=PARAMETERS,
     Is, Ds = zip(*(with_pause(I[p], D[p], NEUTRAL[p]) for p in params))
     T = chain_targets(idx, np.vstack(Is), np.vstack(Ds), abort=abort)
     return dict(zip(params, T))
+
+
+def check_frames(duration_s: float, rate_hz: float, source="<phone chain>") -> int:
+    """The number of frames of a synthesis; InputError when over ``MAX_FRAMES``."""
+    n_frames = duration_s * rate_hz
+    if not n_frames <= MAX_FRAMES:
+        raise InputError(source, "duration", f"at most {MAX_FRAMES:,} frames (the phone "
+                         f"chain's duration times the frame rate)",
+                         f"{duration_s:g} s at {rate_hz:g} Hz = {n_frames:.3g} frames")
+    return int(n_frames)
 
 
 def _hold_fraction(hold_fraction, p):
@@ -68,6 +82,7 @@ def synthesize(chain, model: str, pattern_model=None, dominance=None, rate_hz: f
         targets = dominance_chain_targets(chain.visemes, dominance.I, dominance.D, params, abort)
     else:
         raise ValueError(f"model must be 'pattern' or 'dominance', not {model!r}")
+    check_frames(chain.duration_s, rate_hz)
     t = frame_times(chain.duration_s, rate_hz)
     for p in params:
         lo, hi = PARAM_RANGE[p]

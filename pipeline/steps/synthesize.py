@@ -19,6 +19,8 @@ def add_arguments(p):
     p.add_argument("--rate", type=float, default=None, help="frame rate in Hz (default 100)")
     p.add_argument("--hold-fraction", type=float, default=None,
                    help="fraction of each phone its target is held (default 0.6)")
+    p.add_argument("--pause-symbols", nargs="*", default=[], metavar="SYMBOL",
+                   help="a voice's own pause, breath or noise symbols, read as pauses")
     p.add_argument("--out", required=True, type=Path, help="tracks: .csv or .tsv")
     p.add_argument("--json", type=Path, default=None, help="targets, fallbacks and settings")
     add_options_argument(p)
@@ -52,9 +54,12 @@ def _work(args, opts) -> dict:
     if suffix not in (".csv", ".tsv"):
         raise InputError(args.out, "file name", "a .csv or .tsv output", repr(suffix))
     if args.input == "-":
-        chain = read_phone_file("<stdin>", sys.stdin.read())
+        chain = read_phone_file("<stdin>", sys.stdin.read(), args.pause_symbols)
     else:
-        chain = read_phone_file(args.input)
+        chain = read_phone_file(args.input, pauses=args.pause_symbols)
+    from pipeline.synthesize import check_frames
+
+    check_frames(chain.duration_s, rate, args.input)
     db = load_pattern_db(args.db)
     if args.model == "dominance":
         if args.dominance is None:
