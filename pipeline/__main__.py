@@ -26,11 +26,12 @@ def _run(argv: list[str]) -> int:
         a = p.parse_args(argv[1:])
         serve(a.socket, a.parent, a.idle_s, sessions=a.session)
         return 0
-    path = os.environ.get("MASSY_PIPELINE_SERVER")  # pipeline.server.ENV
-    if path:
-        from pipeline._client import run_via_server
+    if os.environ.get("MASSY_PIPELINE_SERVER"):  # pipeline.server.ENV
+        from pipeline._client import run_via_server, server_for_me
 
-        code = run_via_server(path, argv)
+        # a job in another interpreter (a conda: rule, a container) or cgroup runs itself
+        path = server_for_me(os.environ)
+        code = run_via_server(path, argv) if path else None
         if code is not None:
             return code
     from pipeline.cli import main

@@ -10,8 +10,39 @@ descriptors with the length. Server -> client: the step's exit code as 4 bytes.
 import _socket
 import os
 import struct
+import sys
 
 HDR = struct.Struct("!I")
+#: The server's interpreter identity (:func:`interpreter_id`), beside its socket path.
+ID_ENV = "MASSY_PIPELINE_SERVER_ID"
+
+
+def interpreter_id() -> str:
+    """What must be the same for a job to run in the server's forked child instead of in its
+    own Python: the interpreter (path, prefix and the file itself, which differ in a conda
+    environment or a container) and the control group (a cluster's or Snakemake's resource
+    limits and accounting apply to a cgroup, and a forked child stays in the server's)."""
+    exe = sys.executable or ""
+    try:
+        st = os.stat(exe)
+        ino = f"{st.st_dev}:{st.st_ino}"
+    except OSError:
+        ino = "?"
+    try:
+        with open("/proc/self/cgroup", "rb") as fh:
+            cgroup = fh.read().decode("utf-8", "replace").strip()
+    except OSError:
+        cgroup = ""
+    return "\x1f".join((exe, sys.prefix, ino, cgroup))
+
+
+def server_for_me(env) -> "str | None":
+    """The server socket a job of this interpreter may use: the one in ``env`` when the
+    server's interpreter identity there is this one's, else None (run the step here)."""
+    path = env.get("MASSY_PIPELINE_SERVER")  # pipeline.server.ENV
+    if not path or env.get(ID_ENV) != interpreter_id():
+        return None
+    return path
 
 
 def encode_request(argv, cwd: str, env) -> bytes:

@@ -24,6 +24,7 @@ import time
 
 # the client is pipeline/_client.py (C modules only: every job's Python imports it)
 from pipeline._client import HDR as _HDR
+from pipeline._client import ID_ENV, interpreter_id
 from pipeline._client import decode_request, run_via_server  # noqa: F401 (API)
 from pipeline._client import recv_exact as _recv_exact
 
@@ -307,6 +308,9 @@ def wait_ready(proc, path: str, timeout_s: float = 5.0) -> None:
             break
         time.sleep(0.02)
     os.environ[ENV] = path
+    # the server runs this process's interpreter (launch) in its cgroup: jobs of another
+    # interpreter or cgroup must not join it (their conda env, container or limits)
+    os.environ[ID_ENV] = interpreter_id()
 
 
 def start(parent_pid: int | None = None, sessions=()):
@@ -320,6 +324,7 @@ def stop(proc, path: str | None = None) -> None:
     import shutil
 
     path = os.environ.pop(ENV, None) or path
+    os.environ.pop(ID_ENV, None)
     if proc is not None and proc.poll() is None:
         proc.terminate()
         try:

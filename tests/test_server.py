@@ -9,6 +9,8 @@ import pytest
 
 from pipeline.server import ENV, run_via_server, start, stop
 
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+
 
 @pytest.fixture(scope="module")
 def server():
@@ -82,3 +84,56 @@ def _children_of_server(path):
                    and " serve " in line}
     return {line.split()[0] for line in out.splitlines()[1:]
             if line.split()[1] in server_pids}
+
+
+def test_a_job_of_another_interpreter_runs_in_its_own(tmp_path):
+    """A job whose interpreter (a conda: rule's environment, a container) or cgroup differs
+    from the server's never joins it: it runs the step itself. A listening socket that counts
+    connections stands in for the server."""
+    import shutil
+    import socket
+    import threading
+
+    from pipeline._client import ID_ENV, interpreter_id, server_for_me
+
+    path = str(tmp_path / "s")
+    lst = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    lst.bind(path)
+    lst.listen(8)
+    seen = []
+
+    def accept():
+        while True:
+            try:
+                conn, _ = lst.accept()
+            except OSError:
+                return
+            seen.append(1)
+            conn.close()  # the client then runs the step itself (nothing had started)
+
+    threading.Thread(target=accept, daemon=True).start()
+    mine = interpreter_id()
+    assert server_for_me({ENV: path, ID_ENV: mine}) == path
+    assert server_for_me({ENV: path, ID_ENV: mine.replace(sys.prefix, "/other/env")}) is None
+    assert server_for_me({ENV: path}) is None
+
+    def run(python, ident):
+        env = {k: v for k, v in os.environ.items() if k not in (ENV, ID_ENV)}
+        env.update({ENV: path, ID_ENV: ident,
+                    "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))})
+        return subprocess.run([python, "-m", "pipeline", "--help"], capture_output=True,
+                              text=True, env=env, cwd=tmp_path, timeout=120)
+
+    try:
+        run(sys.executable, mine)  # the server's own interpreter joins it
+        assert len(seen) == 1
+        # another environment's Python (its prefix differs): runs itself, never connects
+        r = run(sys.executable, mine.replace(sys.prefix, "/opt/conda/envs/other"))
+        assert r.returncode == 0 and "MASSY" in r.stdout and len(seen) == 1
+        base = shutil.which("python3", path="/usr/bin:/usr/local/bin")
+        if base and os.path.realpath(base) != os.path.realpath(sys.executable):
+            # a really different interpreter with the server's identity in its environment
+            r = run(base, mine)
+            assert len(seen) == 1, "a job of another interpreter joined the server"
+    finally:
+        lst.close()
