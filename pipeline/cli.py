@@ -19,6 +19,7 @@ import sys
 #: step name -> (module, one-line help)
 STEPS = {
     "simulate": ("pipeline.steps.simulate", "write the virtual speaker's demo corpus"),
+    "consistency": ("pipeline.steps.consistency", "cross-sweep consistency of a session"),
     "ingest": ("pipeline.steps.ingest", "read one raw sweep into the canonical HDF5 sweep"),
     "headcorrect": ("pipeline.steps.headcorrect", "remove head motion from one sweep"),
     "fetch-model": ("pipeline.steps.fetch_model", "get the face-landmark model file"),

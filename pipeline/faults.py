@@ -1,4 +1,4 @@
-"""The fault corpus (issue 7; docs/HARDENING.md): the virtual speaker's recordings with the
+"""The fault corpus (docs/HARDENING.md): the virtual speaker's recordings with the
 faults labs meet, each documented beside the corpus in ``faults.json`` and ``FAULTS.md``.
 
 Three kinds of fault, applied at three moments by ``pipeline.simulate`` when ``demo.faults``
@@ -8,9 +8,11 @@ is true:
   paths): :func:`fault_session_doc`, called by ``demo_sessions`` at parse time (pure,
   numpy-free);
 - signal faults change the simulated device positions before they are written (reference
-  slip, dropouts as NaN, zeros or a constant code value, spikes): :func:`apply_signal_faults`;
-- file faults change the written files (truncated or wrong-layout coordinates, a missing tilt
-  file, missing/truncated/offset video, broken TextGrids, a pattern with no recording at all):
+  slip, dropouts as NaN, zeros or a constant code value, spikes, a reference coil swapped
+  with a lip coil): :func:`apply_signal_faults`;
+- file faults change the written files (truncated or wrong-layout coordinates, coordinates
+  in another unit, a missing tilt file, missing/truncated/offset video or one of another
+  frame size, broken TextGrids, a pattern with no recording at all):
   :func:`apply_faults`, which also writes the documentation.
 
 :func:`plan_faults` decides which sweep gets which fault: pure, deterministic for a seed.
@@ -40,9 +42,14 @@ FAULTS = [
     ("spikes", False, "repaired at headcorrect: spikes removed and filled"),
     ("missing_tilt", False, "ok: tilt is not used in the midsagittal pipeline"),
     ("unsafe_name", False, "ok: the sweep id is made path- and shell-safe"),
+    ("unit_0p1mm", False, "rejected at ingest: distances 0.1 x the session's (consistency)"),
+    ("swapped_reference", False, "rejected at ingest: reference distance off the session's "
+                                 "(consistency)"),
     ("video_missing", True, "lip width missing: video file not found"),
     ("video_truncated", True, "lip width missing: truncated video"),
     ("video_offset", True, "lip width warning: video offset check"),
+    ("video_frame_size", True, "lip width missing: frame size differs from the session's "
+                               "(consistency)"),
 ]
 #: The id given to the sweep with the unsafe name: spaces, quotes, $(...), ;, a slash.
 UNSAFE_ID_SUFFIX = " take 2; $(touch INJECTED) 'q\" ../x"
@@ -96,6 +103,12 @@ def _where(fault: str, entry: dict) -> str:
         "video_missing": f"{entry.get('video')}: deleted",
         "video_truncated": f"{entry.get('video')}: cut to 60 % of its bytes",
         "video_offset": f"{entry.get('video')}: first 5 frames dropped (video 200 ms late)",
+        "unit_0p1mm": f"{study}.0{nn}, {study}.1{nn}: coordinates written in 0.1 mm per count "
+                      f"instead of 0.01 mm (values read 10 x too small)",
+        "swapped_reference": f"{study}.0{nn}: channels 1 and 3 swapped (nose coil on the "
+                             f"upper lip's channel and back)",
+        "video_frame_size": f"{entry.get('video')}: rewritten at half the frame size "
+                            f"(180x144 among 360x288)",
     }[fault]
 
 
@@ -164,6 +177,8 @@ def apply_signal_faults(sims: list[dict], plan: list[dict]) -> list[dict]:
         elif fault == "spikes":
             for k in (a + (b - a) // 4, mid + 3, b - (b - a) // 4):
                 dev[k, COIL["tongue_dorsum"], 0] += SPIKE_MM
+        elif fault == "swapped_reference":
+            dev[:, [COIL["nose"], COIL["upper_lip"]]] = dev[:, [COIL["upper_lip"], COIL["nose"]]]
         sim.setdefault("faults", []).append(fault)
         assert n == dev.shape[0]
     return sims
@@ -211,6 +226,17 @@ def _shift_video(path, frames_dropped: int) -> None:
 
     frames, fps, _ = decode_frames(path)
     write_mjpg(path, frames[frames_dropped:], fps)
+
+
+def _halve_video(path) -> None:
+    """Rewrite an MJPG video at half its frame size (another camera setting)."""
+    import cv2
+
+    from pipeline.video import decode_frames, write_mjpg
+
+    frames, fps, _ = decode_frames(path)
+    write_mjpg(path, [cv2.resize(f, (f.shape[1] // 2, f.shape[0] // 2),
+                                 interpolation=cv2.INTER_AREA) for f in frames], fps)
 
 
 def apply_faults(folder, session_doc: dict, faults: list[dict]) -> None:
@@ -264,6 +290,15 @@ def apply_faults(folder, session_doc: dict, faults: list[dict]) -> None:
             write_bytes(folder / e["video"], data[:int(0.6 * len(data))])
         elif fault == "video_offset" and e.get("video"):
             _shift_video(folder / e["video"], 5)
+        elif fault == "video_frame_size" and e.get("video"):
+            _halve_video(folder / e["video"])
+        elif fault == "unit_0p1mm":
+            for prefix in ("0", "1"):
+                path = _ag100_path(folder, e, prefix)
+                codes = np.frombuffer(path.read_bytes(), "<i2")
+                lost = codes == np.iinfo("<i2").min  # the invalid-sample code stays
+                scaled = np.where(lost, codes, np.round(codes / 10.0)).astype("<i2")
+                write_bytes(path, scaled.tobytes())
     write_fault_docs(folder, faults)
 
 

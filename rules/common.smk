@@ -165,6 +165,19 @@ def final_outputs():
 
 
 @input_function
+def session_inputs(wc):
+    """The session file and every sweep's raw files and video that exist (the consistency
+    step compares the sweeps with each other)."""
+    path, sess, rows = SESSIONS[wc.speaker]
+    files = [str(path)]
+    for r in rows:
+        files += [str(p) for p in raw_files(sess, sess.sweep_entry(r["sweep"]), existing_only=True)]
+        if r["video"] and os.path.exists(r["video"]):
+            files.append(r["video"])
+    return list(dict.fromkeys(files))
+
+
+@input_function
 def reference_sweeps(wc):
     """The sweeps that set the session's reference angle: its bite-plate trial when it names
     one, else the bite-plate (config headmotion.reference_angle: bite_plate) or rest trials."""

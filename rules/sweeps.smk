@@ -1,13 +1,38 @@
-# Per sweep, one job: raw files -> canonical sweep (ingest) -> head-motion corrected sweep ->
-# lip width from the video -> phone segments -> motion parameters (eq. 3a-e) -> target frames
-# (seed 4.1) -> the lip-width QA figure. Seven steps of the package, each writing its own file,
+# Per speaker, the cross-sweep consistency of its session (every sweep's raw files against
+# the others', docs/CONSISTENCY.md) and the reference frame. Then per sweep, one job: raw
+# files -> canonical sweep (ingest) -> head-motion corrected sweep -> lip width from the video
+# -> phone segments -> motion parameters (eq. 3a-e) -> target frames (seed 4.1) -> the
+# lip-width QA figure. Seven steps of the package, each writing its own file,
 # chained in one process (`--then`). One job per sweep instead of one per step: Snakemake's
 # cost per job and per file is what the DAG build and every run pay (docs/WORKFLOW.md).
+
+
+rule consistency:
+    input:
+        # every sweep's raw files and video: each sweep is compared with the others
+        session_inputs,
+    output:
+        f"{DERIVED}/{{speaker}}/consistency.json",
+    params:
+        session=session_file,
+        options=opts("consistency"),
+    conda:
+        "../envs/pipeline.yaml"
+    log:
+        "logs/{speaker}/consistency.log",
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=10,
+    shell:
+        "python -m pipeline consistency --session {params.session:q} --out {output:q}"
+        " --options {params.options:q} > {log:q} 2>&1"
 
 
 rule reference_frame:
     input:
         reference_inputs,
+        consistency=f"{DERIVED}/{{speaker}}/consistency.json",
     output:
         f"{DERIVED}/{{speaker}}/reference.json",
     params:
@@ -24,7 +49,8 @@ rule reference_frame:
         runtime=5,
     shell:
         "python -m pipeline headcorrect --reference-only --session {params.session:q}"
-        " --sweeps {params.sweeps:q} --out {output:q} --options {params.options:q} > {log:q} 2>&1"
+        " --sweeps {params.sweeps:q} --consistency {input.consistency:q} --out {output:q}"
+        " --options {params.options:q} > {log:q} 2>&1"
 
 
 rule process_sweep:
@@ -32,6 +58,7 @@ rule process_sweep:
         # raw files, video and labels; the session file is the reference's input
         sweep_inputs,
         reference=f"{DERIVED}/{{speaker}}/reference.json",
+        consistency=f"{DERIVED}/{{speaker}}/consistency.json",
         model=MODEL_FILE,
     output:
         ingest=f"{DERIVED}/{{speaker}}/ingest/{{sweep}}.h5",
@@ -62,11 +89,12 @@ rule process_sweep:
         runtime=10,
     shell:
         "python -m pipeline ingest --session {params.session:q} --sweep {wildcards.sweep:q}"
-        " --out {output.ingest:q}"
+        " --consistency {input.consistency:q} --out {output.ingest:q}"
         " --then headcorrect --sweep-file {output.ingest:q} --reference {input.reference:q}"
         " --out {output.headcorrect:q} --options {params.headmotion:q}"
         " --then lipwidth --session {params.session:q} --sweep {wildcards.sweep:q}"
-        " --sweep-file {output.headcorrect:q} --model {input.model:q} --out {output.lipwidth:q}"
+        " --sweep-file {output.headcorrect:q} --model {input.model:q}"
+        " --consistency {input.consistency:q} --out {output.lipwidth:q}"
         " --options {params.lipwidth:q}"
         " --then segment --session {params.session:q} --sweep {wildcards.sweep:q}"
         " --sweep-file {output.headcorrect:q} --ingested {output.ingest:q}"

@@ -46,6 +46,20 @@ properties:
       rigidity_tolerance_mm: {type: number, exclusiveMinimum: 0, default: 1.0}
       max_gap_s: {type: number, minimum: 0, default: 0.05}
       reference_angle: {enum: [session_mean, bite_plate], default: session_mean}
+  consistency:
+    description: cross-sweep consistency of a session (docs/CONSISTENCY.md)
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      min_sweeps: {type: integer, minimum: 2, default: 3, description: sweeps a median needs}
+      reference_tolerance_mm: {type: number, exclusiveMinimum: 0, default: 3.0}
+      scale_factor: {type: number, exclusiveMinimum: 1, default: 1.3}
+      pair_factor: {type: number, exclusiveMinimum: 1, default: 1.5}
+      pair_tolerance_mm: {type: number, minimum: 0, default: 15.0}
+      other_pair_factor: {type: number, exclusiveMinimum: 1, default: 2.0}
+      other_pair_tolerance_mm: {type: number, minimum: 0, default: 10.0}
+      range_factor: {type: number, exclusiveMinimum: 1, default: 6.0}
   lipwidth:
     type: object
     additionalProperties: true

@@ -131,8 +131,9 @@ def test_a_job_of_another_interpreter_runs_in_its_own(tmp_path):
         r = run(sys.executable, mine.replace(sys.prefix, "/opt/conda/envs/other"))
         assert r.returncode == 0 and "MASSY" in r.stdout and len(seen) == 1
         base = shutil.which("python3", path="/usr/bin:/usr/local/bin")
-        if base and os.path.realpath(base) != os.path.realpath(sys.executable):
-            # a really different interpreter with the server's identity in its environment
+        if base and sys.prefix != sys.base_prefix:
+            # the system's Python, outside this virtual environment, with the server's
+            # identity in its environment (as a conda: rule's job inherits it)
             r = run(base, mine)
             assert len(seen) == 1, "a job of another interpreter joined the server"
     finally:

@@ -29,6 +29,9 @@ def add_arguments(p):
     p.add_argument("--session", type=Path, help="with --sweeps: the session.yaml")
     p.add_argument("--sweeps", nargs="*", default=[],
                    help="reference sweep ids, read from the session's raw files")
+    p.add_argument("--consistency", type=Path, default=None,
+                   help="with --sweeps: the session's consistency.json (rejected sweeps are "
+                        "left out of the reference)")
     p.add_argument("--sweep-file", type=Path, help="the ingested sweep to correct")
     p.add_argument("--reference", type=Path, help="the session's reference.json")
     p.add_argument("--out", required=True, type=Path, help="output .h5 (or reference.json)")
@@ -55,8 +58,15 @@ def run_reference(args, opts) -> int:
 
         if args.session is None:
             raise SystemExit("headcorrect: --sweeps needs --session")
+        from pipeline.steps.consistency import verdict
+
         session = load_session(args.session)
         for sid in args.sweeps:
+            v = verdict(args.consistency, sid)
+            if v["status"] == "rejected":
+                skipped.append({"sweep": sid, "reason": "ingest: cross-sweep consistency: "
+                                + "; ".join(v["reasons"])})
+                continue
             try:
                 entry = session.sweep_entry(sid)
                 inputs += raw_files(session, entry)

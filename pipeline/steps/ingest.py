@@ -10,6 +10,8 @@ from pipeline.steps._common import add_sweep_arguments, rejecting, setup_logging
 def add_arguments(p):
     add_sweep_arguments(p)
     p.add_argument("--out", required=True, type=Path, help="the sweep's ingest .h5")
+    p.add_argument("--consistency", type=Path, default=None,
+                   help="the session's consistency.json (cross-sweep verdicts)")
 
 
 def raw_files(session, entry) -> list:
@@ -55,9 +57,19 @@ def run(args) -> int:
     info = provenance(session, entry)
 
     def work():
+        from pipeline.errors import DataError
+        from pipeline.steps.consistency import verdict
         from pipeline.sweep import write_sweep
 
-        write_sweep(args.out, read_entry(session, entry), stage="ingest", info=info)
+        sw = read_entry(session, entry)
+        v = verdict(args.consistency, args.sweep)
+        if v["status"] == "rejected":  # disagrees with the rest of its session
+            raise DataError(f"sweep {args.sweep!r}: cross-sweep consistency: "
+                            + "; ".join(v["reasons"]))
+        if v["warnings"]:
+            sw.attrs["warnings"] = list(sw.attrs.get("warnings") or []) + [
+                f"cross-sweep consistency: {w}" for w in v["warnings"]]
+        write_sweep(args.out, sw, stage="ingest", info=info)
 
     return rejecting("ingest", args.out, name=args.sweep, speaker=session.speaker,
                      info=info)(work)

@@ -32,6 +32,8 @@ def add_arguments(p):
     p.add_argument("--model", required=True, type=Path,
                    help="face_landmark.tflite (or the fetch step's 'unavailable' marker)")
     p.add_argument("--out", required=True, type=Path, help="output .h5")
+    p.add_argument("--consistency", type=Path, default=None,
+                   help="the session's consistency.json (a video of another frame size)")
     add_options_argument(p)
 
 
@@ -227,6 +229,11 @@ def run(args) -> int:
         return missing("lipwidth disabled in the config")
     if video is None:
         return missing(f"no video listed for sweep {entry['id']!r} in {session.path}")
+    from pipeline.steps.consistency import verdict
+
+    other_geometry = verdict(args.consistency, args.sweep)["video"]
+    if other_geometry:  # widths in px would be on another scale than the session's
+        return missing(f"{video}: {other_geometry}")
     video_opts = dict(session.doc.get("video", {}))
     try:
         frames, _ = read_video(video, float(video_opts.get("fps", 25.0)),
