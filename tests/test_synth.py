@@ -139,3 +139,27 @@ def test_cli_dominance_needs_model(files):
     r = run(files, "--model", "dominance", "--input", str(files / "in.pho"),
             "--out", str(files / "x.csv"))
     assert r.returncode == 2 and "--dominance" in r.stderr
+
+
+def test_cli_reads_mbrola_notations_with_both_models(files, tmp_path):
+    """(position,Hz) pitch points, CRLF line ends, a flush line and a breath symbol: what
+    voices' own test files hold (these are written here, in those notations)."""
+    pho = tmp_path / "voice.pho"
+    pho.write_bytes(b"; test phrase\r\n_ 100\r\nm 80 (0,110) (50,115)\r\na 160 (20,120)\r\n"
+                    b"#\r\nbr 120\r\nS 90 (50,118)\r\nu: 150\r\n_ 100\r\n")
+    for m in ("pattern", "dominance"):
+        out = tmp_path / f"{m}.csv"
+        r = run(files, "--model", m, "--dominance", str(files / "dominance.h5"), "--input",
+                str(pho), "--out", str(out))
+        assert r.returncode == 0, r.stderr
+        assert len(out.read_text().splitlines()) == 1 + 80  # 0.8 s at 100 Hz and the header
+
+
+def test_cli_refuses_a_phone_of_1e9_ms(files, tmp_path):
+    pho = tmp_path / "long.pho"
+    pho.write_text("_ 50\na 1e9\n_ 50\n")
+    t0 = __import__("time").perf_counter()
+    r = run(files, "--model", "pattern", "--input", str(pho), "--out", str(tmp_path / "o.csv"))
+    assert r.returncode == 2 and "long.pho: line 2: expected a positive duration of at most" \
+        in r.stderr
+    assert __import__("time").perf_counter() - t0 < 30
