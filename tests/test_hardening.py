@@ -362,8 +362,9 @@ def clean_run():
             os.chown(p, NOBODY, NOBODY, follow_symlinks=False)
         log.touch()
         os.chown(log, NOBODY, NOBODY)
-    for p in [raw, *raw.rglob("*")]:  # read-only for everyone, owned by root
-        os.chown(p, 0, 0, follow_symlinks=False)
+    for p in [raw, *raw.rglob("*")]:  # read-only for everyone, owned by root when we are
+        if os.geteuid() == 0:
+            os.chown(p, 0, 0, follow_symlinks=False)
         p.chmod(0o555 if p.is_dir() else 0o444)
     try:
         p = snakemake(proj, f"--configfile={cfg}", "all", user=user, env=env)
@@ -375,7 +376,17 @@ def clean_run():
         shutil.rmtree(base, ignore_errors=True)
 
 
+def _who(clean_run) -> str:
+    """Who ran the workflow, and so whether the permissions were enforced."""
+    if clean_run["user"] is not None:
+        return "nobody (permissions enforced)"
+    if os.geteuid() != 0:
+        return f"uid {os.geteuid()} (unprivileged: permissions enforced)"
+    return "root (permissions not enforced: the audit hook and SHA-256 only)"
+
+
 @pytest.mark.slow
+@pytest.mark.permissions
 def test_workflow_with_read_only_raw_changes_nothing_there(clean_run):
     proj, raw = clean_run["proj"], clean_run["raw"]
     assert (proj / "reports" / "index.html").is_file()
@@ -389,11 +400,46 @@ def test_workflow_with_read_only_raw_changes_nothing_there(clean_run):
                            capture_output=True, text=True)
     assert probe.returncode != 0 and "audit" in probe.stderr
     # as root (no usable unprivileged user: the venv's interpreter may live under /root) the
-    # permissions are not enforced; the audit hook and the hashes still are
-    print("run as", "nobody" if clean_run["user"] else "root (audit hook + SHA-256)")
+    # permissions are not enforced; the audit hook and the hashes still are. An unprivileged
+    # run (.ci/run-unprivileged) proves them: a write under raw/ fails without the hook
+    if os.geteuid() != 0:
+        with pytest.raises(PermissionError):
+            open(raw / "x", "w")
+        with pytest.raises(PermissionError):
+            open(next(p for p in raw.rglob("*") if p.is_file()), "a")
+    print("run as", _who(clean_run))
+
+
+@pytest.mark.permissions
+def test_outputs_get_the_mode_of_a_new_file_and_raw_stays_unwritable(tmp_path):
+    """What a lab's shared folders rely on, checked as whoever runs the tests (.ci/run runs
+    it once as an unprivileged user): outputs readable by the group and others under umask
+    022, and a read-only raw file refuses a write from its own owner."""
+    import stat
+
+    from pipeline.atomic import write_text
+
+    old = os.umask(0o022)
+    try:
+        write_text(tmp_path / "out.txt", "x")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "out.txt").stat().st_mode) == 0o644
+    raw = tmp_path / "raw.001"
+    raw.write_bytes(b"\0" * 20)
+    raw.chmod(0o444)
+    try:
+        if os.geteuid() == 0:
+            pytest.skip("root writes read-only files: run as an unprivileged user "
+                        "(.ci/run-unprivileged)")
+        with pytest.raises(PermissionError):
+            open(raw, "r+b")
+    finally:
+        raw.chmod(0o644)
 
 
 @pytest.mark.slow
+@pytest.mark.permissions
 def test_kill_mid_job_then_rerun_gives_the_same_outputs(clean_run):
     base = _world_dir("massy-kill-")
     try:
