@@ -407,3 +407,35 @@ def test_consistency_needs_enough_sweeps():
     feats, _ = _features(2)
     feats["s1"]["distance_mm"] = {k: v * 0.1 for k, v in feats["s1"]["distance_mm"].items()}
     assert all(v["status"] == "ok" for v in check_session(feats)["sweeps"].values())
+
+
+# ---------------------------------------------------------------------------------------------
+# 2 every sweep rejected: the models, the evaluation and the report still build
+
+
+@pytest.mark.slow
+def test_workflow_with_every_sweep_rejected_builds_and_says_why(tmp_path):
+    import html
+
+    from test_hardening import config_file, copy_project, snakemake, tree_hashes
+
+    proj = copy_project(tmp_path / "proj")
+    raw = make_raw(proj / "raw" / "lab" / "lab")
+    doc = yaml.safe_load((raw / "session.yaml").read_text())
+    doc["channels"]["1"] = "nsoe"  # a typo in a role: every sweep is rejected at ingest
+    (raw / "session.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+    before = tree_hashes(raw)
+    snakemake(proj, f"--configfile={config_file(proj, 'raw/lab')}", "all")
+    d = proj / "derived" / "lab"
+    for f in ("pattern_db.h5", "models/dominance.h5", "models/dominance_seed.h5",
+              "evaluation.csv"):
+        assert (d / f).is_file(), f
+    ev = json.loads((d / "evaluation.json").read_text())
+    assert ev["rows"] == [] and ev["no_data"].startswith("no data: ")
+    page = html.unescape((proj / "reports" / "index.html").read_text())
+    assert "Evaluation: no data: " in page
+    table = page[page.index("<h4>Rejected sweeps"):]
+    table = table[:table.index("</table>")]
+    n = len(doc["sweeps"])
+    assert table.count("channels['1']: expected a coil role among") == n
+    assert tree_hashes(raw) == before
