@@ -1,4 +1,4 @@
-"""The fault corpus (issue 7): the plan, the injected faults, and their detection per stage."""
+"""The fault corpus: the plan, the injected faults, and their detection per stage."""
 
 import json
 
@@ -13,6 +13,8 @@ from pipeline.sweep import Sweep
 
 PATTERNS = ["p-a", "p-ih", "t-e", "t-oh", "k-i", "k-uh", "f-o", "f-oeh", "s-u", "s-yh", "sh-eh",
             "sh-schwa", "ch-oe", "ch-er", "x-y", "l-a", "l-ih"]
+#: with these too, there is a pattern sweep for every fault when the corpus has video
+MORE_PATTERNS = ["p-e", "t-a", "k-o"]
 CFG = {"enabled": True, "speaker": "demo", "seed": 20031, "noise_mm": 0.08,
        "quantisation_mm": 0.25, "head_motion": True, "dropouts": True, "video": False,
        "patterns": PATTERNS}
@@ -32,8 +34,8 @@ def test_plan_is_deterministic_and_one_fault_per_pattern_sweep():
     assert len({f["sweep"] for f in plan}) == len(plan)
     kinds = {s["id"]: s["kind"] for s in doc["sweeps"]}
     assert all(kinds[f["sweep"]] == "pattern" for f in plan)
-    with_video = F.plan_faults(_clean_doc(video=True), 20031)
-    assert {"video_missing", "video_truncated", "video_offset"} <= {f["fault"] for f in with_video}
+    with_video = F.plan_faults(_clean_doc(video=True, patterns=PATTERNS + MORE_PATTERNS), 20031)
+    assert [f["fault"] for f in with_video] == [f[0] for f in F.FAULTS]  # every fault once
 
 
 def test_fewer_sweeps_than_faults_take_the_first_faults():
@@ -293,6 +295,9 @@ def test_fault_corpus_builds_and_every_fault_gets_its_answer(tmp_path):
         "textgrid_missing_segment": ("segments", "CVCVCVCV"),
         "pattern_not_recorded": ("ingest", "no such file"),
         "duplicated_sweep": ("ingest", "duplicated entry"),
+        "unit_0p1mm": ("ingest", r"cross-sweep consistency: .*distances 0\.10 x the session's"),
+        "swapped_reference": ("ingest", "cross-sweep consistency: reference distance "
+                                        "nose-upper_incisor"),
     }
     expect_flag = {"dropout_nan": "gap(s) filled", "dropout_zeros": "read (0, 0)",
                    "dropout_constant": "constant code", "spikes": "3 spike(s) on tongue_dorsum",
