@@ -20,9 +20,10 @@ ID_ENV = "MASSY_PIPELINE_SERVER_ID"
 def interpreter_id() -> str:
     """What must be the same for a job to run in the server's forked child instead of in its
     own Python: the interpreter (path, prefix and the file itself, which differ in a conda
-    environment or a container) and the control group (a cluster's or Snakemake's resource
+    environment or a container; links to it resolved) and the control group (a cluster's or Snakemake's resource
     limits and accounting apply to a cgroup, and a forked child stays in the server's)."""
-    exe = sys.executable or ""
+    # resolved: a job's `python` and the server's `python3` are links to one interpreter
+    exe = os.path.realpath(sys.executable or "")
     try:
         st = os.stat(exe)
         ino = f"{st.st_dev}:{st.st_ino}"

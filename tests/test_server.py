@@ -4,6 +4,7 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -114,6 +115,13 @@ def test_a_job_of_another_interpreter_runs_in_its_own(tmp_path):
     threading.Thread(target=accept, daemon=True).start()
     mine = interpreter_id()
     assert server_for_me({ENV: path, ID_ENV: mine}) == path
+    # the names of one interpreter (a job's `python`, the server's `python3`) are one identity
+    bindir = Path(sys.executable).parent
+    names = [bindir / n for n in ("python", "python3") if (bindir / n).exists()]
+    ids = {subprocess.run([str(n), "-c", "from pipeline._client import interpreter_id; "
+                           "print(repr(interpreter_id()))"], capture_output=True, text=True,
+                          cwd=ROOT).stdout for n in names}
+    assert len(ids) == 1 and repr(mine) in ids
     assert server_for_me({ENV: path, ID_ENV: mine.replace(sys.prefix, "/other/env")}) is None
     assert server_for_me({ENV: path}) is None
 
