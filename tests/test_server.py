@@ -120,7 +120,7 @@ def test_a_job_of_another_interpreter_runs_in_its_own(tmp_path):
     names = [bindir / n for n in ("python", "python3") if (bindir / n).exists()]
     ids = {subprocess.run([str(n), "-c", "from pipeline._client import interpreter_id; "
                            "print(repr(interpreter_id()))"], capture_output=True, text=True,
-                          cwd=ROOT).stdout for n in names}
+                          cwd=ROOT).stdout.strip() for n in names}
     assert len(ids) == 1 and repr(mine) in ids
     assert server_for_me({ENV: path, ID_ENV: mine.replace(sys.prefix, "/other/env")}) is None
     assert server_for_me({ENV: path}) is None
