@@ -14,6 +14,7 @@ import sys
 #: step name -> (module, one-line help)
 STEPS = {
     "simulate": ("pipeline.steps.simulate", "write the virtual speaker's demo corpus"),
+    "consistency": ("pipeline.steps.consistency", "cross-sweep consistency of a session"),
     "ingest": ("pipeline.steps.ingest", "read one raw sweep into the canonical HDF5 sweep"),
     "reference-frame": ("pipeline.steps.reference_frame", "the session's head reference frame"),
     "headcorrect": ("pipeline.steps.headcorrect", "remove head motion from one sweep"),

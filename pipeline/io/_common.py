@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.errors import InputError
+from pipeline.errors import InputError, not_a_file
 from pipeline.sweep import ALL_ROLES, source_record
 
 #: Upper bound for counts read from a header before the file size is known to back them.
@@ -66,6 +66,13 @@ def roles_for(names: list[str], numbers: list[int], channel_map: dict | None, wh
         if role is None and aliases:
             role = NAME_ROLES.get(str(name).strip().lower())
         roles.append(role or "other")
+    first: dict = {}
+    for name, role in zip(names, roles):
+        if role in first and role != "other":
+            raise InputError(where, f"channels {first[role]!r} and {name!r}",
+                             f"one channel per coil role (the session's channels map or the "
+                             f"usual coil names)", f"both read as {role!r}")
+        first.setdefault(role, name)
     return roles
 
 
@@ -92,6 +99,19 @@ def rate_from_times(t_s: np.ndarray, where, default: float | None = None) -> flo
     return float(near) if abs(near - fs) <= 0.02 * near else fs
 
 
+def agree_rate(given_hz: float, file_hz: float, where, field: str,
+               tolerance: float = 0.01) -> float:
+    """The session's sample rate (``sample_rate_hz``, session or format option) when the
+    file's own ``field`` agrees within ``tolerance`` (relative); an InputError naming both
+    values when they disagree: one of them is wrong, and the session winning silently would
+    put every time (labels, video, targets) off by their ratio."""
+    if abs(given_hz - file_hz) > tolerance * file_hz:
+        raise InputError(where, field, f"the session's sample_rate_hz {given_hz:g} Hz (within "
+                         f"{tolerance:.0%})", f"{file_hz:g} Hz in the file: one of them is "
+                         f"wrong (leave sample_rate_hz out to use the file's)")
+    return given_hz
+
+
 def sources(paths, root=None) -> list[dict]:
     return [source_record(p, root) for p in paths if Path(p).is_file()]
 
@@ -105,7 +125,7 @@ def provenance(reader: str, paths, options: dict, root=None, **more) -> dict:
 def require_file(path, what: str) -> Path:
     p = Path(path)
     if not p.is_file():
-        raise InputError(p, "file", f"the {what} file", "no such file")
+        raise InputError(p, "file", f"the {what} file", not_a_file(p))
     return p
 
 

@@ -550,6 +550,10 @@ def evaluation_context(derived, reports, speaker: str) -> dict:
     png = Path(reports) / "figures" / speaker / "evaluation.png"
     out = {"has_csv": csv.is_file(), "png": str(png),
            "uri": png_file_to_data_uri(png, max_width=1200)}
+    try:  # the evaluation says why it has no rows (nothing left to evaluate)
+        out["no_data"] = json.loads((d / "evaluation.json").read_text(encoding="utf-8")).get("no_data")
+    except (OSError, ValueError, AttributeError):
+        out["no_data"] = None
     if not csv.is_file():
         return out
     try:

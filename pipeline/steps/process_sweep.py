@@ -38,6 +38,8 @@ SECTIONS = ("headmotion", "lipwidth", "segments", "targets")
 def add_arguments(p):
     add_sweep_arguments(p)
     p.add_argument("--reference", required=True, type=Path, help="the session's reference.json")
+    p.add_argument("--consistency", type=Path, default=None,
+                   help="the session's consistency.json (cross-sweep verdicts)")
     p.add_argument("--model", required=True, type=Path,
                    help="face_landmark.tflite (or the fetch step's 'unavailable' marker)")
     for name, help_ in OUTPUTS.items():
@@ -50,17 +52,18 @@ def chain(args, opts: dict) -> list[tuple[str, list[str]]]:
     """``[(step module, argv), ...]``: the stages of one sweep, in order."""
     s, w = str(args.session), args.sweep
     o = {k: str(getattr(args, k)) for k in OUTPUTS}
+    cons = ["--consistency", str(args.consistency)] if args.consistency else []
 
     def section(name):
         return json.dumps(opts.get(name, {}), sort_keys=True)
 
     return [
-        ("ingest", ["--session", s, "--sweep", w, "--out", o["ingest"]]),
+        ("ingest", ["--session", s, "--sweep", w, "--out", o["ingest"], *cons]),
         ("headcorrect", ["--sweep-file", o["ingest"], "--reference", str(args.reference),
                          "--out", o["headcorrect"], "--options", section("headmotion")]),
         ("lipwidth", ["--session", s, "--sweep", w, "--sweep-file", o["headcorrect"],
                       "--model", str(args.model), "--out", o["lipwidth"],
-                      "--options", section("lipwidth")]),
+                      "--options", section("lipwidth"), *cons]),
         ("segment", ["--session", s, "--sweep", w, "--sweep-file", o["headcorrect"],
                      "--ingested", o["ingest"], "--out", o["segments"],
                      "--options", section("segments")]),
