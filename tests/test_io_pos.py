@@ -31,18 +31,21 @@ def test_roundtrip_headers(tmp_path, version, header_bytes):
 def test_headerless_ag500_and_axes(tmp_path):
     a = _data(ch=12)
     p = write_pos(tmp_path / "y.pos", a, version=None)
-    s = read_pos_sweep(p, axes={"x": "-y", "y": "+z"})
+    with pytest.raises(InputError, match=r"y\.pos: line 1: expected an 'AG50xDATA_V00n' header "
+                                         r"\(or format_options\.ag500: true"):
+        read_pos_sweep(p)
+    s = read_pos_sweep(p, options={"ag500": True}, axes={"x": "-y", "y": "+z"})
     assert s.fs_hz == 200.0 and s.n_coils == 12 and s.attrs["pos_header"] == {}
     np.testing.assert_array_equal(s.pos_mm[..., 0], -a[..., 1])
     np.testing.assert_array_equal(s.extra["z_mm"], a[..., 0])
-    assert read_pos_sweep(p, options={"sample_rate_hz": 100}).fs_hz == 100.0
+    assert read_pos_sweep(p, options={"sample_rate_hz": 100, "ag500": True}).fs_hz == 100.0
 
 
 def test_channel_map_for_another_device(tmp_path):
     p = write_pos(tmp_path / "x.pos", _data(ch=12), version=None)
     with pytest.raises(InputError, match=r"x\.pos: channels \['16'\]: expected channel names "
                                          r"or numbers 1-12"):
-        read_pos_sweep(p, {3: "nose", 16: "jaw"})
+        read_pos_sweep(p, {3: "nose", 16: "jaw"}, options={"ag500": True})
 
 
 def test_bad_pos(tmp_path):
@@ -72,3 +75,10 @@ def test_header_without_counts(tmp_path):
     with pytest.raises(InputError, match=r"h\.pos: header: expected a NumberOfChannels= line"):
         read_pos_sweep(p)
     assert read_pos_sweep(p, options={"n_channels": 16}).n_coils == 16
+
+
+def test_text_file_is_not_an_ag500(tmp_path):
+    p = tmp_path / "notes.pos"
+    p.write_bytes(b"x" * 336 * 233)  # divides by an AG500 frame: no longer read as 233 frames
+    with pytest.raises(InputError, match="ag500: true"):
+        read_pos_sweep(p)

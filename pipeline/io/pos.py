@@ -58,7 +58,8 @@ def read_pos_sweep(path, channel_map: dict | None = None, options: dict | None =
                    axes: dict | None = None, name: str = "", speaker: str = "",
                    root=None) -> Sweep:
     """Read a .pos file. Options ``n_channels`` and ``sample_rate_hz`` override the header's
-    values; header-less (AG500) files default to 12 channels at 200 Hz. A header without
+    values; header-less (AG500) files, read only with option ``ag500: true``, default to 12
+    channels at 200 Hz. A header without
     them is an InputError unless the options give them."""
     path = require_file(path, "AG50x .pos")
     opts = dict(options or {})
@@ -73,6 +74,9 @@ def read_pos_sweep(path, channel_map: dict | None = None, options: dict | None =
         raise InputError(path, "header", "a NumberOfChannels= line (or format_options."
                          "n_channels)", "none")
     else:
+        if not opts.get("ag500", False):
+            raise InputError(path, "line 1", "an 'AG50xDATA_V00n' header (or format_options."
+                             "ag500: true for a header-less AG500 file)", repr(data[:20]))
         n_ch = AG500_CHANNELS
     if "sample_rate_hz" in opts:
         fs_hz = opt_float(opts, "sample_rate_hz", None, path, positive=True)
