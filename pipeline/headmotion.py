@@ -37,8 +37,13 @@ DEFAULTS = {
     "spike_mm": 5.0,            # spikes: this far from the 5-sample median; lost-coil
                                 # codes: a frozen value entered or left by a larger jump
     "slip_tolerance_mm": 1.5,   # lasting change of the nose-incisor distance = coil slip
+    "anatomy_check": True,      # reject sweeps whose coils are not where a head has them
 }
 PER_SWEEP = "per_sweep_mean"
+#: the session's angle without rest or bite-plate trials: median of the sweeps' mean angles
+SESSION_MEDIAN = "session_median"
+#: session ``reference.method`` values
+REFERENCE_METHODS = ("two_point", "rigid_3d", "none")
 
 
 def options_with_defaults(opts: dict | None) -> dict:
@@ -345,8 +350,17 @@ def _plate_angles(sw, pos, keep) -> np.ndarray | None:
     return np.where(ok, np.arctan2(w[:, 1], w[:, 0]), np.nan)
 
 
-def reference_from_sweeps(sweeps, options: dict | None = None) -> dict:
+def reference_from_sweeps(sweeps, options: dict | None = None, session_reference=None,
+                          all_sweeps: bool = False) -> dict:
     """The session's reference (``reference.json`` content) from rest or bite-plate sweeps.
+
+    session_reference: the session's ``reference`` section. Its ``method`` picks the
+    correction: ``two_point`` (default: nose and upper incisor, 2D), ``rigid_3d`` (three or
+    more ``sensors``, :mod:`pipeline.rigid3d`) or ``none`` (an already head-corrected corpus:
+    its ``frame`` is recorded and the anatomy check still runs). all_sweeps: the sweeps are the
+    session's pattern sweeps (it has no rest or bite-plate trial): the angle is then the median
+    of the sweeps' own mean angles (method ``session_median``; a sweep's deviation from it is in
+    its QC), robust to the few sweeps whose head sits unusually.
 
     angle_deg: the nose-root -> upper-incisor direction that every sweep is turned to. Rest
     trials (and a bite-plate trial without plate coils) give its circular mean over all valid,
@@ -357,7 +371,27 @@ def reference_from_sweeps(sweeps, options: dict | None = None) -> dict:
     no sweeps the method is ``per_sweep_mean`` (each sweep then uses its own mean angle).
     """
     o = options_with_defaults(options)
+    sref = dict(session_reference or {})
+    kind = sref.get("method") or "two_point"
+    if kind == "none":
+        return {"method": "none", "angle_deg": None, "distance_mm": None,
+                "frame": sref.get("frame") or "as recorded (already head-corrected)",
+                "sweeps": [{"name": sw.name} for sw in sweeps], "n_samples": 0}
+    if kind == "rigid_3d":
+        from pipeline.rigid3d import REFERENCE_ROLES_3D, reference_3d
+
+        roles = sref.get("sensors") or [r for r in REFERENCE_ROLES_3D
+                                        if sweeps and r in sweeps[0].roles]
+        if not sweeps:
+            return {"method": "rigid_3d", "angle_deg": None, "reference_roles": roles,
+                    "template_mm": None, "sweeps": [], "n_samples": 0,
+                    "note": "no readable sweep to build the reference shape from"}
+        out = reference_3d(sweeps, roles)
+        out["source"] = "all sweeps" if all_sweeps else "rest or bite-plate trials"
+        return out
     method = "bite_plate" if o["reference_angle"] == "bite_plate" else "session_mean"
+    if all_sweeps:
+        method = SESSION_MEDIAN
     angles, dists, used, offsets = [], [], [], []
     for sw in sweeps:
         pos = _masked_positions(sw)
@@ -368,7 +402,8 @@ def reference_from_sweeps(sweeps, options: dict | None = None) -> dict:
         a = np.arctan2(v[:, 1], v[:, 0])
         angles.append(a[keep])
         dists.append(np.hypot(v[keep, 0], v[keep, 1]))
-        u = {"name": sw.name, "n_samples": int(keep.sum())}
+        u = {"name": sw.name, "n_samples": int(keep.sum()),
+             "angle_deg": circular_mean_deg(a[keep]) if keep.any() else None}
         plate = _plate_angles(sw, pos, keep)
         if plate is not None:
             ok = np.isfinite(plate)
@@ -381,6 +416,15 @@ def reference_from_sweeps(sweeps, options: dict | None = None) -> dict:
     a = np.concatenate(angles)
     d = np.concatenate(dists)
     mean = circular_mean_deg(a)
+    if method == SESSION_MEDIAN:
+        own = np.array([u["angle_deg"] for u in used if u["angle_deg"] is not None], float)
+        rel = (own - mean + 180.0) % 360.0 - 180.0  # about the pooled mean: no wrap-around
+        med = float(mean + np.median(rel))
+        return {"method": method, "angle_deg": med, "pooled_mean_angle_deg": mean,
+                "sweep_angle_spread_deg": float(np.ptp(rel)),
+                "sweep_angle_iqr_deg": float(np.subtract(*np.percentile(rel, [75, 25]))),
+                "distance_mm": float(np.median(d)), "sweeps": used, "n_samples": int(a.size),
+                "source": "all sweeps (no rest or bite-plate trial)"}
     out = {"method": method, "angle_deg": mean,
            "angle_sd_deg": float(np.degrees(np.std(np.angle(np.exp(1j * (a - np.radians(
                mean))))))),
@@ -496,6 +540,8 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
         "reference_angle_deg": angle_deg,
         "reference_angle_source": "sweep_mean" if reference_angle_deg is None else "session",
         "sweep_mean_angle_deg": own_angle,
+        # how far this sweep's mean head pose sits from the session's reference pose
+        "deviation_from_reference_deg": float((own_angle - angle_deg + 180.0) % 360.0 - 180.0),
         "reference_distance_median_mm": med,
         "rigidity_tolerance_mm": float(o["rigidity_tolerance_mm"]),
         "n_masked_rigidity": int(bad.sum()),
@@ -529,21 +575,54 @@ def correct_sweep(sweep, reference: dict | None = None, options: dict | None = N
     """Head-corrected copy of a ``Sweep`` and its QC dict (arrays included).
 
     reference: ``reference.json`` content; None or method ``per_sweep_mean`` uses the sweep's
-    own mean angle.
+    own mean angle; method ``rigid_3d`` fits the 3D references (:mod:`pipeline.rigid3d`);
+    method ``none`` keeps the recorded frame (an already corrected corpus). The anatomy check
+    (:mod:`pipeline.anatomy`) then runs on the result (option ``anatomy_check``): a failure is
+    a DataError that names the likely axes or channel mistake.
     """
-    angle = None
-    if reference and reference.get("method") != PER_SWEEP and reference.get("angle_deg") is not None:
-        angle = float(reference["angle_deg"])
-    head, valid, qc = correct_positions(_masked_positions(sweep), sweep.roles, sweep.fs_hz,
-                                        angle, options, sweep.name)
-    qc["reference_method"] = (reference or {}).get("method", PER_SWEEP)
+    o = options_with_defaults(options)
+    method = (reference or {}).get("method", PER_SWEEP)
+    prov = dict(sweep.provenance)
+    extra = dict(sweep.extra)
+    if method == "none":
+        valid = sweep.valid.copy()
+        head = _masked_positions(sweep)
+        qc = {"n_samples": int(sweep.n_samples), "reference_method": "none",
+              "reference_angle_deg": None, "reference_angle_source": "none",
+              "frame": reference.get("frame", ""),
+              "n_invalid_samples": int((~valid).any(axis=1).sum())}
+        prov["headcorrect"] = {"method": "none", "frame": qc["frame"]}
+    elif method == "rigid_3d":
+        from pipeline.rigid3d import correct_3d, sweep_xyz
+
+        if reference.get("template_mm") is None:
+            raise DataError(f"sweep {sweep.name!r}: the session's 3D reference shape could not "
+                            f"be built ({reference.get('note', 'no reference sweeps')})")
+        xyz, valid, qc = correct_3d(sweep_xyz(sweep), sweep.roles, sweep.fs_hz, reference, o,
+                                    sweep.name)
+        head = xyz[..., :2]
+        extra["z_mm"] = xyz[..., 2]  # lateral in the head frame: 0 on the midsagittal plane
+        prov["headcorrect"] = {"method": "rigid_3d", "filters": qc["filters"],
+                               "reference_roles": qc["reference_roles"],
+                               "rigidity_tolerance_mm": qc["rigidity_tolerance_mm"]}
+    else:
+        angle = None
+        if reference and method != PER_SWEEP and reference.get("angle_deg") is not None:
+            angle = float(reference["angle_deg"])
+        head, valid, qc = correct_positions(_masked_positions(sweep), sweep.roles, sweep.fs_hz,
+                                            angle, o, sweep.name)
+        qc["reference_method"] = method
+        prov["headcorrect"] = {"filters": qc["filters"],
+                               "rigidity_tolerance_mm": qc["rigidity_tolerance_mm"]}
+    if o.get("anatomy_check", True):
+        from pipeline.anatomy import require_anatomy
+
+        qc["anatomy"] = require_anatomy(head, valid, sweep.roles, sweep.fs_hz, sweep.name)
     attrs = dict(sweep.attrs)
     attrs.update({"frame": "head", "reference_angle_deg": qc["reference_angle_deg"],
                   "reference_method": qc["reference_method"]})
-    prov = dict(sweep.provenance)
-    prov["headcorrect"] = {"filters": qc["filters"],
-                           "rigidity_tolerance_mm": qc["rigidity_tolerance_mm"]}
-    return sweep.copy(pos_mm=head, valid=valid, attrs=attrs, provenance=prov), qc
+    return sweep.copy(pos_mm=head, valid=valid, attrs=attrs, provenance=prov,
+                      extra=extra), qc
 
 
 def qc_scalars(qc: dict) -> dict:

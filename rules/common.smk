@@ -167,15 +167,20 @@ def final_outputs():
 @input_function
 def reference_sweeps(wc):
     """The sweeps that set the session's reference angle: its bite-plate trial when it names
-    one, else the bite-plate (config headmotion.reference_angle: bite_plate) or rest trials."""
+    one, else the bite-plate (config headmotion.reference_angle: bite_plate) or rest trials,
+    else (none recorded) every sweep; none for a session with reference method none."""
     path, sess, rows = SESSIONS[wc.speaker]
     bite = sess.doc.get("reference", {}).get("bite_plate")
     if bite:
         from pipeline.session import safe_sweep_id
 
         return [safe_sweep_id(bite)]
+    if sess.doc.get("reference", {}).get("method") == "none":
+        return []  # an already corrected corpus: nothing to measure
     kinds = ["bite_plate"] if config["headmotion"]["reference_angle"] == "bite_plate" else ["rest", "bite_plate"]
-    return [r["sweep"] for r in rows if r["kind"] in kinds]
+    chosen = [r["sweep"] for r in rows if r["kind"] in kinds]
+    # no rest or bite-plate trial: the session's angle comes from all its sweeps
+    return chosen or [r["sweep"] for r in rows]
 
 
 @input_function

@@ -50,6 +50,20 @@ properties:
     default: {}
     properties:
       bite_plate: {type: [string, "null"], default: null}
+      method:
+        description: >
+          two_point: nose and upper incisor (2D, the seed's); rigid_3d: a rigid 3D fit of three
+          or more reference sensors; none: the corpus is already head-corrected
+        enum: [two_point, rigid_3d, none]
+        default: two_point
+      sensors:
+        description: rigid_3d's reference roles (default every one of nose, upper_incisor, ear_left, ear_right present)
+        type: array
+        items: {enum: [nose, upper_incisor, ear_left, ear_right]}
+        minItems: 3
+      frame:
+        description: with method none, what the recorded frame is (shown in the report)
+        type: string
   sweeps:
     type: array
     minItems: 1

@@ -41,6 +41,8 @@ def run_reference(args, opts) -> int:
     from pipeline.headmotion import reference_from_sweeps
     from pipeline.sweep import read_sweep
 
+    from pipeline.errors import PipelineError
+
     sweeps, skipped, inputs = [], [], list(args.inputs)
     for path in args.inputs:
         sw, status = read_sweep(path)
@@ -49,7 +51,6 @@ def run_reference(args, opts) -> int:
             continue
         sweeps.append(sw)
     if args.sweeps:
-        from pipeline.errors import PipelineError
         from pipeline.session import load_session
         from pipeline.steps.ingest import raw_files, read_entry
 
@@ -64,7 +65,20 @@ def run_reference(args, opts) -> int:
             except PipelineError as e:
                 # the sweep's own ingest job records the same rejection for the report
                 skipped.append({"sweep": sid, "reason": f"ingest: {e}"})
-    ref = reference_from_sweeps(sweeps, opts)
+    sref = session.doc.get("reference", {}) if args.session is not None and args.sweeps else {}
+    if args.session is not None and not args.sweeps:
+        from pipeline.session import load_session
+
+        sref = load_session(args.session).doc.get("reference", {})
+    kinds = {sw.attrs.get("kind", "pattern") for sw in sweeps}
+    all_sweeps = bool(sweeps) and not kinds & {"rest", "bite_plate"}
+    try:
+        ref = reference_from_sweeps(sweeps, opts, sref, all_sweeps=all_sweeps)
+    except PipelineError as e:
+        # no usable reference shape: every sweep's correction records why
+        method = sref.get("method") or "two_point"
+        ref = {"method": "per_sweep_mean" if method == "two_point" else method, "angle_deg": None,
+               "template_mm": None, "note": str(e), "sweeps": [], "n_samples": 0}
     ref["skipped"] = skipped
     ref["info"] = step_info("reference", opts, list(dict.fromkeys(map(str, inputs))))
     log.info("reference: method %s, angle %s deg from %d sweeps", ref["method"],
