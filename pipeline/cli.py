@@ -21,6 +21,7 @@ STEPS = {
     "simulate": ("pipeline.steps.simulate", "write the virtual speaker's demo corpus"),
     "ingest": ("pipeline.steps.ingest", "read one raw sweep into the canonical HDF5 sweep"),
     "headcorrect": ("pipeline.steps.headcorrect", "remove head motion from one sweep"),
+    "calibrate": ("pipeline.steps.calibrate", "a speaker's calibration of eq. 3b-3e"),
     "fetch-model": ("pipeline.steps.fetch_model", "get the face-landmark model file"),
     "lipwidth": ("pipeline.steps.lipwidth", "measure lip width from one sweep's video"),
     "lipwidth-qa": ("pipeline.steps.lipwidth_qa", "lip width QA figure of one sweep"),

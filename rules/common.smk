@@ -196,6 +196,26 @@ def reference_inputs(wc):
 
 
 @input_function
+def calibration_inputs(wc):
+    """The reference, and when the session leaves a constant of eq. 3b-3e to be estimated,
+    every pattern sweep's raw files and labels (the calibrate step reads them itself)."""
+    from pipeline.parameters import SEED_CALIBRATION
+
+    path, sess, rows = SESSIONS[wc.speaker]
+    files = [str(path), f"{DERIVED}/{wc.speaker}/reference.json"]
+    given = sess.doc.get("calibration", "estimate")
+    if given == "seed" or (isinstance(given, dict) and all(k in given for k in SEED_CALIBRATION)):
+        return files
+    for r in rows:
+        if r["kind"] == "pattern":
+            files += [str(p) for p in raw_files(sess, sess.sweep_entry(r["sweep"]),
+                                                 existing_only=True)]
+            if r["labels"] and os.path.exists(r["labels"]):
+                files.append(r["labels"])
+    return files
+
+
+@input_function
 def qa_inputs(wc):
     d = f"{DERIVED}/{wc.speaker}"
     return {

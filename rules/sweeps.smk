@@ -27,11 +27,36 @@ rule reference_frame:
         " --sweeps {params.sweeps:q} --out {output:q} --options {params.options:q} > {log:q} 2>&1"
 
 
+rule calibrate:
+    input:
+        calibration_inputs,
+    output:
+        f"{DERIVED}/{{speaker}}/calibration.json",
+    params:
+        session=session_file,
+        reference=f"{DERIVED}/{{speaker}}/reference.json",
+        headmotion=opts("headmotion"),
+        segments=opts("segments"),
+    conda:
+        "../envs/pipeline.yaml"
+    log:
+        "logs/{speaker}/calibrate.log",
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=10,
+    shell:
+        "python -m pipeline calibrate --session {params.session:q}"
+        " --reference {params.reference:q} --out {output:q}"
+        " --options {params.headmotion:q} --segments-options {params.segments:q} > {log:q} 2>&1"
+
+
 rule process_sweep:
     input:
         # raw files, video and labels; the session file is the reference's input
         sweep_inputs,
         reference=f"{DERIVED}/{{speaker}}/reference.json",
+        calibration=f"{DERIVED}/{{speaker}}/calibration.json",
         model=MODEL_FILE,
     output:
         ingest=f"{DERIVED}/{{speaker}}/ingest/{{sweep}}.h5",
@@ -73,7 +98,7 @@ rule process_sweep:
         " --out {output.segments:q} --options {params.segments:q}"
         " --then parameters --session {params.session:q} --sweep {wildcards.sweep:q}"
         " --sweep-file {output.headcorrect:q} --lipwidth {output.lipwidth:q}"
-        " --out {output.parameters:q}"
+        " --calibration {input.calibration:q} --out {output.parameters:q}"
         " --then targets --parameters {output.parameters:q} --segments {output.segments:q}"
         " --out {output.targets:q} --options {params.targets:q}"
         " --then lipwidth-qa --session {params.session:q} --sweep {wildcards.sweep:q}"

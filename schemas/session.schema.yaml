@@ -26,16 +26,21 @@ properties:
       y: {type: string, pattern: "^[+-]?[xyz]$"}
     additionalProperties: false
   calibration:
-    description: per-speaker constants of equations 3a-e (seed values as defaults)
-    type: object
-    additionalProperties: false
-    default: {}
-    properties:
-      lip_jaw: {type: number, default: 1.06}
-      llipr_shift_cm: {type: number, default: 2.0, description: "eq. 3c works in cm, as the seed did"}
-      llipr_threshold_cm2: {type: number, default: 1.4}
-      tip_jaw: {type: number, default: 0.925}
-      dorsum_jaw: {type: number, default: 0.581}
+    description: >
+      the constants of equations 3b-3e: estimate (from the speaker's own sweeps, the default),
+      seed (the seed speaker's values), or a mapping whose numbers win (keys left out are
+      estimated); docs/SESSION.md
+    default: estimate
+    oneOf:
+      - enum: [estimate, seed]
+      - type: object
+        additionalProperties: false
+        properties:
+          lip_jaw: {type: number}
+          llipr_shift_cm: {type: number, description: "eq. 3c works in cm, as the seed did"}
+          llipr_threshold_cm2: {type: number}
+          tip_jaw: {type: number}
+          dorsum_jaw: {type: number}
   video:
     type: object
     additionalProperties: false

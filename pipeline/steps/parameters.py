@@ -16,7 +16,26 @@ def add_arguments(p):
     p.add_argument("--sweep-file", required=True, type=Path, help="head-corrected sweep (.h5)")
     p.add_argument("--lipwidth", required=True, type=Path,
                    help="lip width stage output (.h5; status 'missing' -> LipW all NaN)")
+    p.add_argument("--calibration", type=Path,
+                   help="the speaker's calibration.json (else the session's numbers, then the "
+                        "seed's)")
     p.add_argument("--out", required=True, type=Path, help="parameters .h5")
+
+
+def session_calibration(session, path) -> tuple[dict, dict]:
+    """``(values, source per key)``: calibration.json's values when given, else the session's
+    numbers over the seed's."""
+    import json
+
+    from pipeline.parameters import SEED_CALIBRATION
+
+    if path is not None:
+        doc = json.loads(Path(path).read_text(encoding="utf-8"))
+        return dict(doc["values"]), dict(doc.get("source", {}))
+    given = session.doc.get("calibration")
+    given = given if isinstance(given, dict) else {}
+    return ({k: float(given.get(k, v)) for k, v in SEED_CALIBRATION.items()},
+            {k: "session" if k in given else "seed" for k in SEED_CALIBRATION})
 
 
 def compute(sweep, calibration: dict, lipw: dict | None, entry: dict):
@@ -81,8 +100,9 @@ def run(args) -> int:
 
     session = load_session(args.session)
     entry = session.sweep_entry(args.sweep)
-    info = step_info(STAGE, session.doc.get("calibration", {}),
-                     [args.session, args.sweep_file, args.lipwidth])
+    cal, cal_source = session_calibration(session, args.calibration)
+    info = step_info(STAGE, cal, [args.session, args.sweep_file, args.lipwidth]
+                     + ([args.calibration] if args.calibration else []))
     info.update(pattern=entry.get("pattern", ""), kind=entry.get("kind", "pattern"))
     status = read_status(args.sweep_file)
     if status["status"] != "ok":
@@ -100,8 +120,8 @@ def run(args) -> int:
             data, lst = None, {"status": "missing", "reason": str(e)}
         if lst["status"] != "ok":
             log.info("sweep %s: no LipW (%s: %s)", args.sweep, lst["status"], lst["reason"])
-        ds, attrs = compute(sweep, session.doc.get("calibration", {}),
-                            {"data": data, "status": lst}, entry)
+        ds, attrs = compute(sweep, cal, {"data": data, "status": lst}, entry)
+        attrs["calibration_source"] = cal_source
         write_stage_h5(args.out, STAGE, ds, attrs=attrs, name=args.sweep,
                        speaker=session.speaker, info=info,
                        units={"t_s": "s", **UNITS, "lipw_frame_t_s": "s", "lipw_frame_px": "px"})
