@@ -268,7 +268,8 @@ def coverage(statuses: dict, patterns: dict, db=None) -> dict:
             if pat in grid and complete:
                 grid[pat] = "present"
             lw = stages.get("lipwidth")
-            if lw is None or lw["status"] == "missing":
+            if (lw is None or lw["status"] == "missing") and \
+                    "video: none" not in (lw or {}).get("reason", ""):
                 warnings.append({"sweep": sw, "pattern": pat,
                                  "reason": (lw or {}).get("reason", "no lip width output")})
     if db is not None:

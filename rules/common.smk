@@ -196,6 +196,16 @@ def reference_inputs(wc):
 
 
 @input_function
+def face_model(wc):
+    """The face-landmark model, for speakers whose sessions film video (``video: none`` and
+    sessions without any video need no model fetch)."""
+    path, sess, rows = SESSIONS[wc.speaker]
+    if sess.doc.get("video") == "none" or not any(r["video"] for r in rows):
+        return []
+    return [MODEL_FILE]
+
+
+@input_function
 def calibration_inputs(wc):
     """The reference, and when the session leaves a constant of eq. 3b-3e to be estimated,
     every pattern sweep's raw files and labels (the calibrate step reads them itself)."""

@@ -57,7 +57,7 @@ rule process_sweep:
         sweep_inputs,
         reference=f"{DERIVED}/{{speaker}}/reference.json",
         calibration=f"{DERIVED}/{{speaker}}/calibration.json",
-        model=MODEL_FILE,
+        model=face_model,
     output:
         ingest=f"{DERIVED}/{{speaker}}/ingest/{{sweep}}.h5",
         headcorrect=f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.h5",
@@ -73,6 +73,7 @@ rule process_sweep:
         ),
     params:
         session=session_file,
+        model=MODEL_FILE,
         headmotion=opts("headmotion"),
         lipwidth=opts("lipwidth"),
         segments=opts("segments"),
@@ -91,7 +92,7 @@ rule process_sweep:
         " --then headcorrect --sweep-file {output.ingest:q} --reference {input.reference:q}"
         " --out {output.headcorrect:q} --options {params.headmotion:q}"
         " --then lipwidth --session {params.session:q} --sweep {wildcards.sweep:q}"
-        " --sweep-file {output.headcorrect:q} --model {input.model:q} --out {output.lipwidth:q}"
+        " --sweep-file {output.headcorrect:q} --model {params.model:q} --out {output.lipwidth:q}"
         " --options {params.lipwidth:q}"
         " --then segment --session {params.session:q} --sweep {wildcards.sweep:q}"
         " --sweep-file {output.headcorrect:q} --ingested {output.ingest:q}"

@@ -42,13 +42,18 @@ properties:
           tip_jaw: {type: number}
           dorsum_jaw: {type: number}
   video:
-    type: object
-    additionalProperties: false
+    description: >
+      the video filmed with the sweeps (frame rate, EMA time of the first frame), or none: no
+      camera in this set-up (no face model is fetched; LipW from lip-corner coils or none)
     default: {}
-    properties:
-      fps: {type: number, exclusiveMinimum: 0, default: 25.0}
-      offset_s: {type: number, default: 0.0, description: EMA time of the video's first frame}
-      face_box: {type: array, items: {type: integer}, minItems: 4, maxItems: 4}
+    oneOf:
+      - const: none
+      - type: object
+        additionalProperties: false
+        properties:
+          fps: {type: number, exclusiveMinimum: 0, default: 25.0}
+          offset_s: {type: number, default: 0.0, description: EMA time of the video's first frame}
+          face_box: {type: array, items: {type: integer}, minItems: 4, maxItems: 4}
   reference:
     type: object
     additionalProperties: false

@@ -22,6 +22,10 @@ DEFAULTS = {"enabled": True, "method": "auto", "smoothing": "none", "smoothing_w
             "mesh_every": 2, "mesh_max_step_px": 1.5}
 
 
+#: the reason recorded for every sweep of a session with ``video: none``
+VIDEO_NONE = "video: none (the session has no video; LipW from lip-corner coils or none)"
+
+
 class VideoMissing(PipelineError):
     """The sweep has no usable video: recorded as status 'missing', not as a rejection."""
 
@@ -205,9 +209,14 @@ def run(args) -> int:
 
     if not opts["enabled"]:
         return missing("lipwidth disabled in the config")
+    if session.doc.get("video") == "none":
+        # no camera in this set-up: LipW comes from lip-corner coils or is absent, no warning
+        write_rejected(args.out, STAGE, f"{STAGE}: {VIDEO_NONE}", name=sweep.name,
+                       speaker=sweep.speaker, info=info, status="missing")
+        return 0
     if video is None:
         return missing(f"no video listed for sweep {entry['id']!r} in {session.path}")
-    video_opts = dict(session.doc.get("video", {}))
+    video_opts = dict(session.doc.get("video") or {})
     try:
         frames, _ = read_video(video, float(video_opts.get("fps", 25.0)),
                                float(opts["fps_tolerance"]))

@@ -85,10 +85,22 @@ def compute(sweep, calibration: dict, lipw: dict | None, entry: dict):
         attrs.update(lipw_status="ok", lipw_reason="", lipw_method=la.get("method", ""),
                      lipw_neutral_px=float(la.get("neutral_width_px", np.nan)))
     else:
-        ds["LipW"] = np.full(len(t), np.nan)
+        from pipeline.lipwidth_coils import lip_width_from_coils
+
         st = (lipw or {}).get("status", {})
-        attrs.update(lipw_status=st.get("status", "missing"), lipw_reason=st.get("reason", ""),
-                     lipw_neutral_px=float("nan"))
+        width_mm, how = lip_width_from_coils(sweep)
+        if width_mm is not None:
+            ds["LipW"] = width_mm
+            attrs.update(lipw_status="ok", lipw_reason=how, lipw_method="coils",
+                         lipw_units="mm", lipw_neutral_px=float("nan"))
+        else:
+            ds["LipW"] = np.full(len(t), np.nan)
+            attrs.update(lipw_status=st.get("status", "missing"),
+                         lipw_reason=st.get("reason", ""), lipw_neutral_px=float("nan"),
+                         lipw_coils=how)
+    attrs["lipw_source"] = ("video" if attrs.get("lipw_method") not in (None, "coils")
+                            and attrs["lipw_status"] == "ok" else
+                            "coils" if attrs.get("lipw_method") == "coils" else "none")
     ds["valid_LipW"] = np.isfinite(ds["LipW"]).astype(np.uint8)
     return ds, attrs
 
@@ -122,8 +134,10 @@ def run(args) -> int:
             log.info("sweep %s: no LipW (%s: %s)", args.sweep, lst["status"], lst["reason"])
         ds, attrs = compute(sweep, cal, {"data": data, "status": lst}, entry)
         attrs["calibration_source"] = cal_source
+        units = {"t_s": "s", **UNITS, "lipw_frame_t_s": "s", "lipw_frame_px": "px"}
+        if attrs.get("lipw_units"):
+            units["LipW"] = attrs["lipw_units"]
         write_stage_h5(args.out, STAGE, ds, attrs=attrs, name=args.sweep,
-                       speaker=session.speaker, info=info,
-                       units={"t_s": "s", **UNITS, "lipw_frame_t_s": "s", "lipw_frame_px": "px"})
+                       speaker=session.speaker, info=info, units=units)
 
     return rejecting(STAGE, args.out, name=args.sweep, speaker=session.speaker, info=info)(work)
