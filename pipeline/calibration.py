@@ -10,17 +10,22 @@ articulator's height as ``k * jaw Y + own``: the articulator rides on the jaw wi
 adds its own movement. Over a whole sweep the own movement goes with the jaw (a consonant
 raises both, a vowel lowers both), so a plain regression on the jaw mixes the two (it gave
 half the lip gain and a negative dorsum gain for a speaker unlike the seed's). At the
-articulator's own constriction its own part is the constriction's target, the same whatever
-the context, while the jaw's height there still varies with the neighbouring vowel
-(coarticulation). So k is the slope of the articulator on the jaw *within* the tokens of its
-constrictions, each viseme with its own intercept (a fixed-effects regression):
+articulator's own full closure its own part is the closure's target, nearly the same whatever
+the context, while the jaw's height there still varies with the neighbouring vowels
+(coarticulation). So k is estimated within the tokens of the articulator's stop closure:
 
-- lip_jaw: lower lip Y - upper lip Y at bilabials (``p``);
-- tip_jaw: tongue tip Y at alveolars (``t``, ``s``, ``l``);
-- dorsum_jaw: tongue dorsum Y at velars and palatals (``k``, ``ch``).
+- lip_jaw: lower lip Y - upper lip Y at bilabial stops (viseme ``p``);
+- tip_jaw: tongue tip Y at alveolar stops (``t``);
+- dorsum_jaw: tongue dorsum Y at velar stops (``k``).
 
-Its spread is the standard error and the range of leave-one-sweep-out estimates. Too few
-tokens (< 8) or too little jaw variation among them (sd < 0.4 mm): the seed's value, flagged.
+The regression has one intercept per viseme and, as a second covariate, the own component of
+the neighbouring vowels (``A - k * jaw Y`` of the tokens before and after, in the same sweep):
+what is left of coarticulation in the articulator's own part at the closure. It depends on k,
+so the fit is iterated from k = 0 until k changes by less than 1e-4. (Fricatives and laterals
+leave the articulator freer: on the second virtual speaker they moved the estimates by 5-40 %;
+docs/VIRTUAL_SPEAKER.md.) Its spread is the standard error and the range of
+leave-one-sweep-out estimates. Too few tokens (< 8) or too little jaw variation among them
+(sd < 0.4 mm): the seed's value, flagged.
 
 LLipR (3c): ``(lower lip Y_cm + shift) * upper lip Y_cm - threshold``. The seed's shift puts
 the lower lip's minimum at 0: shift = -(1st percentile of lower lip Y over the tokens) in cm.
@@ -40,7 +45,7 @@ import numpy as np
 from pipeline.parameters import SEED_CALIBRATION
 
 #: the constriction visemes whose tokens estimate each coefficient, and the articulator signal
-CONSTRICTIONS = {"lip_jaw": ("p",), "tip_jaw": ("t", "s", "l"), "dorsum_jaw": ("k", "ch")}
+CONSTRICTIONS = {"lip_jaw": ("p",), "tip_jaw": ("t",), "dorsum_jaw": ("k",)}
 LABIODENTAL = ("f",)
 MIN_TOKENS = 8
 MIN_JAW_SD_MM = 0.4
@@ -83,40 +88,73 @@ def _signal(tokens, coefficient):
     return _column(tokens, "tongue_dorsum_y_mm")
 
 
-def _within_slope(x, y, groups):
-    """Slope of y on x with one intercept per group (demeaned within groups); (slope, se, n,
-    sd of the demeaned x)."""
-    xd, yd = np.empty_like(x), np.empty_like(y)
+def _within_fit(x, y, z, groups):
+    """Least squares of y on x and z with one intercept per group (demeaned within groups):
+    ``(slope of x, se, n, sd of the demeaned x)`` or None."""
+    X = np.column_stack([x, z])
+    Xd, yd = X.copy(), np.array(y, float)
     for g in set(groups):
         m = groups == g
-        xd[m] = x[m] - x[m].mean()
-        yd[m] = y[m] - y[m].mean()
-    sxx = float(xd @ xd)
+        Xd[m] -= Xd[m].mean(axis=0)
+        yd[m] -= yd[m].mean()
     n = len(x)
-    if sxx <= 0 or n < 3:
+    sdx = float(np.sqrt(np.mean(Xd[:, 0] ** 2))) if n else 0.0
+    if n < 4 or sdx <= 0:
         return None
-    k = float(xd @ yd) / sxx
-    dof = max(1, n - 1 - len(set(groups)))
-    se = float(np.sqrt(float(np.sum((yd - k * xd) ** 2)) / dof / sxx))
-    return k, se, n, float(np.sqrt(sxx / n))
+    beta, *_ = np.linalg.lstsq(Xd, yd, rcond=None)
+    dof = max(1, n - 2 - len(set(groups)))
+    s2 = float(np.sum((yd - Xd @ beta) ** 2)) / dof
+    cov = s2 * np.linalg.pinv(Xd.T @ Xd)
+    return float(beta[0]), float(np.sqrt(max(cov[0, 0], 0.0))), n, sdx
+
+
+def _closure_rows(tokens, coefficient):
+    """Per closure token: (index, jaw Y, articulator signal, neighbour-vowel indices)."""
+    vis = CONSTRICTIONS[coefficient]
+    A = _signal(tokens, coefficient)
+    J = _column(tokens, "jaw_y_mm")
+    rows = []
+    for i, t in enumerate(tokens):
+        if t["viseme"] not in vis or t["kind"] != "C" or not (np.isfinite(A[i])
+                                                              and np.isfinite(J[i])):
+            continue
+        nb = [j for j in (i - 1, i + 1) if 0 <= j < len(tokens)
+              and tokens[j]["sweep"] == t["sweep"] and tokens[j]["kind"] == "V"
+              and np.isfinite(A[j]) and np.isfinite(J[j])]
+        rows.append((i, nb))
+    return A, J, rows
+
+
+def _coarticulated_slope(A, J, rows, groups, iterations: int = 50):
+    k = 0.0
+    fit = None
+    x = np.array([J[i] for i, _ in rows])
+    y = np.array([A[i] for i, _ in rows])
+    for _ in range(iterations):
+        own = A - k * J
+        z = np.array([np.mean(own[nb]) if nb else 0.0 for _, nb in rows])
+        fit = _within_fit(x, y, z, groups)
+        if fit is None:
+            return None
+        if abs(fit[0] - k) < 1e-4:
+            break
+        k = fit[0]
+    return fit
 
 
 def estimate_coefficient(tokens: list[dict], coefficient: str) -> dict:
     """Estimate of one jaw coefficient from tokens (module docstring)."""
     vis = CONSTRICTIONS[coefficient]
-    sel = [t for t in tokens if t["viseme"] in vis and t["kind"] == "C"]
-    x = _column(sel, "jaw_y_mm")
-    y = _signal(sel, coefficient)
-    ok = np.isfinite(x) & np.isfinite(y)
-    groups = np.array([t["viseme"] for t in sel])[ok] if sel else np.array([])
-    sweeps = np.array([t["sweep"] for t in sel])[ok] if sel else np.array([])
-    x, y = x[ok], y[ok]
-    base = {"visemes": list(vis), "n_tokens": int(ok.sum()),
-            "seed": SEED_CALIBRATION[coefficient]}
-    if len(x) < MIN_TOKENS:
+    A, J, rows = _closure_rows(tokens, coefficient)
+    base = {"visemes": list(vis), "n_tokens": len(rows),
+            "seed": SEED_CALIBRATION[coefficient], "method": "within-closure regression "
+            "with the neighbouring vowels' own component"}
+    if len(rows) < MIN_TOKENS:
         return {**base, "value": None,
-                "reason": f"{len(x)} tokens of {'/'.join(vis)} (need {MIN_TOKENS})"}
-    fit = _within_slope(x, y, groups)
+                "reason": f"{len(rows)} tokens of {'/'.join(vis)} (need {MIN_TOKENS})"}
+    groups = np.array([tokens[i]["viseme"] for i, _ in rows])
+    sweeps = np.array([tokens[i]["sweep"] for i, _ in rows])
+    fit = _coarticulated_slope(A, J, rows, groups)
     if fit is None or fit[3] < MIN_JAW_SD_MM:
         sd = fit[3] if fit else 0.0
         return {**base, "value": None, "reason": f"jaw varies by sd {sd:.2f} mm among the "
@@ -125,9 +163,10 @@ def estimate_coefficient(tokens: list[dict], coefficient: str) -> dict:
     loo = []
     for s in sorted(set(sweeps)):
         m = sweeps != s
-        f = _within_slope(x[m], y[m], groups[m]) if m.sum() >= 3 else None
-        if f is not None:
-            loo.append(f[0])
+        if m.sum() >= MIN_TOKENS:
+            f = _coarticulated_slope(A, J, [r for r, keep in zip(rows, m) if keep], groups[m])
+            if f is not None:
+                loo.append(f[0])
     return {**base, "value": k, "se": se, "jaw_sd_mm": sd,
             "loo_range": [float(min(loo)), float(max(loo))] if loo else None,
             "n_sweeps": int(len(set(sweeps)))}
