@@ -59,6 +59,10 @@ def anchors(param: str, target_raw, target_sweeps, neutral: float = np.nan,
         m.update(raw_at={}, set_by={}, direction=0, usable=False,
                  reason="no finite target values")
         return m
+    if hi - lo <= 1e-9 * max(1.0, abs(hi)):
+        m.update(raw_at={"0": lo}, set_by={"0": lo_sw}, direction=0, usable=False,
+                 reason=f"degenerate range: every target is {lo:g} {UNITS[param]}")
+        return m
     if scheme == "min_max":
         raw_at, set_by, direction = {"0": lo, "1": hi}, {"0": lo_sw, "1": hi_sw}, 1
     elif scheme == "min_max_reversed":
@@ -147,6 +151,39 @@ def rest_values(t_s, track, edge_s: float = REST_EDGE_S, whole: bool = False):
     return x[np.isfinite(x)]
 
 
+def pause_values(t_s, track, starts_s, ends_s, kinds, still_fraction: float = 0.2):
+    """Still samples of a track inside its pause segments: samples whose speed is below
+    ``still_fraction`` of the sweep's 95th-percentile speed; NaN-free 1-D array."""
+    t = np.asarray(t_s, float)
+    x = np.asarray(track, float)
+    if len(x) < 3:
+        return x[np.isfinite(x)]
+    v = np.abs(np.gradient(x, t))
+    fin = np.isfinite(v)
+    if not fin.any():
+        return np.empty(0)
+    still = v <= still_fraction * np.percentile(v[fin], 95)
+    sel = np.zeros(len(t), bool)
+    for a, b, k in zip(starts_s, ends_s, kinds):
+        if str(k) == "pause":
+            sel |= (t >= a) & (t < b)
+    x = x[sel & still & np.isfinite(x)]
+    return x
+
+
+def normalisation_flags(doc: dict) -> list[str]:
+    """Visible warnings about a normalisation: unusable (degenerate or inverted) ranges and
+    parameters that are 0 throughout."""
+    out = []
+    for p, m in doc["parameters"].items():
+        if not m.get("usable", False):
+            out.append(f"{p}: not normalised ({m.get('reason', 'unusable')}); its values are NaN")
+        elif m.get("all_zero"):
+            out.append(f"{p}: every target is at or below the threshold ({m.get('reason')}): "
+                       f"0 throughout")
+    return out
+
+
 def aggregate_estimates(per_sweep: dict) -> dict:
     """Corpus summary of the per-sweep coefficient estimates: median slope, count, range."""
     out = {}
@@ -178,6 +215,7 @@ def build_normalisation(targets: list[tuple[str, dict]], neutrals: dict, estimat
             sw.extend([sid] * len(vals))
         nv, nsw = neutrals.get(p, (np.nan, []))
         doc["parameters"][p] = anchors(p, raw, sw, nv, nsw)
+    doc["flags"] = normalisation_flags(doc)
     return doc
 
 

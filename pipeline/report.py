@@ -1220,6 +1220,10 @@ def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True,
     samples = gather_coil_samples(derived, speaker, statuses, norm)
     pca_part, lip_part = pca_html(samples), lip_protrusion_html(samples)
 
+    from pipeline.speaker_setup import speaker_setup, speaker_setup_html
+
+    parts.append(f'<h3 id="setup-{esc(speaker)}">Recording set-up and calibration</h3>')
+    parts.append(speaker_setup_html(speaker_setup(derived, speaker)))
     parts.append(f'<h3 id="cov-{esc(speaker)}">Corpus coverage</h3>')
     parts.append(coverage_html(cov, db, qa_links))
     parts.append(sweep_flags_html(sweep_flags(derived, speaker)))

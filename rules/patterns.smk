@@ -9,6 +9,7 @@ rule normalise:
     params:
         # from the same jobs as the targets (one input per upstream job, docs/WORKFLOW.md)
         parameters=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/parameters/{{sweep}}.h5", wc.speaker),
+        segments=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/segments/{{sweep}}.h5", wc.speaker),
     conda:
         "../envs/pipeline.yaml"
     log:
@@ -19,7 +20,7 @@ rule normalise:
         runtime=10,
     shell:
         "python -m pipeline normalise --parameters {params.parameters:q} --targets {input.targets:q}"
-        " --out {output:q} > {log:q} 2>&1"
+        " --segments {params.segments:q} --out {output:q} > {log:q} 2>&1"
 
 
 rule pattern_db:

@@ -14,27 +14,48 @@ def add_arguments(p):
                    help="every sweep's parameters .h5")
     p.add_argument("--targets", required=True, nargs="+", type=Path,
                    help="every sweep's targets .h5")
+    p.add_argument("--segments", nargs="*", default=[], type=Path,
+                   help="every sweep's segments .h5 (their pauses give the neutral positions "
+                        "when there are no rest trials)")
     p.add_argument("--out", required=True, type=Path, help="normalisation.json")
 
 
-def neutral_values(params: list[tuple[str, dict]], edge_s: float) -> dict:
-    """param -> (median raw rest value, [sweeps]): rest trials when there are any, else the
-    first and last ``edge_s`` of every sweep; LipW falls back to the lip-width stage's
-    per-sweep neutral widths."""
+def neutral_values(params: list[tuple[str, dict]], edge_s: float,
+                   segments: dict | None = None) -> tuple[dict, str, bool]:
+    """``(param -> (median raw rest value, [sweeps]), source, flagged)``.
+
+    The neutral (rest) position comes from, in this order: rest trials (whole sweeps); still
+    samples inside the sweeps' pause segments (``segments``: sweep -> table), where the
+    parameter moves at less than a fifth of its sweep's 95th-percentile speed; else the first
+    and last ``edge_s`` of every sweep, flagged (a speaker may already move there). LipW
+    falls back to the lip-width stage's per-sweep neutral widths."""
     import numpy as np
 
     from pipeline.inventory import PARAMETERS
-    from pipeline.normalise import rest_values
+    from pipeline.normalise import pause_values, rest_values
 
     rest = [(s, d) for s, d in params if d["attrs"].get("kind") in ("rest",)]
-    use, whole = (rest, True) if rest else (params, False)
+    with_pauses = [(s, d) for s, d in params if segments and s in segments
+                   and "pause" in list(segments[s].get("kind", []))]
+    if rest:
+        source, flagged = "rest trials", False
+    elif with_pauses:
+        source, flagged = "still samples in the pauses of the sweeps' labels", False
+    else:
+        source, flagged = f"first/last {edge_s} s of every sweep (no rest trials, no pauses)", True
     out = {}
     for p in PARAMETERS:
         vals, sw = [], []
-        for sid, d in use:
+        for sid, d in (rest or with_pauses or params):
             if p not in d:
                 continue
-            v = rest_values(d["t_s"], d[p], edge_s, whole)
+            if rest:
+                v = rest_values(d["t_s"], d[p], edge_s, True)
+            elif with_pauses:
+                seg = segments[sid]
+                v = pause_values(d["t_s"], d[p], seg["start_s"], seg["end_s"], seg["kind"])
+            else:
+                v = rest_values(d["t_s"], d[p], edge_s, False)
             if len(v):
                 vals.append(v)
                 sw.append(sid)
@@ -45,7 +66,7 @@ def neutral_values(params: list[tuple[str, dict]], edge_s: float) -> dict:
                 out[p] = (float(np.median([v for _, v in nv])), [s for s, _ in nv])
                 continue
         out[p] = (float(np.median(np.concatenate(vals))), sw) if vals else (np.nan, [])
-    return out
+    return out, source, flagged
 
 
 def run(args) -> int:
@@ -73,18 +94,23 @@ def run(args) -> int:
             continue
         if len(data.get("role", [])):
             targets.append((sid, data))
-    neutrals = neutral_values(params, REST_EDGE_S)
+    segments = {}
+    for path in args.segments:
+        data, st = read_stage_h5(path)
+        if data is not None:
+            segments[st["name"] or Path(path).stem] = data
+    neutrals, neutral_source, neutral_flagged = neutral_values(params, REST_EDGE_S, segments)
     doc = build_normalisation(targets, neutrals, estimates, calibration)
     doc["skipped"] = skipped
-    doc["neutral_source"] = ("rest trials" if any(d["attrs"].get("kind") == "rest"
-                                                  for _, d in params)
-                             else f"first/last {REST_EDGE_S} s of every sweep")
+    doc["neutral_source"] = neutral_source
+    if neutral_flagged:
+        doc["flags"].append(f"neutral positions from the {neutral_source}: the speaker may "
+                            "already move there (record rest trials or label pauses)")
     doc["provenance"] = step_info("normalise", {}, list(args.parameters) + list(args.targets))
     doc["inputs"] = doc["provenance"]["inputs"]
     doc["code_version"] = doc["provenance"]["code_version"]
-    for p, m in doc["parameters"].items():
-        if not m["usable"]:
-            log.warning("normalisation of %s unusable: %s", p, m.get("reason"))
+    for f in doc["flags"]:
+        log.warning("normalisation: %s", f)
     write_json(args.out, doc)
     log.info("normalisation from %d sweeps with targets (%d skipped)", len(targets), len(skipped))
     return 0
