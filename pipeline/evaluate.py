@@ -249,6 +249,15 @@ def plot(rows: list, path) -> None:
     from pipeline.atomic import atomic_path
 
     schemes = [s for s in ("kfold", "lovo", "fitted") if any(r["scheme"] == s for r in rows)]
+    if not schemes:  # nothing to evaluate (no pattern in the database): say so in the figure
+        fig, ax = plt.subplots(figsize=(9, 1.5))
+        ax.axis("off")
+        ax.text(0.5, 0.5, "no errors to show: the pattern database has no pattern",
+                ha="center", va="center")
+        with atomic_path(path, suffix=".tmp.png") as tmp:
+            fig.savefig(tmp, format="png", dpi=100)
+        plt.close(fig)
+        return
     fig, axes = plt.subplots(len(schemes), 1, figsize=(9, 3.2 * len(schemes)), squeeze=False)
     for ax, s in zip(axes[:, 0], schemes):
         models = [m for m in dict.fromkeys(r["model"] for r in rows if r["scheme"] == s)]

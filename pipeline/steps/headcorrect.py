@@ -122,7 +122,8 @@ def run(args) -> int:
         write_sweep(args.out, corrected, STAGE, info=info, qc=qc)
         write_json(args.qc, {"status": "ok", "name": sweep.name, "speaker": sweep.speaker,
                              **qc_scalars(qc), "provenance": info})
-        log.info("%s: %d samples masked by rigidity, %d gaps filled, %d left", sweep.name,
-                 qc["n_masked_rigidity"], qc["gaps_filled"], qc["gaps_left"])
+        log.info("%s: method %s, %s samples masked by rigidity, %s gaps filled, %s left",
+                 sweep.name, qc["reference_method"], qc.get("n_masked_rigidity", 0),
+                 qc.get("gaps_filled", 0), qc.get("gaps_left", 0))
 
     return rejecting(STAGE, args.out, name=sweep.name, speaker=sweep.speaker, info=info)(work)
