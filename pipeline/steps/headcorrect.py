@@ -70,8 +70,9 @@ def run_reference(args, opts) -> int:
         from pipeline.session import load_session
 
         sref = load_session(args.session).doc.get("reference", {})
-    kinds = {sw.attrs.get("kind", "pattern") for sw in sweeps}
-    all_sweeps = bool(sweeps) and not kinds & {"rest", "bite_plate"}
+    # the workflow passes every sweep when the session has no rest or bite-plate trial
+    kinds = {sw.attrs.get("kind") for sw in sweeps}
+    all_sweeps = bool(sweeps) and kinds <= {"pattern", "other"}
     try:
         ref = reference_from_sweeps(sweeps, opts, sref, all_sweeps=all_sweeps)
     except PipelineError as e:
