@@ -28,6 +28,7 @@ headmotion:
   rigidity_tolerance_mm: 1.0
   max_gap_s: 0.05
   reference_angle: session_mean   # or bite_plate (uses the session's bite-plate trial)
+  anatomy_check: true             # reject sweeps whose coils are not where a head has them
 
 lipwidth:
   enabled: true

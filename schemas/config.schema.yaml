@@ -46,6 +46,7 @@ properties:
       rigidity_tolerance_mm: {type: number, exclusiveMinimum: 0, default: 1.0}
       max_gap_s: {type: number, minimum: 0, default: 0.05}
       reference_angle: {enum: [session_mean, bite_plate], default: session_mean}
+      anatomy_check: {type: boolean, default: true, description: "reject sweeps whose coils are not where a head has them (docs/HEADMOTION.md)"}
   lipwidth:
     type: object
     additionalProperties: true
