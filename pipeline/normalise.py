@@ -59,6 +59,10 @@ def anchors(param: str, target_raw, target_sweeps, neutral: float = np.nan,
         m.update(raw_at={}, set_by={}, direction=0, usable=False,
                  reason="no finite target values")
         return m
+    if hi - lo <= 1e-9 * max(1.0, abs(hi)):
+        m.update(raw_at={"0": lo}, set_by={"0": lo_sw}, direction=0, usable=False,
+                 reason=f"degenerate range: every target is {lo:g} {UNITS[param]}")
+        return m
     if scheme == "min_max":
         raw_at, set_by, direction = {"0": lo, "1": hi}, {"0": lo_sw, "1": hi_sw}, 1
     elif scheme == "min_max_reversed":
@@ -147,6 +151,39 @@ def rest_values(t_s, track, edge_s: float = REST_EDGE_S, whole: bool = False):
     return x[np.isfinite(x)]
 
 
+def pause_values(t_s, track, starts_s, ends_s, kinds, still_fraction: float = 0.2):
+    """Still samples of a track inside its pause segments: samples whose speed is below
+    ``still_fraction`` of the sweep's 95th-percentile speed; NaN-free 1-D array."""
+    t = np.asarray(t_s, float)
+    x = np.asarray(track, float)
+    if len(x) < 3:
+        return x[np.isfinite(x)]
+    v = np.abs(np.gradient(x, t))
+    fin = np.isfinite(v)
+    if not fin.any():
+        return np.empty(0)
+    still = v <= still_fraction * np.percentile(v[fin], 95)
+    sel = np.zeros(len(t), bool)
+    for a, b, k in zip(starts_s, ends_s, kinds):
+        if str(k) == "pause":
+            sel |= (t >= a) & (t < b)
+    x = x[sel & still & np.isfinite(x)]
+    return x
+
+
+def normalisation_flags(doc: dict) -> list[str]:
+    """Visible warnings about a normalisation: unusable (degenerate or inverted) ranges and
+    parameters that are 0 throughout."""
+    out = []
+    for p, m in doc["parameters"].items():
+        if not m.get("usable", False):
+            out.append(f"{p}: not normalised ({m.get('reason', 'unusable')}); its values are NaN")
+        elif m.get("all_zero"):
+            out.append(f"{p}: every target is at or below the threshold ({m.get('reason')}): "
+                       f"0 throughout")
+    return out
+
+
 def aggregate_estimates(per_sweep: dict) -> dict:
     """Corpus summary of the per-sweep coefficient estimates: median slope, count, range."""
     out = {}
@@ -178,6 +215,7 @@ def build_normalisation(targets: list[tuple[str, dict]], neutrals: dict, estimat
             sw.extend([sid] * len(vals))
         nv, nsw = neutrals.get(p, (np.nan, []))
         doc["parameters"][p] = anchors(p, raw, sw, nv, nsw)
+    doc["flags"] = normalisation_flags(doc)
     return doc
 
 
@@ -195,21 +233,39 @@ def load_normalisation(path) -> dict:
     return doc
 
 
-def neutral_values(params: list[tuple[str, dict]], edge_s: float) -> dict:
-    """param -> (median raw rest value, [sweeps]): rest trials when there are any, else the
-    first and last ``edge_s`` of every sweep; LipW falls back to the lip-width stage's
-    per-sweep neutral widths."""
+def neutral_values(params: list[tuple[str, dict]], edge_s: float,
+                   segments: dict | None = None) -> tuple[dict, str, bool]:
+    """``(param -> (median raw rest value, [sweeps]), source, flagged)``.
+
+    The neutral (rest) position comes from, in this order: rest trials (whole sweeps); still
+    samples inside the sweeps' pause segments (``segments``: sweep -> table), where the
+    parameter moves at less than a fifth of its sweep's 95th-percentile speed; else the first
+    and last ``edge_s`` of every sweep, flagged (a speaker may already move there). LipW
+    falls back to the lip-width stage's per-sweep neutral widths."""
     from pipeline.inventory import PARAMETERS
 
     rest = [(s, d) for s, d in params if d["attrs"].get("kind") in ("rest",)]
-    use, whole = (rest, True) if rest else (params, False)
+    with_pauses = [(s, d) for s, d in params if segments and s in segments
+                   and "pause" in list(segments[s].get("kind", []))]
+    if rest:
+        source, flagged = "rest trials", False
+    elif with_pauses:
+        source, flagged = "still samples in the pauses of the sweeps' labels", False
+    else:
+        source, flagged = f"first/last {edge_s} s of every sweep (no rest trials, no pauses)", True
     out = {}
     for p in PARAMETERS:
         vals, sw = [], []
-        for sid, d in use:
+        for sid, d in (rest or with_pauses or params):
             if p not in d:
                 continue
-            v = rest_values(d["t_s"], d[p], edge_s, whole)
+            if rest:
+                v = rest_values(d["t_s"], d[p], edge_s, True)
+            elif with_pauses:
+                seg = segments[sid]
+                v = pause_values(d["t_s"], d[p], seg["start_s"], seg["end_s"], seg["kind"])
+            else:
+                v = rest_values(d["t_s"], d[p], edge_s, False)
             if len(v):
                 vals.append(v)
                 sw.append(sid)
@@ -220,4 +276,4 @@ def neutral_values(params: list[tuple[str, dict]], edge_s: float) -> dict:
                 out[p] = (float(np.median([v for _, v in nv])), [s for s, _ in nv])
                 continue
         out[p] = (float(np.median(np.concatenate(vals))), sw) if vals else (np.nan, [])
-    return out
+    return out, source, flagged

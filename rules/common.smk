@@ -182,15 +182,20 @@ def session_inputs(wc):
 @input_function
 def reference_sweeps(wc):
     """The sweeps that set the session's reference angle: its bite-plate trial when it names
-    one, else the bite-plate (config headmotion.reference_angle: bite_plate) or rest trials."""
+    one, else the bite-plate (config headmotion.reference_angle: bite_plate) or rest trials,
+    else (none recorded) every sweep; none for a session with reference method none."""
     path, sess, rows = SESSIONS[wc.speaker]
     bite = sess.doc.get("reference", {}).get("bite_plate")
     if bite:
         from pipeline.session import safe_sweep_id
 
         return [safe_sweep_id(bite)]
+    if sess.doc.get("reference", {}).get("method") == "none":
+        return []  # an already corrected corpus: nothing to measure
     kinds = ["bite_plate"] if config["headmotion"]["reference_angle"] == "bite_plate" else ["rest", "bite_plate"]
-    return [r["sweep"] for r in rows if r["kind"] in kinds]
+    chosen = [r["sweep"] for r in rows if r["kind"] in kinds]
+    # no rest or bite-plate trial: the session's angle comes from all its sweeps
+    return chosen or [r["sweep"] for r in rows]
 
 
 @input_function
@@ -202,6 +207,36 @@ def reference_inputs(wc):
     for s in reference_sweeps(wc):
         if (wc.speaker, s) in ROWS:  # else the step records it as skipped
             files += [str(p) for p in raw_files(sess, sess.sweep_entry(s), existing_only=True)]
+    return files
+
+
+@input_function
+def face_model(wc):
+    """The face-landmark model, for speakers whose sessions film video (``video: none`` and
+    sessions without any video need no model fetch)."""
+    path, sess, rows = SESSIONS[wc.speaker]
+    if sess.doc.get("video") == "none" or not any(r["video"] for r in rows):
+        return []
+    return [MODEL_FILE]
+
+
+@input_function
+def calibration_inputs(wc):
+    """The reference, and when the session leaves a constant of eq. 3b-3e to be estimated,
+    every pattern sweep's raw files and labels (the calibrate step reads them itself)."""
+    from pipeline.parameters import SEED_CALIBRATION
+
+    path, sess, rows = SESSIONS[wc.speaker]
+    files = [str(path), f"{DERIVED}/{wc.speaker}/reference.json"]
+    given = sess.doc.get("calibration", "estimate")
+    if given == "seed" or (isinstance(given, dict) and all(k in given for k in SEED_CALIBRATION)):
+        return files
+    for r in rows:
+        if r["kind"] == "pattern":
+            files += [str(p) for p in raw_files(sess, sess.sweep_entry(r["sweep"]),
+                                                 existing_only=True)]
+            if r["labels"] and os.path.exists(r["labels"]):
+                files.append(r["labels"])
     return files
 
 

@@ -53,13 +53,38 @@ rule reference_frame:
         " --options {params.options:q} > {log:q} 2>&1"
 
 
+rule calibrate:
+    input:
+        calibration_inputs,
+    output:
+        f"{DERIVED}/{{speaker}}/calibration.json",
+    params:
+        session=session_file,
+        reference=f"{DERIVED}/{{speaker}}/reference.json",
+        headmotion=opts("headmotion"),
+        segments=opts("segments"),
+    conda:
+        "../envs/pipeline.yaml"
+    log:
+        "logs/{speaker}/calibrate.log",
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=10,
+    shell:
+        "python -m pipeline calibrate --session {params.session:q}"
+        " --reference {params.reference:q} --out {output:q}"
+        " --options {params.headmotion:q} --segments-options {params.segments:q} > {log:q} 2>&1"
+
+
 rule process_sweep:
     input:
         # raw files, video and labels; the session file is the reference's input
         sweep_inputs,
         reference=f"{DERIVED}/{{speaker}}/reference.json",
         consistency=f"{DERIVED}/{{speaker}}/consistency.json",
-        model=MODEL_FILE,
+        calibration=f"{DERIVED}/{{speaker}}/calibration.json",
+        model=face_model,
     output:
         ingest=f"{DERIVED}/{{speaker}}/ingest/{{sweep}}.h5",
         headcorrect=f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.h5",
@@ -75,6 +100,7 @@ rule process_sweep:
         ),
     params:
         session=session_file,
+        model=MODEL_FILE,
         options=opts("headmotion", "lipwidth", "segments", "targets"),
     conda:
         "../envs/pipeline.yaml"
@@ -86,8 +112,8 @@ rule process_sweep:
         runtime=10,
     shell:
         "python -m pipeline process-sweep --session {params.session:q} --sweep {wildcards.sweep:q}"
-        " --consistency {input.consistency:q} --reference {input.reference:q} --model {input.model:q} --ingest {output.ingest:q}"
+        " --consistency {input.consistency:q} --reference {input.reference:q} --model {params.model:q} --ingest {output.ingest:q}"
         " --headcorrect {output.headcorrect:q} --lipwidth {output.lipwidth:q}"
         " --segments {output.segments:q} --parameters {output.parameters:q}"
-        " --targets {output.targets:q} --lipwidth-qa {output.lipwidth_qa:q}"
+        " --calibration {input.calibration:q} --targets {output.targets:q} --lipwidth-qa {output.lipwidth_qa:q}"
         " --options {params.options:q} > {log:q} 2>&1"

@@ -48,6 +48,7 @@ properties:
       reference_angle: {enum: [session_mean, bite_plate], default: session_mean}
       spike_mm: {type: number, exclusiveMinimum: 0, default: 5.0, description: "a sample this far from the median of the 5 around it is a spike; a frozen value entered or left by a larger jump is a lost-coil code (docs/HARDENING.md)"}
       slip_tolerance_mm: {type: number, exclusiveMinimum: 0, default: 1.5, description: "a lasting change of the nose-incisor distance larger than this is a reference coil slip: the sweep is rejected"}
+      anatomy_check: {type: boolean, default: true, description: "reject sweeps whose coils are not where a head has them (docs/HEADMOTION.md)"}
   consistency:
     description: cross-sweep consistency of a session (docs/CONSISTENCY.md)
     type: object

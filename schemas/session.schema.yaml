@@ -26,30 +26,54 @@ properties:
       y: {type: string, pattern: "^[+-]?[xyz]$"}
     additionalProperties: false
   calibration:
-    description: per-speaker constants of equations 3a-e (seed values as defaults)
-    type: object
-    additionalProperties: false
-    default: {}
-    properties:
-      lip_jaw: {type: number, default: 1.06}
-      llipr_shift_cm: {type: number, default: 2.0, description: "eq. 3c works in cm, as the seed did"}
-      llipr_threshold_cm2: {type: number, default: 1.4}
-      tip_jaw: {type: number, default: 0.925}
-      dorsum_jaw: {type: number, default: 0.581}
+    description: >
+      the constants of equations 3b-3e: estimate (from the speaker's own sweeps, the default),
+      seed (the seed speaker's values), or a mapping whose numbers win (keys left out are
+      estimated); docs/SESSION.md
+    default: estimate
+    oneOf:
+      - enum: [estimate, seed]
+      - type: object
+        additionalProperties: false
+        properties:
+          lip_jaw: {type: number}
+          llipr_shift_cm: {type: number, description: "eq. 3c works in cm, as the seed did"}
+          llipr_threshold_cm2: {type: number}
+          tip_jaw: {type: number}
+          dorsum_jaw: {type: number}
   video:
-    type: object
-    additionalProperties: false
+    description: >
+      the video filmed with the sweeps (frame rate, EMA time of the first frame), or none: no
+      camera in this set-up (no face model is fetched; LipW from lip-corner coils or none)
     default: {}
-    properties:
-      fps: {type: number, exclusiveMinimum: 0, default: 25.0}
-      offset_s: {type: number, default: 0.0, description: EMA time of the video's first frame}
-      face_box: {type: array, items: {type: integer}, minItems: 4, maxItems: 4}
+    oneOf:
+      - const: none
+      - type: object
+        additionalProperties: false
+        properties:
+          fps: {type: number, exclusiveMinimum: 0, default: 25.0}
+          offset_s: {type: number, default: 0.0, description: EMA time of the video's first frame}
+          face_box: {type: array, items: {type: integer}, minItems: 4, maxItems: 4}
   reference:
     type: object
     additionalProperties: false
     default: {}
     properties:
       bite_plate: {type: [string, "null"], default: null}
+      method:
+        description: >
+          two_point: nose and upper incisor (2D, the seed's); rigid_3d: a rigid 3D fit of three
+          or more reference sensors; none: the corpus is already head-corrected
+        enum: [two_point, rigid_3d, none]
+        default: two_point
+      sensors:
+        description: rigid_3d's reference roles (default every one of nose, upper_incisor, ear_left, ear_right present)
+        type: array
+        items: {enum: [nose, upper_incisor, ear_left, ear_right]}
+        minItems: 3
+      frame:
+        description: with method none, what the recorded frame is (shown in the report)
+        type: string
   sweeps:
     type: array
     minItems: 1

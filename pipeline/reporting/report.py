@@ -243,7 +243,8 @@ def coverage(statuses: dict, patterns: dict, db=None) -> dict:
             if pat in grid and complete:
                 grid[pat] = "present"
             lw = stages.get("lipwidth")
-            if lw is None or lw["status"] == "missing":
+            if (lw is None or lw["status"] == "missing") and \
+                    "video: none" not in (lw or {}).get("reason", ""):
                 warnings.append({"sweep": sw, "pattern": pat,
                                  "reason": (lw or {}).get("reason", "no lip width output")})
     if db is not None:
@@ -967,7 +968,14 @@ def _gallery(s: SpeakerData) -> dict | None:
 #: The sections of every speaker, in page order. To add one: write its template in
 #: pipeline/reporting/templates/, a function SpeakerData -> context dict in a module of its
 #: own, and append a Section here (docs/REPORT.md).
+def _setup(s: SpeakerData) -> dict:
+    from pipeline.reporting.speaker_setup import speaker_setup, speaker_setup_html
+
+    return {"html": Markup(speaker_setup_html(speaker_setup(s.derived, s.speaker)))}
+
+
 SPEAKER_SECTIONS = [
+    Section("fragment.html.j2", "Recording set-up and calibration", _setup, anchor="setup"),
     Section("coverage.html.j2", "Corpus coverage", _coverage, anchor="cov"),
     Section("normalisation.html.j2", "Normalisation ranges",
             lambda s: {"rows": normalisation_rows(s.norm)}),

@@ -19,6 +19,10 @@ from pipeline.steps._common import (add_options_argument, add_sweep_arguments, l
 STAGE = "lipwidth"
 
 
+#: the reason recorded for every sweep of a session with ``video: none``
+VIDEO_NONE = "video: none (the session has no video; LipW from lip-corner coils or none)"
+
+
 def add_arguments(p):
     add_sweep_arguments(p)
     p.add_argument("--sweep-file", required=True, type=Path, help="the head-corrected sweep")
@@ -124,6 +128,11 @@ def run(args) -> int:
 
     if not opts["enabled"]:
         return missing("lipwidth disabled in the config")
+    if session.doc.get("video") == "none":
+        # no camera in this set-up: LipW comes from lip-corner coils or is absent, no warning
+        write_rejected(args.out, STAGE, f"{STAGE}: {VIDEO_NONE}", name=sweep.name,
+                       speaker=sweep.speaker, info=info, status="missing")
+        return 0
     if video is None:
         return missing(f"no video listed for sweep {entry['id']!r} in {session.path}")
     from pipeline.steps.consistency import verdict
@@ -131,7 +140,7 @@ def run(args) -> int:
     other_geometry = verdict(args.consistency, args.sweep)["video"]
     if other_geometry:  # widths in px would be on another scale than the session's
         return missing(f"{video}: {other_geometry}")
-    video_opts = dict(session.doc.get("video", {}))
+    video_opts = dict(session.doc.get("video") or {})
     try:
         frames, _ = read_video(video, float(video_opts["fps"]),
                                float(opts["fps_tolerance"]))

@@ -14,6 +14,9 @@ def add_arguments(p):
                    help="every sweep's parameters .h5")
     p.add_argument("--targets", required=True, nargs="+", type=Path,
                    help="every sweep's targets .h5")
+    p.add_argument("--segments", nargs="*", default=[], type=Path,
+                   help="every sweep's segments .h5 (their pauses give the neutral positions "
+                        "when there are no rest trials)")
     p.add_argument("--out", required=True, type=Path, help="normalisation.json")
 
 
@@ -42,18 +45,23 @@ def run(args) -> int:
             continue
         if len(data.get("role", [])):
             targets.append((sid, data))
-    neutrals = neutral_values(params, REST_EDGE_S)
+    segments = {}
+    for path in args.segments:
+        data, st = read_stage_h5(path)
+        if data is not None:
+            segments[st["name"] or Path(path).stem] = data
+    neutrals, neutral_source, neutral_flagged = neutral_values(params, REST_EDGE_S, segments)
     doc = build_normalisation(targets, neutrals, estimates, calibration)
     doc["skipped"] = skipped
-    doc["neutral_source"] = ("rest trials" if any(d["attrs"].get("kind") == "rest"
-                                                  for _, d in params)
-                             else f"first/last {REST_EDGE_S} s of every sweep")
+    doc["neutral_source"] = neutral_source
+    if neutral_flagged:
+        doc["flags"].append(f"neutral positions from the {neutral_source}: the speaker may "
+                            "already move there (record rest trials or label pauses)")
     doc["provenance"] = step_info("normalise", {}, list(args.parameters) + list(args.targets))
     doc["inputs"] = doc["provenance"]["inputs"]
     doc["code_version"] = doc["provenance"]["code_version"]
-    for p, m in doc["parameters"].items():
-        if not m["usable"]:
-            log.warning("normalisation of %s unusable: %s", p, m.get("reason"))
+    for f in doc["flags"]:
+        log.warning("normalisation: %s", f)
     write_json(args.out, doc)
     log.info("normalisation from %d sweeps with targets (%d skipped)", len(targets), len(skipped))
     return 0

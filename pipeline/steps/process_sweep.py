@@ -40,6 +40,8 @@ def add_arguments(p):
     p.add_argument("--reference", required=True, type=Path, help="the session's reference.json")
     p.add_argument("--consistency", type=Path, default=None,
                    help="the session's consistency.json (cross-sweep verdicts)")
+    p.add_argument("--calibration", type=Path, default=None,
+                   help="the speaker's calibration.json (constants of eq. 3b-3e)")
     p.add_argument("--model", required=True, type=Path,
                    help="face_landmark.tflite (or the fetch step's 'unavailable' marker)")
     for name, help_ in OUTPUTS.items():
@@ -53,6 +55,7 @@ def chain(args, opts: dict) -> list[tuple[str, list[str]]]:
     s, w = str(args.session), args.sweep
     o = {k: str(getattr(args, k)) for k in OUTPUTS}
     cons = ["--consistency", str(args.consistency)] if args.consistency else []
+    calib = ["--calibration", str(args.calibration)] if args.calibration else []
 
     def section(name):
         return json.dumps(opts.get(name, {}), sort_keys=True)
@@ -68,7 +71,7 @@ def chain(args, opts: dict) -> list[tuple[str, list[str]]]:
                      "--ingested", o["ingest"], "--out", o["segments"],
                      "--options", section("segments")]),
         ("parameters", ["--session", s, "--sweep", w, "--sweep-file", o["headcorrect"],
-                        "--lipwidth", o["lipwidth"], "--out", o["parameters"]]),
+                        "--lipwidth", o["lipwidth"], "--out", o["parameters"], *calib]),
         ("targets", ["--parameters", o["parameters"], "--segments", o["segments"],
                      "--out", o["targets"], "--options", section("targets")]),
         ("lipwidth_qa", ["--session", s, "--sweep", w, "--lipwidth", o["lipwidth"],
