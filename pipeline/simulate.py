@@ -63,17 +63,21 @@ def demo_patterns(demo_cfg: dict) -> list[str]:
 
 
 def sweep_plan(demo_cfg: dict) -> list[dict]:
-    """The session's sweeps in order: rest trials, optional bite plate, then the patterns,
+    """The session's sweeps in order: rest trials, optional bite plate, then the patterns
+    and/or the read sentences (``demo.corpus``, :mod:`pipeline.simulate_sentences`),
     numbered 1..99 per study (DEMOA, DEMOB, ...)."""
+    from pipeline.simulate_sentences import corpus_kind, sentence_rows
+
     rows = [{"id": f"rest{i}", "kind": "rest", "comment": "rest, head at the reference pose"}
             for i in range(1, N_REST + 1)]
     if demo_cfg.get("bite_plate"):
         rows.append({"id": "biteplate", "kind": "bite_plate",
                      "comment": "bite plate, head at the reference pose"})
-    for p in demo_patterns(demo_cfg):
+    for p in demo_patterns(demo_cfg) if corpus_kind(demo_cfg) != "sentences" else ():
         phones = pattern_phones(p)
         rows.append({"id": p, "kind": "pattern", "pattern": p, "phones": " ".join(phones),
                      "comment": "/" + "".join(phones) + "/"})
+    rows += sentence_rows(demo_cfg)
     for k, r in enumerate(rows):
         r["study"] = STUDY_PREFIX + chr(ord("A") + k // SWEEPS_PER_STUDY)
         r["number"] = k % SWEEPS_PER_STUDY + 1
@@ -90,6 +94,8 @@ def demo_sessions(demo_cfg: dict) -> dict:
             e = {k: r[k] for k in ("id", "kind", "study", "number", "comment")}
             if r["kind"] == "pattern":
                 e["pattern"] = r["pattern"]
+                e["phones"] = r["phones"]
+            elif r.get("phones"):  # a read sentence
                 e["phones"] = r["phones"]
             e["labels"] = f"labels/{r['id']}.TextGrid"
             if video:
@@ -264,8 +270,16 @@ def simulate_sweep(row: dict, model: dict, demo_cfg: dict, seed_seq) -> dict:
     from pipeline.inventory import PARAMETERS
     from pipeline.trajectory import hold_intervals, track
 
+    from pipeline.simulate_sentences import UTTERANCE_KIND, simulate_utterance
+
     rng = np.random.default_rng(seed_seq)
-    if row["kind"] == "pattern":
+    speech = row["kind"] in ("pattern", UTTERANCE_KIND)
+    extra = {}
+    if row["kind"] == UTTERANCE_KIND:
+        t_s, params, phone_iv, extra["tokens"], extra["words"] = simulate_utterance(
+            row, model, rng, FS_HZ, TIMING["hold_fraction"])
+        n = t_s.shape[0]
+    elif row["kind"] == "pattern":
         phones = pattern_phones(row["pattern"])
         kinds = ["C", "V"] * 4
         rest0, rest1 = rng.uniform(*TIMING["rest_s"], size=2)
@@ -276,25 +290,27 @@ def simulate_sweep(row: dict, model: dict, demo_cfg: dict, seed_seq) -> dict:
         dur = np.array([TIMING["rest_trial_s"] * rng.uniform(0.95, 1.05)])
         labels = ["_"]
         chain = None
-    edges = np.concatenate([[0.0], np.cumsum(dur)])
-    n = int(np.ceil(edges[-1] * FS_HZ))
-    t_s = np.arange(n) / FS_HZ
-    edges[-1] = n / FS_HZ
-    hs, he = hold_intervals(edges[:-1], edges[1:], TIMING["hold_fraction"])
+    if row["kind"] != UTTERANCE_KIND:
+        edges = np.concatenate([[0.0], np.cumsum(dur)])
+        n = int(np.ceil(edges[-1] * FS_HZ))
+        t_s = np.arange(n) / FS_HZ
+        edges[-1] = n / FS_HZ
+        hs, he = hold_intervals(edges[:-1], edges[1:], TIMING["hold_fraction"])
+        phone_iv = [(float(a), float(b), lab) for a, b, lab in zip(edges[:-1], edges[1:], labels)]
 
-    from pipeline.dominance import dominance_targets
+        from pipeline.dominance import dominance_targets
 
-    params = {}
-    for p in PARAMETERS:
-        if chain is None:
-            params[p] = np.zeros(n)
-            continue
-        tgt = dominance_targets(chain, model[p]["I"], model[p]["D"])
-        vals = np.concatenate([[0.0], tgt, [0.0]])
-        params[p] = track(t_s, hs, he, vals)
+        params = {}
+        for p in PARAMETERS:
+            if chain is None:
+                params[p] = np.zeros(n)
+                continue
+            tgt = dominance_targets(chain, model[p]["I"], model[p]["D"])
+            vals = np.concatenate([[0.0], tgt, [0.0]])
+            params[p] = track(t_s, hs, he, vals)
     head = coil_positions_mm(params)
 
-    moving = bool(demo_cfg.get("head_motion", True)) and row["kind"] == "pattern"
+    moving = bool(demo_cfg.get("head_motion", True)) and speech
     ang, trans = _head_motion(rng, t_s, moving)
     full = np.zeros((n, 10, 2))
     full[:, :8] = head
@@ -311,7 +327,7 @@ def simulate_sweep(row: dict, model: dict, demo_cfg: dict, seed_seq) -> dict:
     if q > 0:
         dev[:, :nc] = np.round(dev[:, :nc] / q) * q
     drops = []
-    if demo_cfg.get("dropouts", True) and row["kind"] == "pattern" and rng.random() < 0.2:
+    if demo_cfg.get("dropouts", True) and speech and rng.random() < 0.2:
         for _ in range(int(rng.integers(1, 3))):
             coil = int(rng.integers(0, 8))
             length = int(rng.integers(2, 9))  # 10-40 ms at 200 Hz
@@ -320,8 +336,7 @@ def simulate_sweep(row: dict, model: dict, demo_cfg: dict, seed_seq) -> dict:
             drops.append((coil, start, start + length))
     return {"row": row, "t_s": t_s, "params": params, "headfixed_pos_mm": head,
             "head_angle_rad": ang, "head_translation_mm": trans, "device_pos_mm": dev,
-            "phones": [(float(a), float(b), lab) for a, b, lab in
-                       zip(edges[:-1], edges[1:], labels)], "dropouts": drops}
+            "phones": phone_iv, "dropouts": drops, **extra}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -346,8 +361,9 @@ def apply_faults(sims: list[dict], demo_cfg: dict, seed: int) -> list[dict]:
 # writing
 
 
-def write_textgrid(path, phones, duration_s: float) -> None:
-    """A Praat TextGrid with one interval tier ``phones`` (SAMPA labels, ``_`` = rest)."""
+def write_textgrid(path, phones, duration_s: float, words=None) -> None:
+    """A Praat TextGrid with the interval tier ``phones`` (SAMPA labels, ``_`` = rest), and
+    ``words`` (orthography) when given."""
     from praatio import textgrid
 
     from pipeline.atomic import atomic_path
@@ -356,6 +372,9 @@ def write_textgrid(path, phones, duration_s: float) -> None:
     entries = [(a, min(b, duration_s), lab) for a, b, lab in phones if b > a]
     tier = textgrid.IntervalTier("phones", entries, 0.0, duration_s)
     tg.addTier(tier)
+    if words:
+        tg.addTier(textgrid.IntervalTier("words", [(a, min(b, duration_s), w) for a, b, w in words
+                                                   if b > a], 0.0, duration_s))
     with atomic_path(path, suffix=".tmp.TextGrid") as tmp:
         tg.save(str(tmp), format="long_textgrid", includeBlankSpaces=True)
 
@@ -385,7 +404,7 @@ def _write_sweep_files(folder, sim: dict, entry: dict, video_seed: int) -> dict:
     row = sim["row"]
     write_ag100_sweep(folder, row["study"], row["number"], sim["device_pos_mm"])
     n = sim["t_s"].shape[0]
-    write_textgrid(folder / entry["labels"], sim["phones"], n / FS_HZ)
+    write_textgrid(folder / entry["labels"], sim["phones"], n / FS_HZ, sim.get("words"))
     sim["video_written"] = False
     if entry.get("video"):
         frames = np.arange(int(np.floor((n / FS_HZ - VIDEO_OFFSET_S) * VIDEO_FPS)))
@@ -424,6 +443,10 @@ def simulate_speaker(out_folder, speaker: str, demo_cfg: dict, threads: int = 1)
     _, doc = sessions[speaker]
     plan = sweep_plan(demo_cfg)
     model = ground_truth_model()
+    if any(r["kind"] != "pattern" and r.get("phones") for r in plan):  # read sentences
+        from pipeline.simulate_sentences import corpus_model
+
+        model = corpus_model(model, plan)
     seed = int(demo_cfg.get("seed", 20031))
     # the clean entries: the fault corpus renames or duplicates some in the session file only
     clean_doc = demo_sessions({**demo_cfg, "faults": False})[speaker][1]
@@ -518,6 +541,15 @@ def write_ground_truth(path, model: dict, sims: list[dict], demo_cfg: dict, spea
                 ph["end_s"] = np.array([x[1] for x in s["phones"]])
                 ph["label"] = np.array([x[2] for x in s["phones"]], dtype=sdt)
                 g["dropouts"] = np.array(s["dropouts"], dtype=np.int64).reshape(-1, 3)
+                if "tokens" in s:  # a read sentence: its text and true targets per token
+                    g.attrs["text"] = s["row"].get("text", "")
+                    tok = g.create_group("tokens", track_order=True)
+                    for k, v in s["tokens"].items():
+                        tok[k] = np.array(v, dtype=sdt) if k in ("viseme", "phone") else v
+                    wd = g.create_group("words")
+                    wd["start_s"] = np.array([x[0] for x in s["words"]])
+                    wd["end_s"] = np.array([x[1] for x in s["words"]])
+                    wd["label"] = np.array([x[2] for x in s["words"]], dtype=sdt)
                 if "lipw_px" in s:
                     g["lipw_px"] = s["lipw_px"]
                     g["frame_t_s"] = s["frame_t_s"]

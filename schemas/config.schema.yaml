@@ -35,6 +35,16 @@ properties:
         type: array
         items: {type: string}
         default: []
+      corpus:
+        description: "what the virtual speaker reads: CVCVCVCV logatomes, German sentences (continuous speech), or both (docs/VIRTUAL_SPEAKER.md)"
+        enum: [logatomes, sentences, mixed]
+        default: logatomes
+      utterances:
+        description: "number of sentence sweeps (corpus sentences or mixed): the 30 hand-written prompts first, then prompts generated from the lexicon"
+        type: integer
+        minimum: 1
+        maximum: 9801
+        default: 30
   headmotion:
     type: object
     additionalProperties: false
