@@ -20,6 +20,8 @@ demo:
   dropouts: true
   video: true
   faults: false
+  corpus: logatomes               # logatomes (CVCVCVCV) | sentences (read German sentences) | mixed
+  utterances: 30                  # sentence sweeps of sentences/mixed (30 hand-written, then generated)
 
 headmotion:
   reference_lowpass_hz: 5.0
