@@ -1,0 +1,276 @@
+"""Scale: N speakers x M read sentences of the virtual speaker (default 10 x 500 = 5000 sweeps).
+
+    python benchmarks/bench_scale.py [--speakers 10] [--utterances 500] [--small 100]
+                                     [--keep DIR] [--run-jobs] [--batch 10]
+
+Copies the tracked project into a temporary folder and, for two corpus sizes (``--speakers``
+x ``--small`` and ``--speakers`` x ``--utterances`` read sentences, each speaker with its two
+rest trials; by default 1 020 and 5 020 sweeps), measures:
+
+1. generating the raw corpus (``snakemake --until simulate_demo``: AG100 files, TextGrids,
+   session.yaml, ground_truth.h5; not part of any goal, printed per sweep);
+2. the DAG build of the whole workflow with the raw files present (``snakemake --rulegraph``,
+   which builds every job; start-up and parse alone with ``--list-rules``; a dry run), and
+   Snakemake's own floor measured in the same run: a trivial workflow with one job per sweep
+   and one aggregate per speaker. Goal: <= 15 s at 5000 sweeps;
+3. the EMA stages, ingest (session reader: AG100 decode, SHA-256, protocol) and head
+   correction, in this process on every sweep of the corpus: CPU seconds against seconds of
+   recording, the multiple of real time per core (goal >= 1000x); and with each step's HDF5
+   output written for one speaker's sweeps into one folder (as the workflow does);
+4. with ``--run-jobs``: Snakemake's execution cost per job, on a stand-in workflow of the same
+   shape as ``process_sweep`` (per sweep one job with three raw inputs, the reference and the
+   model as inputs and seven outputs, its command ``touch``; one aggregate per speaker), run for
+   real with ``--cores 2`` at both sizes, with one job per sweep and with ``--batch`` sweeps per
+   job. Slow on a shared machine (about 60 ms of CPU per job): off by default.
+
+Then per step the cost per sweep at both sizes and their ratio (1.0 = linear; a step that
+grows faster than linearly shows a ratio well above 1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
+
+from bench_workflow import baseline_dag_s, copy_project, machine_speed_s, sh  # noqa: E402
+
+
+def children_cpu_s() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def scale_config(work: Path, speakers: int, utterances: int) -> str:
+    name = f"scale_{speakers}x{utterances}.yaml"
+    (work / name).write_text(
+        "demo:\n"
+        f"  speakers: {speakers}\n"
+        "  corpus: sentences\n"
+        f"  utterances: {utterances}\n"
+        "  video: false\n")
+    return f"--configfile config/config.yaml {name}"
+
+
+def generate(work: Path, cfg: str) -> tuple[float, float]:
+    """Wall and CPU seconds of writing the raw corpus through the workflow's own rule."""
+    shutil.rmtree(work / "raw", ignore_errors=True)
+    shutil.rmtree(work / ".snakemake", ignore_errors=True)
+    c0 = children_cpu_s()
+    dt, _ = sh(f"{sys.executable} -m snakemake --cores 2 --quiet rules {cfg} "
+               "--until simulate_demo", work)
+    return dt, children_cpu_s() - c0
+
+
+def dag(work: Path, cfg: str) -> dict:
+    out = {}
+    out["rulegraph"], _ = sh(f"{sys.executable} -m snakemake --rulegraph dot {cfg} -- all",
+                             work)
+    out["parse"], _ = sh(f"{sys.executable} -m snakemake --list-rules {cfg}", work)
+    out["dry"], log = sh(f"{sys.executable} -m snakemake -n --cores 2 --quiet rules {cfg} -- all",
+                         work)
+    return out
+
+
+STAGES = ("ingest", "headcorrect", "lipwidth", "segments", "parameters", "targets", "qa")
+
+
+def standin_snakefile(speakers: int, sweeps: int, batch: int = 1) -> str:
+    """A workflow shaped like ``process_sweep``: per job three raw inputs per sweep, the
+    reference and the model; seven outputs per sweep; one aggregate per speaker."""
+    text = (f"SPK = [f's{{k}}' for k in range({speakers})]\n"
+            f"SW = [f'w{{k:05d}}' for k in range({sweeps})]\n"
+            f"B = {batch}\n"
+            f"STAGES = {list(STAGES)!r}\n"
+            "BATCHES = [SW[i:i + B] for i in range(0, len(SW), B)]\n"
+            "rule all:\n    input: expand('o/{spk}/report.txt', spk=SPK)\n"
+            "rule ref:\n    output: 'o/{spk}/reference.json'\n    shell: 'touch {output}'\n"
+            "rule model:\n    output: 'o/model'\n    shell: 'touch {output}'\n")
+    if batch == 1:
+        text += ("rule sweep:\n"
+                 "    input: 'raw/{spk}/{w}.0', 'raw/{spk}/{w}.1', 'raw/{spk}/{w}.TextGrid',"
+                 " ref='o/{spk}/reference.json', model='o/model'\n"
+                 "    output: [f'o/{{spk}}/{s}/{{w}}.h5' for s in STAGES]\n"
+                 "    log: 'logs/{spk}/{w}.log'\n"
+                 "    threads: 1\n    resources: mem_mb=1000, runtime=10\n"
+                 "    shell: 'touch {output} > {log}'\n")
+    else:
+        text += ("def batch_inputs(wc):\n"
+                 "    return [f'raw/{wc.spk}/{w}{e}' for w in BATCHES[int(wc.b)]"
+                 " for e in ('.0', '.1', '.TextGrid')]\n"
+                 "def batch_outputs(wc=None):\n    pass\n"
+                 "for _b, _ws in enumerate(BATCHES):\n"
+                 "    rule:\n"
+                 "        name: f'batch{_b}'\n"
+                 "        input: [f'raw/{{spk}}/{w}{e}' for w in _ws for e in "
+                 "('.0', '.1', '.TextGrid')], ref='o/{spk}/reference.json', model='o/model'\n"
+                 "        output: [f'o/{{spk}}/{s}/{w}.h5' for w in _ws for s in STAGES]\n"
+                 "        log: f'logs/{{spk}}/batch{_b}.log'\n"
+                 "        threads: 1\n        resources: mem_mb=1000, runtime=10\n"
+                 "        shell: 'touch {output} > {log}'\n")
+    text += ("rule report:\n    input: expand('o/{{spk}}/targets/{w}.h5', w=SW)\n"
+             "    output: 'o/{spk}/report.txt'\n    shell: 'touch {output}'\n")
+    return text
+
+
+def run_standin(speakers: int, sweeps: int, batch: int) -> dict:
+    with tempfile.TemporaryDirectory(prefix="massy-standin-") as tmp:
+        tmp = Path(tmp)
+        (tmp / "Snakefile").write_text(standin_snakefile(speakers, sweeps, batch))
+        for s in range(speakers):
+            d = tmp / "raw" / f"s{s}"
+            d.mkdir(parents=True)
+            for k in range(sweeps):
+                for e in (".0", ".1", ".TextGrid"):
+                    (d / f"w{k:05d}{e}").touch()
+        c0 = children_cpu_s()
+        dt, _ = sh(f"{sys.executable} -m snakemake --cores 2 --quiet rules", tmp)
+        cpu = children_cpu_s() - c0
+        n_out = sum(1 for _ in (tmp / "o").rglob("*.h5"))
+        # an incremental rerun: one raw file of one sweep changes
+        outs = sorted((tmp / "o" / "s0" / "ingest").iterdir())
+        before = [p.stat().st_mtime_ns for p in outs]
+        time.sleep(1.0)
+        (tmp / "raw" / "s0" / "w00000.0").write_text("x")
+        c1 = children_cpu_s()
+        dt1, _ = sh(f"{sys.executable} -m snakemake --cores 2 --quiet rules", tmp)
+        cpu1 = children_cpu_s() - c1
+        reran = sum(p.stat().st_mtime_ns != t for p, t in zip(outs, before))
+    return {"wall_s": dt, "cpu_s": cpu, "outputs": n_out, "rerun_wall_s": dt1,
+            "rerun_cpu_s": cpu1, "rerun_sweeps": reran}
+
+
+def ema_stages(work: Path, speakers: int) -> dict:
+    """Ingest + head correction of every sweep in this process (CPU s, recording s), and the
+    same with both steps' HDF5 files written for the first speaker's sweeps."""
+    from pipeline import headmotion as H
+    from pipeline.io import read_session_sweep
+    from pipeline.session import load_session
+    from pipeline.sweep import write_sweep
+
+    out = {"cpu_s": 0.0, "rec_s": 0.0, "n": 0, "io_cpu_s": 0.0, "io_rec_s": 0.0, "io_n": 0}
+    folders = sorted((work / "raw" / "demo").glob("*/session.yaml"))[:speakers]
+    for i, path in enumerate(folders):
+        session = load_session(path)
+        entries = session.doc["sweeps"]
+        rest = [read_session_sweep(session, e) for e in entries if e["kind"] == "rest"]
+        ref = H.reference_from_sweeps(rest)
+        H.correct_sweep(read_session_sweep(session, entries[-1]), ref)  # warm-up: imports
+        t = time.process_time()
+        for e in entries:
+            s = read_session_sweep(session, e)
+            H.correct_sweep(s, ref)
+            out["rec_s"] += s.duration_s
+        out["cpu_s"] += time.process_time() - t
+        out["n"] += len(entries)
+        if i == 0:
+            with tempfile.TemporaryDirectory(prefix="massy-ema-") as tmp:
+                t = time.process_time()
+                for e in entries:
+                    s = read_session_sweep(session, e)
+                    write_sweep(Path(tmp) / "ingest" / f"{e['id']}.h5", s, "ingest")
+                    c, qc = H.correct_sweep(s, ref)
+                    write_sweep(Path(tmp) / "headcorrect" / f"{e['id']}.h5", c, "headcorrect",
+                                qc=qc)
+                    out["io_rec_s"] += s.duration_s
+                out["io_cpu_s"] = time.process_time() - t
+                out["io_n"] = len(entries)
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--speakers", type=int, default=10)
+    ap.add_argument("--utterances", type=int, default=500)
+    ap.add_argument("--small", type=int, default=100, help="utterances a speaker, small size")
+    ap.add_argument("--keep", type=Path, help="work in this folder and keep it")
+    ap.add_argument("--run-jobs", action="store_true",
+                    help="also run the stand-in workflow for Snakemake's cost per job")
+    ap.add_argument("--batch", type=int, default=10, help="sweeps per job, stand-in batched")
+    args = ap.parse_args()
+    work = args.keep or Path(tempfile.mkdtemp(prefix="massy-scale-"))
+    work.mkdir(parents=True, exist_ok=True)
+    copy_project(work)
+    speed0 = machine_speed_s()
+    print(f"machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}; speed loop "
+          f"{speed0:.2f} s (1.2 s at its usual pace); work folder {work}", flush=True)
+
+    res = {}
+    for m in (args.small, args.utterances):
+        n = args.speakers * (m + 2)
+        cfg = scale_config(work, args.speakers, m)
+        r = res[m] = {"sweeps": n}
+        r["gen_wall"], r["gen_cpu"] = generate(work, cfg)
+        print(f"[{n} sweeps] raw corpus written: {r['gen_wall']:.1f} s wall, "
+              f"{r['gen_cpu']:.1f} s CPU", flush=True)
+        r.update(dag(work, cfg))
+        r["floor"] = baseline_dag_s(args.speakers, m + 2, chain=1)
+        print(f"[{n} sweeps] DAG (--rulegraph) {r['rulegraph']:.1f} s (parse "
+              f"{r['parse']:.1f} s, dry run {r['dry']:.1f} s); trivial workflow of the same "
+              f"job count {r['floor']:.1f} s", flush=True)
+        r["ema"] = ema_stages(work, args.speakers)
+        e = r["ema"]
+        print(f"[{n} sweeps] ingest + head correction: {e['cpu_s']:.1f} s CPU for "
+              f"{e['rec_s']:.0f} s of recording: {e['rec_s'] / e['cpu_s']:.0f}x real time per "
+              f"core; with the HDF5 files ({e['io_n']} sweeps of one speaker) "
+              f"{e['io_rec_s'] / e['io_cpu_s']:.0f}x", flush=True)
+        if args.run_jobs:
+            for b in (1, args.batch):
+                r[f"jobs{b}"] = run_standin(args.speakers, m + 2, b)
+                j = r[f"jobs{b}"]
+                print(f"[{n} sweeps] stand-in run, {b} sweep(s) per job: {j['wall_s']:.1f} s "
+                      f"wall, {j['cpu_s']:.1f} s CPU ({j['outputs']} outputs); one raw file "
+                      f"changed: {j['rerun_wall_s']:.1f} s wall, {j['rerun_cpu_s']:.1f} s CPU, "
+                      f"{j['rerun_sweeps']} sweep(s) re-run", flush=True)
+
+    a, b = res[args.small], res[args.utterances]
+    na, nb = a["sweeps"], b["sweeps"]
+    print(f"\nper sweep: {na} sweeps ({args.speakers} x {args.small}) and {nb} sweeps "
+          f"({args.speakers} x {args.utterances}); ratio 1.00 = linear")
+    rows = [("raw corpus (CPU)", a["gen_cpu"], b["gen_cpu"], "ms"),
+            ("parse (wall)", a["parse"], b["parse"], "ms"),
+            ("DAG, --rulegraph (wall)", a["rulegraph"], b["rulegraph"], "ms"),
+            ("DAG without parse (wall)", a["rulegraph"] - a["parse"],
+             b["rulegraph"] - b["parse"], "ms"),
+            ("dry run (wall)", a["dry"], b["dry"], "ms"),
+            ("trivial workflow DAG (wall)", a["floor"], b["floor"], "ms"),
+            ("ingest + head correction (CPU)", a["ema"]["cpu_s"], b["ema"]["cpu_s"], "ms")]
+    print(f"  {'step':<34}{'per sweep':>12}{'per sweep':>12}{'ratio':>8}")
+    for name, x, y, _ in rows:
+        print(f"  {name:<34}{1000 * x / na:>10.2f}ms{1000 * y / nb:>10.2f}ms"
+              f"{(y / nb) / (x / na):>8.2f}")
+    ia = a["ema"]["io_cpu_s"] / a["ema"]["io_n"]
+    ib = b["ema"]["io_cpu_s"] / b["ema"]["io_n"]
+    print(f"  {'+ HDF5 files, one speaker (CPU)':<34}{1000 * ia:>10.2f}ms{1000 * ib:>10.2f}ms"
+          f"{ib / ia:>8.2f}")
+    if args.run_jobs:
+        for k in (1, args.batch):
+            ja, jb = a[f"jobs{k}"], b[f"jobs{k}"]
+            print(f"  {f'stand-in run, {k}/job (CPU)':<34}{1000 * ja['cpu_s'] / na:>10.2f}ms"
+                  f"{1000 * jb['cpu_s'] / nb:>10.2f}ms"
+                  f"{(jb['cpu_s'] / nb) / (ja['cpu_s'] / na):>8.2f}")
+    print("\ngoals:")
+    print(f"  DAG built at {nb} sweeps: {b['rulegraph']:.1f} s, goal 15 s, ratio "
+          f"{b['rulegraph'] / 15:.2f}; against Snakemake's floor of the same job count "
+          f"({b['floor']:.1f} s) {b['rulegraph'] / b['floor']:.2f}x")
+    xrt = b["ema"]["rec_s"] / b["ema"]["cpu_s"]
+    print(f"  EMA stages at {nb} sweeps: {xrt:.0f}x real time per core, goal 1000x, ratio "
+          f"{xrt / 1000:.2f}")
+    print(f"speed loop at the start / end: {speed0:.2f} s / {machine_speed_s():.2f} s; load "
+          f"{os.getloadavg()[0]:.1f}")
+    if not args.keep:
+        shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
