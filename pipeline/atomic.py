@@ -7,11 +7,9 @@ interrupted job never leaves a half-written file that looks complete.
 from __future__ import annotations
 
 import contextlib
-import glob
 import hashlib
 import json
 import os
-import tempfile
 from pathlib import Path
 
 
@@ -35,14 +33,13 @@ def atomic_path(path, suffix: str | None = None):
     """Yield a temporary path next to ``path``; rename it to ``path`` if the block succeeds."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    # a writer killed outright (SIGKILL, power loss) leaves its temporary behind; the next
-    # writer of the same output removes it (one job writes an output at a time)
-    for stale in path.parent.glob(f".{glob.escape(path.name)}.*.tmp*"):
-        stale.unlink(missing_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or f".tmp{path.suffix}",
-                               dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp)
+    # One name per output: a writer killed outright (SIGKILL, power loss) leaves its temporary
+    # behind, and the next writer of the same output (one job writes an output at a time)
+    # replaces it without listing the folder, which would cost each write time in proportion
+    # to the files already there (a speaker's per-sweep folders hold thousands).
+    tmp = path.parent / f".{path.name}.part{suffix or '.tmp' + path.suffix}"
+    tmp.unlink(missing_ok=True)
+    os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600))
     try:
         yield tmp
         with open(tmp, "rb") as fh:

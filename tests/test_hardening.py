@@ -436,10 +436,10 @@ def test_kill_mid_job_then_rerun_gives_the_same_outputs(clean_run):
 def test_a_killed_writers_temporary_is_removed_by_the_next_writer(tmp_path):
     from pipeline.atomic import write_text
 
-    (tmp_path / ".out.h5.k1lled.tmp.h5").write_bytes(b"half")
-    (tmp_path / ".other.h5.k1lled.tmp.h5").write_bytes(b"half")
+    (tmp_path / ".out.h5.part.tmp.h5").write_bytes(b"half")  # what a killed writer leaves
+    (tmp_path / ".other.h5.part.tmp.h5").write_bytes(b"half")
     write_text(tmp_path / "out.h5", "whole")
-    assert sorted(p.name for p in tmp_path.iterdir()) == [".other.h5.k1lled.tmp.h5", "out.h5"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".other.h5.part.tmp.h5", "out.h5"]
 
 
 def test_rules_quote_every_shell_placeholder_but_inventory_wildcards():
