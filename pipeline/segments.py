@@ -142,16 +142,20 @@ def _kind(viseme: str) -> str:
     return "other"
 
 
-def map_visemes(segs, source, lenient: bool = False) -> dict:
+def map_visemes(segs, source, lenient: bool = False, phoneset=None) -> dict:
     """Segment table (without syllables) from labelled segments.
 
     Diphthongs and affricates are split into two halves (two visemes); transparent phones
     keep their segment with viseme ``""``. Unknown labels raise InputError naming the label,
-    unless ``lenient`` (viseme ``"?"``, kind ``other``)."""
+    unless ``lenient`` (viseme ``"?"``, kind ``other``). ``phoneset``: a
+    :class:`pipeline.phonesets.PhoneSet` (default: the German inventory)."""
     rows = []
+    kind_of = _kind if phoneset is None else phoneset.kind
     for i, (s, e, lab) in enumerate(segs):
+        where = f"segment {i + 1} ({s:.4f}-{e:.4f} s)"
         try:
-            vis = phone_to_visemes(lab, source, f"segment {i + 1} ({s:.4f}-{e:.4f} s)")
+            vis = (phone_to_visemes(lab, source, where) if phoneset is None
+                   else phoneset.to_visemes(lab, source, where))
         except InputError:
             if not lenient:
                 raise
@@ -169,9 +173,14 @@ def map_visemes(segs, source, lenient: bool = False) -> dict:
         "end_s": np.array([r[1] for r in rows], dtype=float),
         "phone": [r[2] for r in rows],
         "viseme": [r[3] for r in rows],
-        "kind": [_kind(r[3]) for r in rows],
+        "kind": [kind_of(r[3]) for r in rows],
         "syllable": np.zeros(len(rows), dtype=int),
     }
+
+
+def unmapped_labels(table: dict) -> list[str]:
+    """Distinct labels of a segment table that map to no viseme of its phone set (``?``)."""
+    return sorted({p for p, v in zip(table["phone"], table["viseme"]) if v == UNKNOWN})
 
 
 def assign_pattern(table: dict, source, pattern: str | None = None) -> str:
@@ -204,13 +213,15 @@ def assign_pattern(table: dict, source, pattern: str | None = None) -> str:
     return found
 
 
-def clip_edge_pauses(segs, t_start_s: float, t_end_s: float):
+def clip_edge_pauses(segs, t_start_s: float, t_end_s: float, phoneset=None):
     """Pauses at either end that reach beyond the sweep are cut to it (dropped when wholly
     outside): a recording often stops inside the final silence (MOCHA fsew0_001 does). Speech
     segments outside the sweep stay, for :func:`check_segments` to refuse."""
     segs = list(segs)
 
     def is_pause(lab):
+        if phoneset is not None:
+            return phoneset.lookup(lab) == [PAUSE]
         try:
             return phone_to_visemes(lab) == [PAUSE]
         except InputError:
@@ -230,11 +241,14 @@ def clip_edge_pauses(segs, t_start_s: float, t_end_s: float):
 
 
 def labelled_segments(segs, source, t_start_s, t_end_s, mode: str = "pattern",
-                      pattern: str | None = None) -> tuple[dict, str]:
-    """Checked segment table from labelled segments; ``(table, pattern_id or "")``."""
-    segs = clip_edge_pauses(segs, t_start_s, t_end_s)
+                      pattern: str | None = None, phoneset=None) -> tuple[dict, str]:
+    """Checked segment table from labelled segments; ``(table, pattern_id or "")``.
+    ``phoneset`` maps the labels in ``all`` mode (CVCVCVCV patterns use the German
+    inventory, whose visemes the pattern database is made of)."""
+    segs = clip_edge_pauses(segs, t_start_s, t_end_s, phoneset if mode == "all" else None)
     check_segments(segs, source, t_start_s, t_end_s)
-    table = map_visemes(segs, source, lenient=(mode == "all"))
+    table = map_visemes(segs, source, lenient=(mode == "all"),
+                        phoneset=phoneset if mode == "all" else None)
     if mode == "all":
         return table, ""
     return table, assign_pattern(table, source, pattern)

@@ -10,6 +10,13 @@ properties:
   format:
     enum: [ag100, est, pos, ndi_tsv, mview, ssff]
   sample_rate_hz: {type: number, exclusiveMinimum: 0}
+  phones:
+    description: >
+      phone set of the labels: de_sampa (German SAMPA/IPA), en_arpabet (ARPAbet with stress
+      digits), en_mocha (MOCHA/mngu0 labels), or a phone set .yaml in the session folder
+      (docs/INVENTORY.md)
+    type: string
+    default: de_sampa
   channels:
     description: source channel (number or name) -> coil role
     type: object

@@ -20,8 +20,10 @@ def add_arguments(p):
     add_options_argument(p)
 
 
-def segment_sweep(sweep, entry: dict, labels_path, annotations: dict, opts: dict):
-    """``(table, attrs)`` of one sweep; raises InputError/DataError on bad input."""
+def segment_sweep(sweep, entry: dict, labels_path, annotations: dict, opts: dict,
+                  phoneset=None):
+    """``(table, attrs)`` of one sweep; raises InputError/DataError on bad input.
+    ``phoneset``: the session's phone set (labels of kind ``other`` sweeps)."""
     import numpy as np
 
     from pipeline import segments as sg
@@ -41,11 +43,11 @@ def segment_sweep(sweep, entry: dict, labels_path, annotations: dict, opts: dict
             raise InputError(labels_path, "file", "the labels file the session names",
                              "no such file")
         segs = sg.read_labels(labels_path)
-        table, found = sg.labelled_segments(segs, labels_path, t0, t1, mode, pattern)
+        table, found = sg.labelled_segments(segs, labels_path, t0, t1, mode, pattern, phoneset)
         attrs.update(source="labels", labels=str(labels_path))
     elif (segs := sg.annotation_phones(annotations)) is not None:
         src = f"{sweep.name}: annotations 'phones'"
-        table, found = sg.labelled_segments(segs, src, t0, t1, mode, pattern)
+        table, found = sg.labelled_segments(segs, src, t0, t1, mode, pattern, phoneset)
         attrs.update(source="annotations")
     else:
         if not opts.get("auto_when_unlabelled", True):
@@ -60,6 +62,9 @@ def segment_sweep(sweep, entry: dict, labels_path, annotations: dict, opts: dict
                                         float(opts.get("auto_lowpass_hz", 8.0)))
         attrs.update(source="auto")
     attrs["pattern"] = found or attrs["pattern"]
+    if mode == "all":
+        attrs["phones"] = phoneset.name if phoneset is not None else "de_sampa"
+        attrs["unmapped"] = sg.unmapped_labels(table)
     return table, attrs
 
 
@@ -84,7 +89,9 @@ def run(args) -> int:
         sweep, _ = read_sweep(args.sweep_file)
         ingested, st = read_sweep(args.ingested)
         ann = ingested.annotations if ingested is not None else sweep.annotations
-        table, attrs = segment_sweep(sweep, entry, labels, ann, opts)
+        from pipeline.phonesets import session_phoneset
+
+        table, attrs = segment_sweep(sweep, entry, labels, ann, opts, session_phoneset(session))
         log.info("sweep %s: %d segments (%s, pattern %r)", args.sweep, len(table["kind"]),
                  attrs["source"], attrs["pattern"])
         write_stage_h5(args.out, STAGE, table, attrs=attrs, name=args.sweep,

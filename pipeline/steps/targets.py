@@ -43,6 +43,16 @@ def targets_of(params: dict, segs: dict, opts: dict, source: str = ""):
                        lipw_core_fraction=float(opts.get("lipw_core_fraction",
                                                          LIPW_CORE_FRACTION)),
                        core_fraction=float(opts.get("core_fraction", MOTION_CORE_FRACTION)))
+    if mode == "all":
+        # every labelled utterance: the tokens' chain and contexts (pipeline/tokens.py)
+        from pipeline.tokens import token_columns
+
+        cols, chain = token_columns(table, rows)
+        out.update(cols)
+        out.update(chain)
+        attrs["phones"] = sattrs.get("phones", "")
+        attrs["unmapped"] = sattrs.get("unmapped", [])
+        attrs["n_tokens"] = int((cols["token"] >= 0).sum())
     return out, attrs
 
 
