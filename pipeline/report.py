@@ -1261,6 +1261,9 @@ def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True,
 
     parts.append("<h3>Evaluation</h3>")
     parts.append(evaluation_html(derived, reports, speaker))
+    from pipeline.tokenreport import token_section_html
+
+    parts.append(token_section_html(derived, reports, speaker))  # labelled utterances
 
     parts.append("<h3>Beyond the seed: principal components of the coil data</h3>")
     parts.append(pca_part)

@@ -157,6 +157,7 @@ def final_outputs():
             f"{DERIVED}/{spk}/models/dominance_seed.h5",
             f"{DERIVED}/{spk}/evaluation.csv",
         ]
+    out += token_outputs()  # labelled utterances (rules/tokens.smk)
     out.append(f"{REPORTS}/index.html")  # its inputs bring every QA plot
     return out
 
@@ -231,4 +232,5 @@ def report_inputs(wildcards):
     }
     if DEMO_MODE:
         inp["demo_check"] = [f"{d}/{s}/demo_check.json" for s in SPEAKERS]
+    inp["tokens"] = token_outputs()
     return inp

@@ -101,6 +101,16 @@ properties:
       eval_folds: {type: integer, minimum: 2, default: 5}
       eval_starts: {type: integer, minimum: 1, default: 2}
       abort: {type: [integer, "null"], minimum: 1}
+      token_starts:
+        type: integer
+        minimum: 1
+        default: 1
+        description: starts of the dominance fit to utterance chains (D = 1, then 0.5, 0.25, ...)
+      token_abort:
+        type: [integer, "null"]
+        minimum: 1
+        default: null
+        description: window of the utterance-chain fit in visemes each side (null = up to the pauses)
   synthesis:
     type: object
     additionalProperties: true

@@ -1,0 +1,392 @@
+"""The dominance model (equation 2) fitted to the tokens of real utterance chains.
+
+Per parameter the unknowns are I and D of every viseme of the phone set that has tokens; the
+data are the tokens' measured targets, each predicted by equation 2 in its own utterance's
+chain. Pauses are a neutral pseudo-viseme (ideal 0, dominance 1, not fitted): a dominance of 1
+keeps its own ideal and shields everything beyond it, so a token's target depends only on the
+visemes up to the nearest pause on each side. The fit is bounded least squares (scipy's
+trust-region reflective) as for the pattern database (:mod:`pipeline.fit`), with the same
+bounds and identifiability criterion.
+
+Cost. Every token gets a window of K positions each side, K = the longest pause-free stretch
+(or the abort distance when smaller); equation 2 and its exact derivatives with respect to
+every position's I and D are computed on the (tokens x 2K+1) window arrays in O(K) vector
+steps, then summed onto the visemes. So an evaluation costs O(tokens x K): flat per token as
+the corpus grows. The derivative with respect to the dominance at offset k to the right,
+with s = (1 - D_0)/2, P_k = prod_{0<j<k} (1 - D_j), u_m = I_m - T and
+H_k = sum_{k'>k} prod_{k<j<k'} (1 - D_j) D_k' u_k' (so H_k = D_{k+1} u_{k+1} + (1 - D_{k+1})
+H_{k+1}):  dT/dD_k = s P_k (u_k - H_k) / Den;  dT/dD_0 = (u_0 - sum_k P_k D_k u_k / 2) / Den;
+dT/dI_m = w_m / Den.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pipeline.fit import D_MIN, ideal_bounds
+from pipeline.inventory import PARAM_RANGE, PARAMETERS
+
+PAUSE = "pause"
+
+
+@dataclass
+class ChainProblem:
+    """Tokens of one parameter in their chains. ``vis``: flat viseme index per position of
+    all chains (0..V-1 visemes, V the pause, V+1 padding between chains); ``rows``: flat
+    position of each token; ``y``: its measured target."""
+
+    param: str
+    visemes: tuple
+    vis: np.ndarray
+    rows: np.ndarray
+    y: np.ndarray
+    utterance: np.ndarray  # (R,) utterance index of each token
+    K: int = 1
+
+    def __post_init__(self):
+        V = len(self.visemes)
+        self.V = V
+        self.observed = np.zeros(V, bool)
+        tv = self.vis[self.rows]
+        self.observed[np.unique(tv[tv < V])] = True
+        offs = np.arange(-self.K, self.K + 1)
+        idx = self.rows[:, None] + offs[None, :]
+        self.widx = self.vis[np.clip(idx, 0, self.vis.size - 1)]  # (R, 2K+1) viseme ids
+        self.widx[(idx < 0) | (idx >= self.vis.size)] = V + 1
+        self.widx_t = np.ascontiguousarray(self.widx.T)
+
+    @property
+    def n(self) -> int:
+        return self.y.size
+
+
+def chain_problem(utts: list[dict], visemes, param: str, abort: int | None = None) -> ChainProblem:
+    """The problem of ``param`` from utterances (:func:`pipeline.tokens.utterances_from_targets`
+    or any dicts with ``chain`` and ``tokens`` holding ``pos``, ``value_<param>``)."""
+    vid = {v: i for i, v in enumerate(visemes)}
+    V = len(visemes)
+    parts, rows, ys, uts = [np.array([V + 1])], [], [], []
+    off = 1
+    longest = 1
+    for k, u in enumerate(utts):
+        ch = np.array([V if v == PAUSE else vid.get(v, V + 1) for v in u["chain"]], int)
+        t = u["tokens"]
+        y = np.asarray(t[f"value_{param}"], float)
+        pos = np.asarray(t["pos"], int)
+        ok = np.isfinite(y) & (ch[pos] < V) if pos.size else np.zeros(0, bool)
+        rows.append(off + pos[ok])
+        ys.append(y[ok])
+        uts.append(np.full(int(ok.sum()), k))
+        # the longest stretch without a pause (or chain end) bounds the useful window
+        brk = np.nonzero(ch >= V)[0]
+        edges = np.concatenate([[-1], brk, [ch.size]])
+        longest = max(longest, int(np.diff(edges).max(initial=1)))
+        parts += [ch, np.array([V + 1])]
+        off += ch.size + 1
+    K = longest if abort is None else max(1, min(longest, int(abort)))
+    cat = (lambda a, dt: np.concatenate(a).astype(dt) if a else np.zeros(0, dt))  # noqa: E731
+    return ChainProblem(param, tuple(visemes), np.concatenate(parts), cat(rows, int),
+                        cat(ys, float), cat(uts, int), K)
+
+
+def _window(prob: ChainProblem, I, D):
+    V = prob.V
+    Ie = np.concatenate([I, [0.0, 0.0]])
+    De = np.concatenate([D, [1.0, 0.0]])
+    Qe = np.concatenate([1.0 - D, [0.0, 0.0]])  # a pause and the padding stop the products
+    w = prob.widx_t
+    return De[w], Qe[w], Ie[w], V
+
+
+def predict(prob: ChainProblem, I, D) -> np.ndarray:
+    """Equation 2 targets (R,) of the problem's tokens."""
+    return _evaluate(prob, np.asarray(I, float), np.asarray(D, float), False)[0]
+
+
+def _evaluate(prob, I, D, jac: bool):
+    """Targets (R,) and, with ``jac``, the Jacobian (R, 2V). Window arrays are offset-major
+    (2K+1, R): row K is the token itself, K+k the k-th position to its right, K-k to its left
+    (contiguous rows make the per-offset recurrences fast)."""
+    d, q, Iw, V = _window(prob, I, D)
+    K = prob.K
+    d0, I0 = d[K], Iw[K]
+    s = 0.5 * (1.0 - d0)
+    rd, rq, rI = d[K + 1:], q[K + 1:], Iw[K + 1:]
+    ld, lq, lI = d[K - 1::-1], q[K - 1::-1], Iw[K - 1::-1]
+    Pr = np.empty_like(rd)
+    Pl = np.empty_like(ld)
+    Pr[0] = 1.0
+    Pl[0] = 1.0
+    if K > 1:
+        np.cumprod(rq[:-1], axis=0, out=Pr[1:])
+        np.cumprod(lq[:-1], axis=0, out=Pl[1:])
+    Prd, Pld = Pr * rd, Pl * ld
+    den = d0 + s * (Prd.sum(0) + Pld.sum(0))
+    T = (d0 * I0 + s * (np.einsum("kr,kr->r", Prd, rI) + np.einsum("kr,kr->r", Pld, lI))) / den
+    if not jac:
+        return T, None
+    R = T.size
+    inv = 1.0 / den
+    sinv = s * inv
+    dI = np.empty((2 * K + 1, R))
+    dD = np.empty((2 * K + 1, R))
+    dI[K] = d0 * inv
+    dI[K + 1:] = Prd * sinv
+    dI[K - 1::-1] = Pld * sinv
+    ur, ul = rI - T, lI - T
+    dD[K] = (I0 - T - 0.5 * (np.einsum("kr,kr->r", Prd, ur) +
+                             np.einsum("kr,kr->r", Pld, ul))) * inv
+    for (dd, qq, P, uu, out) in ((rd, rq, Pr, ur, dD[K + 1:]), (ld, lq, Pl, ul, dD[K - 1::-1])):
+        H = np.zeros(R)
+        du = dd * uu
+        for k in range(K - 1, -1, -1):
+            out[k] = P[k] * (uu[k] - H) * sinv
+            H = du[k] + qq[k] * H
+    # sum the positions' derivatives onto the visemes (pauses and padding are not unknowns)
+    w = prob.widx_t
+    ok = w < V
+    r = np.broadcast_to(np.arange(R)[None, :], w.shape)[ok]
+    base = r * (2 * V) + w[ok]
+    J = np.bincount(np.concatenate([base, base + V]),
+                    np.concatenate([dI[ok], dD[ok]]), minlength=R * 2 * V)
+    return T, J.reshape(R, 2 * V)
+
+
+def residuals_and_jacobian(prob: ChainProblem, x):
+    V = prob.V
+    T, J = _evaluate(prob, x[:V], x[V:], True)
+    return T - prob.y, J
+
+
+@dataclass
+class ChainFit:
+    param: str
+    visemes: tuple
+    I: np.ndarray
+    D: np.ndarray
+    sse: float
+    rmse: float
+    n_tokens: int
+    n_utterances: int
+    time_s: float
+    observed: np.ndarray
+    identifiable: np.ndarray
+    I_identifiable: np.ndarray
+    D_se: np.ndarray
+    I_se: np.ndarray
+    determined: bool
+    reason: str = ""
+    info: dict = field(default_factory=dict)
+
+
+def start(prob: ChainProblem, d0: float = 1.0) -> np.ndarray:
+    """The seed's start: I = each viseme's mean token target (unobserved: the mean of all),
+    D = ``d0``."""
+    V = prob.V
+    tv = prob.vis[prob.rows]
+    lo, hi = PARAM_RANGE[prob.param]
+    I = np.full(V, float(np.mean(prob.y)) if prob.n else 0.5 * (lo + hi))
+    if prob.n:
+        s = np.bincount(tv, prob.y, minlength=V)
+        c = np.bincount(tv, minlength=V)
+        I = np.where(c > 0, s / np.maximum(c, 1), I)
+    return np.concatenate([I, np.full(V, d0)])
+
+
+def identifiability(prob: ChainProblem, x, rmse, sigma_floor=0.01, d_tolerance=0.1,
+                    i_tolerance=0.05, rcond=1e-9):
+    """As :func:`pipeline.fit.identifiability`, from this problem's Jacobian."""
+    _, J = residuals_and_jacobian(prob, x)
+    V = prob.V
+    free = np.concatenate([prob.observed, prob.observed])
+    se = np.full(2 * V, np.inf)
+    if prob.n and free.any():
+        # J^T J (unknowns x unknowns) instead of an SVD of J (tokens x unknowns): the same
+        # singular directions, at a cost independent of the corpus size
+        Jf = J[:, free]
+        lam, Vt = np.linalg.eigh(Jf.T @ Jf)
+        s = np.sqrt(np.clip(lam, 0.0, None))
+        Vt = Vt.T
+        keep = s > rcond * max(s.max(initial=0.0), 1e-300)
+        var = (Vt[keep].T ** 2 / s[keep] ** 2).sum(axis=1)
+        null = (Vt[~keep].T ** 2).sum(axis=1) > 1e-8
+        sigma = max(float(rmse), sigma_floor)
+        se[free] = np.where(null, np.inf, sigma * np.sqrt(var))
+    I_se, D_se = se[:V], se[V:]
+    obs = prob.observed
+    return obs & (3 * D_se <= d_tolerance), obs & (3 * I_se <= i_tolerance), D_se, I_se
+
+
+def fit_chains(prob: ChainProblem, starts: int = 1, margin: float = 0.25,
+               options: dict | None = None) -> ChainFit:
+    """Bounded least squares of I and D of the observed visemes (start D = 1 and, with
+    ``starts`` > 1, D = 0.5, 0.25, ...; the best SSE is kept). Visemes without tokens keep the
+    start (their class cannot be told here) and are flagged unobserved.
+
+    ``determined`` is False (with the reason) when the data cannot fix the unknowns: fewer
+    than two utterances, or fewer tokens than free unknowns."""
+    from scipy.optimize import least_squares
+
+    opts = dict(options or {})
+    t0 = time.perf_counter()
+    V = prob.V
+    ilo, ihi = ideal_bounds(prob.param, margin)
+    d_min = float(opts.get("d_min", D_MIN))
+    lb = np.concatenate([np.full(V, ilo), np.full(V, d_min)])
+    ub = np.concatenate([np.full(V, ihi), np.ones(V)])
+    free = np.concatenate([prob.observed, prob.observed])
+    n_utt = int(np.unique(prob.utterance).size)
+    reasons = []
+    if n_utt < 2:
+        reasons.append(f"{n_utt} utterance{'s' if n_utt != 1 else ''} (at least 2 needed)")
+    if prob.n < int(free.sum()):
+        reasons.append(f"{prob.n} tokens for {int(free.sum())} unknowns")
+    best, best_sse, nfev, start_sse = np.clip(start(prob), lb, ub), np.inf, 0, []
+    if prob.n and free.any():
+        for k in range(max(1, int(starts))):
+            x0 = np.clip(start(prob, 1.0 / 2 ** k), lb, ub)
+
+            def full(z, x0=x0):
+                x = x0.copy()
+                x[free] = z
+                return x
+
+            # residuals alone for trial steps; the Jacobian only where the solver asks
+            def f(z):
+                x = full(z)
+                return predict(prob, x[:V], x[V:]) - prob.y
+
+            def jf(z):
+                return residuals_and_jacobian(prob, full(z))[1][:, free]
+
+            r = least_squares(f, x0[free], jac=jf, bounds=(lb[free], ub[free]), method="trf",
+                              ftol=opts.get("ftol", 1e-8), xtol=opts.get("xtol", 1e-8),
+                              gtol=opts.get("gtol", 1e-8), max_nfev=opts.get("max_nfev", 100),
+                              x_scale=1.0, tr_solver=opts.get("tr_solver", "lsmr"))
+            nfev += r.nfev
+            s = 2.0 * r.cost
+            start_sse.append(float(s))
+            if s < best_sse:
+                best = x0.copy()
+                best[free] = r.x
+                best_sse = s
+    I, D = best[:V].copy(), best[V:].copy()
+    T = predict(prob, I, D) if prob.n else np.zeros(0)
+    sse = float(((T - prob.y) ** 2).sum())
+    rmse = float(np.sqrt(sse / max(prob.n, 1)))
+    ident, iident, D_se, I_se = identifiability(
+        prob, best, rmse, opts.get("sigma_floor", 0.01), opts.get("d_tolerance", 0.1),
+        opts.get("i_tolerance", 0.05))
+    if not prob.n:
+        reasons.append("no tokens with a finite target")
+    return ChainFit(prob.param, prob.visemes, I, D, sse, rmse, prob.n, n_utt,
+                    time.perf_counter() - t0, prob.observed.copy(), ident, iident, D_se, I_se,
+                    not reasons, "; ".join(reasons),
+                    {"nfev": int(nfev), "window": int(prob.K), "start_sse": start_sse,
+                     "ideal_bounds": [ilo, ihi], "d_min": d_min})
+
+
+def _fit_one(args):
+    utts, visemes, param, starts, abort, options = args
+    return fit_chains(chain_problem(utts, visemes, param, abort), starts, options=options)
+
+
+def fit_all(utts: list[dict], visemes, params=PARAMETERS, starts: int = 1,
+            abort: int | None = None, processes: int = 1, options: dict | None = None) -> dict:
+    """param -> :class:`ChainFit`, the parameters fitted in ``processes`` worker processes."""
+    jobs = [(utts, tuple(visemes), p, starts, abort, options) for p in params]
+    if processes > 1 and len(jobs) > 1:
+        import multiprocessing as mp
+
+        with mp.get_context("fork").Pool(min(processes, len(jobs))) as pool:
+            fits = pool.map(_fit_one, jobs)
+    else:
+        fits = [_fit_one(j) for j in jobs]
+    return {f.param: f for f in fits}
+
+
+def predict_chain(chain: list, visemes, fit: ChainFit) -> np.ndarray:
+    """Equation 2 targets of every position of one chain (pauses: 0, the neutral)."""
+    from pipeline.dominance import chain_targets, with_pause
+
+    vid = {v: i for i, v in enumerate(visemes)}
+    V = len(visemes)
+    idx = np.array([V if v == PAUSE else vid[v] for v in chain], int)
+    I, D = with_pause(fit.I, fit.D, 0.0, 1.0)
+    return chain_targets(idx, I, D)
+
+
+def fits_to_json(fits: dict, meta: dict | None = None) -> dict:
+    def num(x):
+        return None if not np.isfinite(x) else float(x)
+
+    out = {"format": "massy-token-dominance", "meta": dict(meta or {}), "parameters": {}}
+    for p, f in fits.items():
+        vis = list(f.visemes)
+        out["parameters"][p] = {
+            "I": {v: num(x) for v, x in zip(vis, f.I)},
+            "D": {v: num(x) for v, x in zip(vis, f.D)},
+            "D_se": {v: num(x) for v, x in zip(vis, f.D_se)},
+            "I_se": {v: num(x) for v, x in zip(vis, f.I_se)},
+            "observed": {v: bool(x) for v, x in zip(vis, f.observed)},
+            "identifiable": {v: bool(x) for v, x in zip(vis, f.identifiable)},
+            "I_identifiable": {v: bool(x) for v, x in zip(vis, f.I_identifiable)},
+            "sse": f.sse, "rmse": f.rmse, "n_tokens": f.n_tokens,
+            "n_utterances": f.n_utterances, "time_s": f.time_s, "determined": f.determined,
+            "reason": f.reason, "info": f.info}
+    return out
+
+
+def fits_from_json(doc: dict) -> dict:
+    out = {}
+    for p, r in doc["parameters"].items():
+        vis = tuple(r["I"])
+        arr = (lambda k, dt=float: np.array([np.inf if r[k][v] is None else r[k][v]  # noqa: E731
+                                             for v in vis], dtype=dt))
+        out[p] = ChainFit(p, vis, arr("I"), arr("D"), r["sse"], r["rmse"], r["n_tokens"],
+                          r["n_utterances"], r["time_s"], arr("observed", bool),
+                          arr("identifiable", bool), arr("I_identifiable", bool), arr("D_se"),
+                          arr("I_se"), r["determined"], r["reason"], r.get("info", {}))
+    return out
+
+
+def synthetic_utterances(n_utterances: int, consonants, vowels, I: dict, D: dict,
+                         noise: float = 0.0, seed: int = 0, mean_tokens: int = 40,
+                         phrase_tokens: int = 12, params=PARAMETERS) -> list[dict]:
+    """Utterances of random CV-like chains with pauses, their tokens' targets from equation 2
+    of a known model (``I[param]``, ``D[param]`` in ``consonants + vowels`` order) plus normal
+    noise of SD ``noise``: a corpus of known truth for tests and benchmarks."""
+    rng = np.random.default_rng(seed)
+    visemes = tuple(consonants) + tuple(vowels)
+    nc = len(consonants)
+    utts = []
+    for k in range(n_utterances):
+        n = max(2, int(rng.poisson(mean_tokens)))
+        chain, kinds = [PAUSE], ["pause"]
+        run = 0
+        for _ in range(n):
+            if run >= phrase_tokens and rng.random() < 0.3:
+                chain.append(PAUSE)
+                kinds.append("pause")
+                run = 0
+            # mostly alternating, with consonant clusters and vowel hiatus now and then
+            want_c = (kinds[-1] != "C") if rng.random() < 0.8 else (kinds[-1] == "C")
+            v = int(rng.integers(0, nc)) if want_c else nc + int(rng.integers(0, len(vowels)))
+            chain.append(visemes[v])
+            kinds.append("C" if v < nc else "V")
+            run += 1
+        chain.append(PAUSE)
+        kinds.append("pause")
+        pos = np.array([i for i, kd in enumerate(kinds) if kd != "pause"], int)
+        t = {"pos": pos, "viseme": [chain[i] for i in pos], "role": [kinds[i] for i in pos]}
+        for p in params:
+            fit = ChainFit(p, visemes, np.asarray(I[p], float), np.asarray(D[p], float), 0, 0,
+                           0, 0, 0, np.ones(len(visemes), bool), None, None, None, None, True)
+            T = predict_chain(chain, visemes, fit)[pos]
+            t[f"value_{p}"] = T + noise * rng.standard_normal(T.size)
+            t[f"true_{p}"] = T
+        utts.append({"utterance": f"u{k:04d}", "chain": chain, "kind": kinds, "tokens": t})
+    return utts
