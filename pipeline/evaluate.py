@@ -249,7 +249,12 @@ def plot(rows: list, path) -> None:
     from pipeline.atomic import atomic_path
 
     schemes = [s for s in ("kfold", "lovo", "fitted") if any(r["scheme"] == s for r in rows)]
-    fig, axes = plt.subplots(len(schemes), 1, figsize=(9, 3.2 * len(schemes)), squeeze=False)
+    # no rows (a corpus without patterns, e.g. only read sentences): one empty panel
+    fig, axes = plt.subplots(max(len(schemes), 1), 1, figsize=(9, 3.2 * max(len(schemes), 1)),
+                             squeeze=False)
+    if not schemes:
+        axes[0, 0].axis("off")
+        axes[0, 0].text(0.5, 0.5, "no patterns to evaluate", ha="center", va="center")
     for ax, s in zip(axes[:, 0], schemes):
         models = [m for m in dict.fromkeys(r["model"] for r in rows if r["scheme"] == s)]
         w = 0.8 / max(len(models), 1)
