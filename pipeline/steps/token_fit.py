@@ -36,9 +36,12 @@ def run(args) -> int:
             "vowels": list(phoneset.vowels), "n_utterances": len(utts),
             "info": step_info(STAGE, opts, [args.session, args.normalisation])}
     doc = fits_to_json(fits, meta)
-    bad = sorted({f.reason for f in fits.values() if not f.determined})
-    doc["determined"] = not bad
-    doc["reason"] = "; ".join(bad)
+    # a parameter without any measured token (LipW without video) is not a model's defect
+    measured = {p: f for p, f in fits.items() if f.n_tokens}
+    bad = sorted({f.reason for f in measured.values() if not f.determined})
+    doc["determined"] = bool(measured) and not bad
+    doc["reason"] = "; ".join(bad) if measured else "no tokens with a finite target"
+    doc["unmeasured"] = sorted(set(fits) - set(measured))
     write_json(args.out, doc)
     for p, f in fits.items():
         log.info("%s: RMSE %.4f over %d tokens, %d of %d D identifiable%s", p, f.rmse,
