@@ -46,17 +46,39 @@ class ChainProblem:
     utterance: np.ndarray  # (R,) utterance index of each token
     K: int = 1
 
+    abort: int | None = None
+
     def __post_init__(self):
         V = len(self.visemes)
         self.V = V
         self.observed = np.zeros(V, bool)
         tv = self.vis[self.rows]
         self.observed[np.unique(tv[tv < V])] = True
-        offs = np.arange(-self.K, self.K + 1)
-        idx = self.rows[:, None] + offs[None, :]
-        self.widx = self.vis[np.clip(idx, 0, self.vis.size - 1)]  # (R, 2K+1) viseme ids
-        self.widx[(idx < 0) | (idx >= self.vis.size)] = V + 1
-        self.widx_t = np.ascontiguousarray(self.widx.T)
+        # each token's reach: the distance to the pause (or chain end) on each side, which
+        # bounds the positions that can weigh on its target; tokens are grouped by their two
+        # reaches rounded up to powers of two, each group with its own window
+        barrier = np.nonzero(self.vis >= V)[0]
+        j = np.searchsorted(barrier, self.rows)
+        if self.rows.size:
+            left = self.rows - barrier[np.maximum(j - 1, 0)]
+            right = barrier[np.minimum(j, barrier.size - 1)] - self.rows
+        else:
+            left = right = np.zeros(0, int)
+        sizes = []
+        for reach in (left, right):
+            if self.abort is not None:
+                reach = np.minimum(reach, int(self.abort))
+            reach = np.maximum(reach, 1)
+            sizes.append(np.minimum(2 ** np.ceil(np.log2(reach)).astype(int),
+                                    max(int(self.K), 1)))
+        self.buckets = []
+        for Kl, Kr in sorted(set(zip(sizes[0].tolist(), sizes[1].tolist()))):
+            sel = np.nonzero((sizes[0] == Kl) & (sizes[1] == Kr))[0]
+            offs = np.arange(-Kl, Kr + 1)
+            idx = self.rows[sel][None, :] + offs[:, None]
+            w = self.vis[np.clip(idx, 0, self.vis.size - 1)]
+            w[(idx < 0) | (idx >= self.vis.size)] = V + 1
+            self.buckets.append(((int(Kl), int(Kr)), sel, np.ascontiguousarray(w)))
 
     @property
     def n(self) -> int:
@@ -89,29 +111,66 @@ def chain_problem(utts: list[dict], visemes, param: str, abort: int | None = Non
     K = longest if abort is None else max(1, min(longest, int(abort)))
     cat = (lambda a, dt: np.concatenate(a).astype(dt) if a else np.zeros(0, dt))  # noqa: E731
     return ChainProblem(param, tuple(visemes), np.concatenate(parts), cat(rows, int),
-                        cat(ys, float), cat(uts, int), K)
+                        cat(ys, float), cat(uts, int), K, abort)
 
 
-def _window(prob: ChainProblem, I, D):
-    V = prob.V
-    Ie = np.concatenate([I, [0.0, 0.0]])
-    De = np.concatenate([D, [1.0, 0.0]])
-    Qe = np.concatenate([1.0 - D, [0.0, 0.0]])  # a pause and the padding stop the products
-    w = prob.widx_t
-    return De[w], Qe[w], Ie[w], V
+def _extended(I, D):
+    """Ideals, dominances and (1 - D) with the pause (V: 0, 1, 0) and padding (V+1: no
+    weight, and it stops the products) appended."""
+    return (np.concatenate([I, [0.0, 0.0]]), np.concatenate([D, [1.0, 0.0]]),
+            np.concatenate([1.0 - D, [0.0, 0.0]]))
 
 
 def predict(prob: ChainProblem, I, D) -> np.ndarray:
-    """Equation 2 targets (R,) of the problem's tokens."""
-    return _evaluate(prob, np.asarray(I, float), np.asarray(D, float), False)[0]
+    """Equation 2 targets (R,) of the problem's tokens. Without an abort distance the sums of
+    each side come from the first-order recurrence over the flat chain (R_n = D_{n+1} I_{n+1}
+    + (1 - D_{n+1}) R_{n+1}, as :func:`pipeline.dominance.chain_targets`), far cheaper than the
+    windows the Jacobian needs."""
+    I, D = np.asarray(I, float), np.asarray(D, float)
+    if prob.abort is not None:
+        return _evaluate(prob, I, D, False)[0]
+    from pipeline.dominance import _suffix_recurrence
+
+    Ie, De, Qe = _extended(I, D)
+    d, q, iv = De[prob.vis], Qe[prob.vis], Ie[prob.vis]
+    sides = []
+    for flip in (False, True):
+        dd, qq, ii = (d[::-1], q[::-1], iv[::-1]) if flip else (d, q, iv)
+        a = np.zeros((2, 1, dd.size))
+        a[0, 0, :-1] = (dd * ii)[1:]
+        a[1, 0, :-1] = dd[1:]
+        b = np.zeros((1, dd.size))
+        b[0, :-1] = qq[1:]
+        r = _suffix_recurrence(a, b, 0.0)[:, 0]
+        sides.append(r[:, ::-1] if flip else r)
+    n = prob.rows
+    s = 0.5 * q[n]
+    num = d[n] * iv[n] + s * (sides[0][0][n] + sides[1][0][n])
+    den = d[n] + s * (sides[0][1][n] + sides[1][1][n])
+    return num / den
 
 
 def _evaluate(prob, I, D, jac: bool):
-    """Targets (R,) and, with ``jac``, the Jacobian (R, 2V). Window arrays are offset-major
-    (2K+1, R): row K is the token itself, K+k the k-th position to its right, K-k to its left
-    (contiguous rows make the per-offset recurrences fast)."""
-    d, q, Iw, V = _window(prob, I, D)
-    K = prob.K
+    """Targets (R,) and, with ``jac``, the Jacobian (R, 2V), bucket by bucket."""
+    I, D = np.asarray(I, float), np.asarray(D, float)
+    ext = _extended(I, D)
+    T = np.empty(prob.n)
+    J = np.empty((prob.n, 2 * prob.V)) if jac else None
+    for K, sel, w in prob.buckets:
+        t, j = _evaluate_window(ext, w, K, prob.V, jac)
+        T[sel] = t
+        if jac:
+            J[sel] = j
+    return T, J
+
+
+def _evaluate_window(ext, w, KK, V: int, jac: bool):
+    """One bucket's targets and Jacobian. Window arrays are offset-major (Kl+Kr+1, R): row Kl
+    is the token itself, Kl+k the k-th position to its right, Kl-k to its left (contiguous
+    rows make the per-offset recurrences fast)."""
+    Ie, De, Qe = ext
+    K, Kr = KK
+    d, q, Iw = De[w], Qe[w], Ie[w]
     d0, I0 = d[K], Iw[K]
     s = 0.5 * (1.0 - d0)
     rd, rq, rI = d[K + 1:], q[K + 1:], Iw[K + 1:]
@@ -120,8 +179,9 @@ def _evaluate(prob, I, D, jac: bool):
     Pl = np.empty_like(ld)
     Pr[0] = 1.0
     Pl[0] = 1.0
-    if K > 1:
+    if Kr > 1:
         np.cumprod(rq[:-1], axis=0, out=Pr[1:])
+    if K > 1:
         np.cumprod(lq[:-1], axis=0, out=Pl[1:])
     Prd, Pld = Pr * rd, Pl * ld
     den = d0 + s * (Prd.sum(0) + Pld.sum(0))
@@ -131,8 +191,8 @@ def _evaluate(prob, I, D, jac: bool):
     R = T.size
     inv = 1.0 / den
     sinv = s * inv
-    dI = np.empty((2 * K + 1, R))
-    dD = np.empty((2 * K + 1, R))
+    dI = np.empty((K + Kr + 1, R))
+    dD = np.empty((K + Kr + 1, R))
     dI[K] = d0 * inv
     dI[K + 1:] = Prd * sinv
     dI[K - 1::-1] = Pld * sinv
@@ -142,11 +202,10 @@ def _evaluate(prob, I, D, jac: bool):
     for (dd, qq, P, uu, out) in ((rd, rq, Pr, ur, dD[K + 1:]), (ld, lq, Pl, ul, dD[K - 1::-1])):
         H = np.zeros(R)
         du = dd * uu
-        for k in range(K - 1, -1, -1):
+        for k in range(dd.shape[0] - 1, -1, -1):
             out[k] = P[k] * (uu[k] - H) * sinv
             H = du[k] + qq[k] * H
     # sum the positions' derivatives onto the visemes (pauses and padding are not unknowns)
-    w = prob.widx_t
     ok = w < V
     r = np.broadcast_to(np.arange(R)[None, :], w.shape)[ok]
     base = r * (2 * V) + w[ok]
