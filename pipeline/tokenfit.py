@@ -441,11 +441,23 @@ def synthetic_utterances(n_utterances: int, consonants, vowels, I: dict, D: dict
         kinds.append("pause")
         pos = np.array([i for i, kd in enumerate(kinds) if kd != "pause"], int)
         t = {"pos": pos, "viseme": [chain[i] for i in pos], "role": [kinds[i] for i in pos]}
+        from pipeline.tokens import chain_contexts
+
+        ctx = chain_contexts(kinds)
+        for side in ("left", "right"):
+            m = ctx[side][pos]
+            other = [chain[j] if j >= 0 else "" for j in m]
+            t[f"{side}_vowel"] = [o if k == "C" else "" for o, k in zip(other, t["role"])]
+            t[f"{side}_consonant"] = [o if k == "V" else "" for o, k in zip(other, t["role"])]
+            t[f"dist_{side}"] = ctx[f"dist_{side}"][pos]
+        start = np.arange(len(chain)) * 0.1  # 100 ms per viseme
+        t["start_s"], t["end_s"] = start[pos], start[pos] + 0.1
         for p in params:
             fit = ChainFit(p, visemes, np.asarray(I[p], float), np.asarray(D[p], float), 0, 0,
                            0, 0, 0, np.ones(len(visemes), bool), None, None, None, None, True)
             T = predict_chain(chain, visemes, fit)[pos]
             t[f"value_{p}"] = T + noise * rng.standard_normal(T.size)
             t[f"true_{p}"] = T
-        utts.append({"utterance": f"u{k:04d}", "chain": chain, "kind": kinds, "tokens": t})
+        utts.append({"utterance": f"u{k:04d}", "chain": chain, "kind": kinds, "tokens": t,
+                     "start_s": start, "end_s": start + 0.1})
     return utts
