@@ -9,7 +9,8 @@ pause after a phrase of 12 or more now and then (the fit's window reaches the pa
 1000 utterances fitted in <= 10 s wall on 2 cores (``--jobs`` processes, one parameter each),
 and the cost per token flat from 100 to 1000 utterances: the ratio of the two per-token costs
 is printed (the 100-utterance run is the baseline of the same run). The machine is a shared
-VM: a fixed pure-Python loop is timed before and after (about 0.2 s on an idle core).
+VM: the workflow benchmark's fixed pure-Python loop is timed before and after (its usual pace
+on this machine, idle, is 1.2 s).
 """
 
 from __future__ import annotations
@@ -30,13 +31,8 @@ from pipeline.inventory import PARAMETERS  # noqa: E402
 from pipeline.phonesets import load_phoneset  # noqa: E402
 from pipeline.tokenfit import fit_all, synthetic_utterances  # noqa: E402
 
-
-def machine_speed_s() -> float:
-    t = time.perf_counter()
-    x = 0
-    for i in range(2_000_000):
-        x += i
-    return time.perf_counter() - t
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_workflow import machine_speed_s  # noqa: E402  (the same loop as every benchmark)
 
 
 def main(argv=None) -> int:
