@@ -968,6 +968,13 @@ def _gallery(s: SpeakerData) -> dict | None:
 #: The sections of every speaker, in page order. To add one: write its template in
 #: pipeline/reporting/templates/, a function SpeakerData -> context dict in a module of its
 #: own, and append a Section here (docs/REPORT.md).
+def _tokens(s: SpeakerData) -> dict | None:
+    from pipeline.reporting.tokenreport import token_section_html
+
+    html_ = token_section_html(s.derived, s.reports, s.speaker)
+    return {"html": Markup(html_)} if html_ else None
+
+
 def _setup(s: SpeakerData) -> dict:
     from pipeline.reporting.speaker_setup import speaker_setup, speaker_setup_html
 
@@ -984,6 +991,7 @@ SPEAKER_SECTIONS = [
     Section("predictions.html.j2", "Measured vs predicted targets", _predictions),
     Section("evaluation.html.j2", "Evaluation",
             lambda s: evaluation_context(s.derived, s.reports, s.speaker)),
+    Section("fragment.html.j2", "", _tokens),
     Section("pca.html.j2", "Beyond the seed: principal components of the coil data",
             lambda s: s.pca),
     Section("lip_protrusion.html.j2",

@@ -41,6 +41,16 @@ def targets_of(params: dict, segs: dict, opts: dict, source: str = ""):
                        source=source,
                        lipw_core_fraction=float(opts["lipw_core_fraction"]),
                        core_fraction=float(opts["core_fraction"]))
+    if mode == "all":
+        # every labelled utterance: the tokens' chain and contexts (pipeline/tokens.py)
+        from pipeline.tokens import token_columns
+
+        cols, chain = token_columns(table, rows)
+        out.update(cols)
+        out.update(chain)
+        attrs["phones"] = sattrs.get("phones", "")
+        attrs["unmapped"] = sattrs.get("unmapped", [])
+        attrs["n_tokens"] = int((cols["token"] >= 0).sum())
     return out, attrs
 
 
