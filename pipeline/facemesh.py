@@ -32,7 +32,11 @@ PRESENCE_MIN = 0.5
 DARK_QUANTILE = 0.1                           # of the profile from the middle to the corner
 EDGE_LEVEL = 0.4                             # of the dark-to-skin contrast
 CORNER_ZONE = 0.18                           # of the width: where the dark level is taken
-MAX_REFINE_SHIFT = 0.25                      # of the mesh width
+MAX_MESH_DISAGREE = 0.15                     # of the mesh width: a refinement farther is rejected
+REJECTED_CONFIDENCE = 0.1                    # a rejected corner's confidence (below min_confidence)
+LIP_LEVEL = 0.2                              # of the lip-to-skin a* contrast: where the lips end
+MIN_LIP_CONTRAST = 4.0                       # a* units; below, colour does not bound a corner
+LINE_INSIDE = 0.04                           # of the width: where a corner's height is taken
 SETTLE_PASSES = 4                            # mesh passes on a fresh face box, at most
 SETTLE_PX = 0.5                              # settled: the crop moves less than this
 ROI_SCALE = 1.5                              # crop side / landmark extent, as MediaPipe does
@@ -157,54 +161,149 @@ def _band_profile(gray_f32: np.ndarray, origin, axis, normal, u_px: np.ndarray,
 
 
 def refine_corners(image: np.ndarray, left_px, right_px, iterations: int = 3,
-                   start_px=None) -> tuple[np.ndarray, float]:
-    """Refine two rough mouth corners from the image; returns ((2, 2) px, confidence 0..1).
+                   detail: bool = False):
+    """Refine two rough mouth corners from the image; returns ((2, 2) px, confidence 0..1),
+    or with ``detail`` also a dict of per-corner flags.
 
-    ``image``: grey, or BGR (then only the mouth patch is converted).
-    ``left_px``/``right_px``: rough corners (x, y) px, e.g. mesh points 61 and 291. The search
-    windows are re-centred on the refined corners a few times, so that the result depends on
-    the image and not on where the rough corners were. Where a corner cannot be refined (no
-    contrast) the rough one is kept and the confidence drops. ``start_px`` (2, 2): where the
-    first pass looks (e.g. the previous frame's answer moved with the mesh); the rough corners
-    still bound how far a refinement may go.
+    ``image``: grey, or BGR (then the lip colour bounds the corners as well).
+    ``left_px``/``right_px``: rough corners (x, y) px, e.g. mesh points 61 and 291. The answer
+    depends on the image and these corners only (no earlier frame): the dark line between the
+    lips is followed outwards to its end (the search windows re-centred on the answer a few
+    times); on a colour image the corner may not lie beyond where the lip colour (CIELAB a*,
+    red against skin) ends, since a dark line that continues past the red is a crease, a
+    moustache or a shadow; the corner's height is then put on the lip line. A corner farther
+    than ``MAX_MESH_DISAGREE`` x the rough width from its rough corner is rejected: the rough
+    corner is returned for it and the confidence is ``REJECTED_CONFIDENCE`` (below the
+    tracker's ``min_confidence``: such a frame is not a valid measurement). Where a corner
+    cannot be refined (no contrast) the rough one is kept and the confidence is 0.
+
+    ``detail`` flags (bool per corner): ``rejected``, ``colour_bound`` (the lip colour ended
+    before the dark line and set the corner), ``colour_contrast`` (a* lip minus skin).
     """
     import cv2
 
     rough = np.stack([np.asarray(left_px, float), np.asarray(right_px, float)])
+    info = {"rejected": np.zeros(2, bool), "colour_bound": np.zeros(2, bool),
+            "colour_contrast": np.full(2, np.nan)}
     w_rough = float(np.hypot(*(rough[1] - rough[0])))
     if not np.isfinite(w_rough) or w_rough < 6:
-        return rough, 0.0
+        return (rough, 0.0, info) if detail else (rough, 0.0)
     # one smoothed patch for all passes, large enough for any window a pass can look at;
     # sub-pixel work needs a little smoothing: noise must not decide the crossing
-    reach = (0.9 + MAX_REFINE_SHIFT) * w_rough
+    reach = (0.9 + MAX_MESH_DISAGREE) * w_rough
     lo = np.floor(rough.min(0) - reach).astype(int).clip(0)
     hi = np.ceil(rough.max(0) + reach).astype(int) + 1
     hi = np.minimum(hi, [image.shape[1], image.shape[0]])
     patch = image[lo[1]:hi[1], lo[0]:hi[0]]
+    red = None
     if patch.ndim == 3:
+        red = cv2.cvtColor(patch, cv2.COLOR_BGR2LAB)[..., 1].astype(np.float32)
+        red = cv2.GaussianBlur(red, (0, 0), 0.8)
         patch = cv2.cvtColor(patch, cv2.COLOR_BGR2GRAY)
-    patch = patch.astype(np.float32)
-    patch = cv2.GaussianBlur(patch, (0, 0), 0.8)
+    patch = cv2.GaussianBlur(patch.astype(np.float32), (0, 0), 0.8)
     rough_p = rough - lo
-    c = rough_p.copy() if start_px is None else np.asarray(start_px, float) - lo
+    c = rough_p.copy()
     conf = 0.0
     for _ in range(max(1, iterations)):
         c_new, conf = _refine_once(patch, c[0], c[1])
         if conf <= 0.0:
             break
-        # the mesh is off by a fraction of a width change, never by a large part of the mouth:
-        # a refinement that wanders farther has followed a crease or a shadow
-        shift = c_new - rough_p
-        lim = MAX_REFINE_SHIFT * w_rough
-        norm = np.hypot(shift[:, 0], shift[:, 1])
-        if (norm > lim).any():
-            conf *= 0.5
-            c_new = rough_p + shift * np.minimum(1.0, lim / np.maximum(norm, 1e-9))[:, None]
         done = np.abs(c_new - c).max() < 0.1
         c = c_new
         if done:
             break
-    return c + lo, conf
+    if conf > 0.0:
+        if red is not None:
+            c = _bound_by_lip_colour(red, c, rough_p, info)
+        c = _onto_lip_line(patch, c, rough_p)
+        shift = np.hypot(*(c - rough_p).T)
+        info["rejected"] = shift > MAX_MESH_DISAGREE * w_rough
+        if info["rejected"].any():
+            c = np.where(info["rejected"][:, None], rough_p, c)
+            conf = REJECTED_CONFIDENCE
+    out = c + lo
+    return (out, conf, info) if detail else (out, conf)
+
+
+def _mouth_frame(rough):
+    """Centre, unit axis (left -> right), unit normal and width of two rough corners."""
+    d = rough[1] - rough[0]
+    width = float(np.hypot(d[0], d[1]))
+    axis = d / width
+    return (rough[0] + rough[1]) / 2.0, axis, np.array([-axis[1], axis[0]]), width
+
+
+def _bound_by_lip_colour(red, corners, rough, info):
+    """Move a corner inwards to where the lip colour ends, if the dark line runs past it.
+
+    Along the rough mouth axis, per position the 90th percentile of a* across a band of
+    +-max(2 px, 8 % of the width); the lip level is the median over 30-42 % of the width out
+    from the centre (lip near the corner, not the middle of an open mouth), the skin level the
+    median beyond 62 %; the colour ends where the profile, going outwards from the lip zone,
+    first falls below LIP_LEVEL of the way from skin to lip (the red tapers into the corner:
+    at a higher level the crossing fell inside the corners marked by eye).
+    """
+    centre, axis, normal, width = _mouth_frame(rough)
+    half = max(2.0, 0.08 * width)
+    u = np.arange(0.25 * width, 0.8 * width, 0.25)
+    v = np.arange(-half, half + 1e-9, 0.5)
+    out = corners.copy()
+    inner = (u > 0.3 * width) & (u < 0.42 * width)
+    outer = u > 0.62 * width
+    first = int(np.argmax(inner))
+    for k, sign in ((0, -1.0), (1, 1.0)):
+        prof = _row_quantile(_sample(red, centre, sign * axis, normal, u, v).T, 0.9)
+        lip, skin = float(np.median(prof[inner])), float(np.median(prof[outer]))
+        info["colour_contrast"][k] = lip - skin
+        if lip - skin < MIN_LIP_CONTRAST:
+            continue  # lips and skin alike in colour: the dark line alone decides
+        level = skin + LIP_LEVEL * (lip - skin)
+        below = np.flatnonzero(prof[first:] < level)
+        if below.size == 0:
+            continue
+        i = first + int(below[0])
+        p0, p1 = prof[i - 1], prof[i]
+        frac = 0.0 if p0 == p1 else (p0 - level) / (p0 - p1)
+        u_red = float(u[i - 1] + min(max(frac, 0.0), 1.0) * (u[i] - u[i - 1]))
+        u_dark = float(sign * np.dot(corners[k] - centre, axis))
+        if u_dark > u_red:
+            out[k] = corners[k] - sign * axis * (u_dark - u_red)
+            info["colour_bound"][k] = True
+    return out
+
+
+def _onto_lip_line(grey, corners, rough):
+    """Put each corner's height on the lip line: the darkest point across the mouth (sub-pixel,
+    parabola) just inside the corner. The mesh's corners sit 1-2 px off the line on the GRID
+    clips, and the corner search only moves along the axis through them."""
+    centre, axis, normal, width = _mouth_frame(rough)
+    half = max(2.5, 0.08 * width)
+    v = np.arange(-half, half + 1e-9, 0.25)
+    out = corners.copy()
+    for k, sign in ((0, -1.0), (1, 1.0)):
+        u_c = float(sign * np.dot(corners[k] - centre, axis))
+        v_c = float(np.dot(corners[k] - centre, normal))
+        us = u_c - LINE_INSIDE * width + np.linspace(-1.0, 1.0, 5)
+        origin = centre + normal * v_c
+        prof = _sample(grey, origin, sign * axis, normal, us, v).mean(axis=1)
+        i = int(np.argmin(prof))
+        off = 0.0
+        if 0 < i < v.size - 1:
+            den = prof[i - 1] - 2 * prof[i] + prof[i + 1]
+            if den > 0:
+                off = 0.5 * (prof[i - 1] - prof[i + 1]) / den * (v[1] - v[0])
+        out[k] = corners[k] + normal * (v[i] + off)
+    return out
+
+
+def _sample(img, origin, axis, normal, u_px, v_px):
+    """Bilinear samples of ``img`` at origin + u axis + v normal: array (v, u)."""
+    import cv2
+
+    px = origin[0] + u_px[None, :] * axis[0] + v_px[:, None] * normal[0]
+    py = origin[1] + u_px[None, :] * axis[1] + v_px[:, None] * normal[1]
+    return cv2.remap(img, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE)
 
 
 def _row_quantile(x: np.ndarray, q: float) -> np.ndarray:
@@ -461,10 +560,15 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto",
     ``max_step_px``: how often the net runs (see :func:`_mesh_all`; 1: on every frame); the
     corners are refined from the image on every frame.
 
+    Each frame's corners come from that frame's mesh and image alone (:func:`refine_corners`);
+    only the crop the net looks at follows the previous mesh.
+
     Returns arrays per frame: ``corners_px`` (n,2,2, NaN where not found), ``corners_mesh_px``,
     ``confidence``, ``aperture_px`` (mesh inner-lip distance), ``presence``, ``mesh_run``
     (bool: the net ran on the frame), ``frame_method`` (list of "mesh"/"colour"/""), and
-    ``method`` (what was used for most frames).
+    ``method`` (what was used for most frames), ``refine_rejected`` and ``colour_bound``
+    (n, 2) bool per corner (see :func:`refine_corners`; a frame with a rejected corner keeps
+    the mesh corner and confidence presence x ``REJECTED_CONFIDENCE``).
     """
     import cv2
 
@@ -482,7 +586,8 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto",
     conf = np.zeros(n)
     aper = np.full(n, np.nan)
     fmeth = [""] * n
-    prev_offset = None
+    rejected = np.zeros((n, 2), dtype=bool)
+    colour_bound = np.zeros((n, 2), dtype=bool)
     colour_box = box
     for i, frame in enumerate(frames):
         pts = mesh_pts[i]
@@ -490,19 +595,16 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto",
             colour_box = boxes[i]
         if pts is not None:
             cm = pts[[CORNER_LEFT, CORNER_RIGHT]]
-            # start where the last frame's refinement sat relative to the mesh: the image
-            # changes little between frames, so one or two passes then suffice
-            start = cm + prev_offset if prev_offset is not None else None
-            c, q = refine_corners(frame, cm[0], cm[1], start_px=start)
-            prev_offset = c - cm if q > 0 else None
+            # each frame from its own mesh: the result does not depend on earlier frames
+            c, q, info = refine_corners(frame, cm[0], cm[1], detail=True)
             corners[i], mesh_c[i] = c, cm
-            conf[i] = pres[i] * (0.5 + 0.5 * q)
+            rejected[i], colour_bound[i] = info["rejected"], info["colour_bound"]
+            conf[i] = pres[i] * (q if info["rejected"].any() else 0.5 + 0.5 * q)
             aper[i] = float(np.hypot(*(pts[INNER_LOWER] - pts[INNER_UPPER])))
             fmeth[i] = "mesh"
             lo, hi = pts.min(0), pts.max(0)
             colour_box = (lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1])
             continue
-        prev_offset = None
         if use_colour:
             b = colour_box if colour_box is not None else \
                 detect_face(cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY))
@@ -523,6 +625,8 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto",
         "mesh_run": ran,
         "frame_method": fmeth,
         "method": main,
+        "refine_rejected": rejected,
+        "colour_bound": colour_bound,
     }
 
 
