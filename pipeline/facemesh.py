@@ -32,9 +32,10 @@ PRESENCE_MIN = 0.5
 DARK_QUANTILE = 0.1                           # of the profile from the middle to the corner
 EDGE_LEVEL = 0.4                             # of the dark-to-skin contrast
 CORNER_ZONE = 0.18                           # of the width: where the dark level is taken
-MAX_MESH_DISAGREE = 0.15                     # of the mesh width: a refinement farther is rejected
+MAX_MESH_DISAGREE = 0.3                      # of the mesh width: a refinement farther is rejected
 REJECTED_CONFIDENCE = 0.1                    # a rejected corner's confidence (below min_confidence)
 LIP_LEVEL = 0.2                              # of the lip-to-skin a* contrast: where the lips end
+START_LEVEL = 0.35                           # ... where the second search for the dark line starts
 MIN_LIP_CONTRAST = 4.0                       # a* units; below, colour does not bound a corner
 LINE_INSIDE = 0.04                           # of the width: where a corner's height is taken
 SETTLE_PASSES = 4                            # mesh passes on a fresh face box, at most
@@ -202,19 +203,38 @@ def refine_corners(image: np.ndarray, left_px, right_px, iterations: int = 3,
         patch = cv2.cvtColor(patch, cv2.COLOR_BGR2GRAY)
     patch = cv2.GaussianBlur(patch.astype(np.float32), (0, 0), 0.8)
     rough_p = rough - lo
-    c = rough_p.copy()
-    conf = 0.0
-    for _ in range(max(1, iterations)):
-        c_new, conf = _refine_once(patch, c[0], c[1])
+    starts = [rough_p.copy()]
+    u_red = None
+    if red is not None:
+        # the dark line is searched from the rough corners and from where the lip colour
+        # ends: the mesh follows only half of a width change, and from its corner the search
+        # can lock onto a shadow beyond a narrowed mouth's end
+        u_start, u_red = _lip_colour_end(red, rough_p, info, (START_LEVEL, LIP_LEVEL))
+        centre, axis, _, _ = _mouth_frame(rough_p)
+        if np.isfinite(u_start).any():
+            s = rough_p.copy()
+            for k, sign in ((0, -1.0), (1, 1.0)):
+                if np.isfinite(u_start[k]):
+                    s[k] = centre + sign * axis * u_start[k]
+            starts.append(s)
+    results = [_refine_passes(patch, st, iterations) for st in starts]
+    c, conf = results[0]
+    if len(results) > 1 and results[1][1] > 0.0:
         if conf <= 0.0:
-            break
-        done = np.abs(c_new - c).max() < 0.1
-        c = c_new
-        if done:
-            break
+            c, conf = results[1]
+        else:
+            # per corner, the answer whose end of the dark line is nearer the end of the red
+            c = c.copy()
+            for k, sign in ((0, -1.0), (1, 1.0)):
+                if not np.isfinite(u_start[k]):
+                    continue
+                d = [abs(sign * np.dot(r[0][k] - centre, axis) - u_start[k]) for r in results]
+                if d[1] < d[0]:
+                    c[k] = results[1][0][k]
+            conf = min(conf, results[1][1])
     if conf > 0.0:
-        if red is not None:
-            c = _bound_by_lip_colour(red, c, rough_p, info)
+        if u_red is not None:
+            c = _bound_by_lip_colour(c, rough_p, u_red, info)
         c = _onto_lip_line(patch, c, rough_p)
         shift = np.hypot(*(c - rough_p).T)
         info["rejected"] = shift > MAX_MESH_DISAGREE * w_rough
@@ -225,6 +245,20 @@ def refine_corners(image: np.ndarray, left_px, right_px, iterations: int = 3,
     return (out, conf, info) if detail else (out, conf)
 
 
+def _refine_passes(patch, start, iterations: int):
+    """The dark-line refinement from ``start`` (2, 2), re-centred up to ``iterations`` times."""
+    c, conf = start.copy(), 0.0
+    for _ in range(max(1, iterations)):
+        c_new, conf = _refine_once(patch, c[0], c[1])
+        if conf <= 0.0:
+            break
+        done = np.abs(c_new - c).max() < 0.1
+        c = c_new
+        if done:
+            break
+    return c, conf
+
+
 def _mouth_frame(rough):
     """Centre, unit axis (left -> right), unit normal and width of two rough corners."""
     d = rough[1] - rough[0]
@@ -233,41 +267,57 @@ def _mouth_frame(rough):
     return (rough[0] + rough[1]) / 2.0, axis, np.array([-axis[1], axis[0]]), width
 
 
-def _bound_by_lip_colour(red, corners, rough, info):
-    """Move a corner inwards to where the lip colour ends, if the dark line runs past it.
+def _lip_colour_end(red, rough, info, levels=(LIP_LEVEL,)) -> np.ndarray:
+    """Where the lip colour ends along the rough mouth axis: px from the centre per corner
+    (NaN where lips and skin are alike in colour).
 
-    Along the rough mouth axis, per position the 90th percentile of a* across a band of
-    +-max(2 px, 8 % of the width); the lip level is the median over 30-42 % of the width out
-    from the centre (lip near the corner, not the middle of an open mouth), the skin level the
-    median beyond 62 %; the colour ends where the profile, going outwards from the lip zone,
-    first falls below LIP_LEVEL of the way from skin to lip (the red tapers into the corner:
-    at a higher level the crossing fell inside the corners marked by eye).
+    Per position, the 90th percentile of a* across a band of +-max(2 px, 8 % of the rough
+    width); the lip level is the median over 10-30 % of the width out from the centre of the
+    same percentile across both lips (+-25 % of the width: an open mouth's middle is dark or
+    teeth), the skin level the median beyond 72 % (the rough corners may be a third of the
+    width off); the colour ends where the profile, going outwards from 30 %, first falls
+    below ``level`` of the way from skin to lip; one row of ends (2,) per level.
     """
     centre, axis, normal, width = _mouth_frame(rough)
     half = max(2.0, 0.08 * width)
-    u = np.arange(0.25 * width, 0.8 * width, 0.25)
+    u = np.arange(0.1 * width, 0.9 * width, 0.25)
     v = np.arange(-half, half + 1e-9, 0.5)
-    out = corners.copy()
-    inner = (u > 0.3 * width) & (u < 0.42 * width)
-    outer = u > 0.62 * width
-    first = int(np.argmax(inner))
+    v_wide = np.arange(-max(3.0, 0.25 * width), max(3.0, 0.25 * width) + 1e-9, 0.5)
+    inner = (u > 0.1 * width) & (u < 0.3 * width)
+    outer = u > 0.72 * width
+    first = int(np.flatnonzero(inner)[-1])
+    ends = np.full((len(levels), 2), np.nan)
     for k, sign in ((0, -1.0), (1, 1.0)):
         prof = _row_quantile(_sample(red, centre, sign * axis, normal, u, v).T, 0.9)
-        lip, skin = float(np.median(prof[inner])), float(np.median(prof[outer]))
+        wide = _row_quantile(_sample(red, centre, sign * axis, normal, u[inner], v_wide).T, 0.9)
+        lip, skin = float(np.median(wide)), float(np.median(prof[outer]))
         info["colour_contrast"][k] = lip - skin
         if lip - skin < MIN_LIP_CONTRAST:
-            continue  # lips and skin alike in colour: the dark line alone decides
-        level = skin + LIP_LEVEL * (lip - skin)
-        below = np.flatnonzero(prof[first:] < level)
-        if below.size == 0:
             continue
-        i = first + int(below[0])
-        p0, p1 = prof[i - 1], prof[i]
-        frac = 0.0 if p0 == p1 else (p0 - level) / (p0 - p1)
-        u_red = float(u[i - 1] + min(max(frac, 0.0), 1.0) * (u[i] - u[i - 1]))
+        for j, lev in enumerate(levels):
+            level = skin + lev * (lip - skin)
+            below = np.flatnonzero(prof[first:] < level)
+            if below.size == 0:
+                continue
+            i = first + int(below[0])
+            p0, p1 = prof[i - 1], prof[i]
+            frac = 0.0 if p0 == p1 else (p0 - level) / (p0 - p1)
+            ends[j, k] = float(u[i - 1] + min(max(frac, 0.0), 1.0) * (u[i] - u[i - 1]))
+    return ends
+
+
+def _bound_by_lip_colour(corners, rough, u_red, info):
+    """Move a corner inwards to where the lip colour ends (``u_red``, px from the centre of
+    the rough corners), if the dark line runs past it: there it is a crease, a moustache or
+    a shadow."""
+    centre, axis, _, _ = _mouth_frame(rough)
+    out = corners.copy()
+    for k, sign in ((0, -1.0), (1, 1.0)):
+        if not np.isfinite(u_red[k]):
+            continue
         u_dark = float(sign * np.dot(corners[k] - centre, axis))
-        if u_dark > u_red:
-            out[k] = corners[k] - sign * axis * (u_dark - u_red)
+        if u_dark > u_red[k]:
+            out[k] = corners[k] - sign * axis * (u_dark - u_red[k])
             info["colour_bound"][k] = True
     return out
 
@@ -316,8 +366,10 @@ def _row_quantile(x: np.ndarray, q: float) -> np.ndarray:
     return xs[:, i] + (pos - i) * (xs[:, j] - xs[:, i])
 
 
-def _refine_once(patch: np.ndarray, left_px, right_px) -> tuple[np.ndarray, float]:
-    """One refinement pass of both corners on a smoothed float32 patch (patch px)."""
+def _refine_once(patch: np.ndarray, left_px, right_px,
+                 zone: float = CORNER_ZONE) -> tuple[np.ndarray, float]:
+    """One refinement pass of both corners on a smoothed float32 patch (patch px); the dark
+    level is taken over ``zone`` x the width inside each corner."""
     left = np.asarray(left_px, dtype=float)
     right = np.asarray(right_px, dtype=float)
     d = right - left
@@ -338,7 +390,7 @@ def _refine_once(patch: np.ndarray, left_px, right_px) -> tuple[np.ndarray, floa
     # dark: the darkest part of the mouth near the corner (the line between closed lips,
     # or the shadow at the corner of an open smile whose middle is bright teeth); not the
     # middle of an open mouth, whose depth would make the corner move with the jaw
-    in_inner = (u > u_rough - CORNER_ZONE * width) & (u < u_rough + 0.05 * width)
+    in_inner = (u > u_rough - zone * width) & (u < u_rough + 0.05 * width)
     in_outer = u > u_rough + 0.18 * width
     in_start = u < u_rough + 0.1 * width
     rough = np.stack([left, right])
@@ -351,9 +403,9 @@ def _refine_once(patch: np.ndarray, left_px, right_px) -> tuple[np.ndarray, floa
     # it: the first such crossing outwards from the last dark sample of the mouth, sub-pixel
     level = dark + EDGE_LEVEL * contrast
     below = (prof < level[:, None]) & in_start
-    last_dark = np.where(below.any(axis=1), u.size - 1 - np.argmax(below[:, ::-1], axis=1), 0)
+    first_dark = np.where(below.any(axis=1), np.argmax(below, axis=1), 0)
     idx = np.arange(u.size)
-    above = (prof >= level[:, None]) & (idx >= last_dark[:, None])
+    above = (prof >= level[:, None]) & (idx >= first_dark[:, None])
     out = rough.copy()
     confs = [0.0, 0.0]
     for k, sign in ((0, -1.0), (1, 1.0)):

@@ -13,6 +13,8 @@ import numpy as np
 REST_S = 0.3            # rest at each end of a sweep used for the neutral width
 MAX_GAP_FRAMES = 3      # gaps up to this long are bridged before smoothing
 MIN_OFFSET_CORR = 0.5   # below it the two apertures agree too little to judge the offset
+CLOSED_APERTURE = 0.08  # lips closed: mesh opening at most this fraction of the width
+REST_TOLERANCE = 0.03   # the two rest windows may differ by this fraction of the neutral width
 
 
 def frame_times_s(n_frames: int, fps: float, offset_s: float = 0.0) -> np.ndarray:
@@ -94,13 +96,66 @@ def rest_mask(frame_t_s: np.ndarray, sweep_start_s: float, sweep_end_s: float,
 
 def neutral_width_px(frame_t_s, width_px, sweep_start_s: float, sweep_end_s: float,
                      rest_s: float = REST_S) -> float:
-    """Neutral lip width (px): median width of the rest frames at the sweep's start and end.
+    """Neutral lip width (px): median width of the rest frames at the sweep's start and end,
+    whatever the lips' state (:func:`neutral_rest` without an opening). NaN when no valid
+    frame falls into the rest windows."""
+    return neutral_rest(frame_t_s, width_px, sweep_start_s, sweep_end_s, rest_s)["neutral_px"]
 
-    NaN when no valid frame falls into the rest windows.
+
+def neutral_rest(frame_t_s, width_px, sweep_start_s: float, sweep_end_s: float,
+                 rest_s: float = REST_S, aperture_px=None,
+                 closed_aperture: float = CLOSED_APERTURE,
+                 tolerance: float = REST_TOLERANCE) -> dict:
+    """Neutral lip width from the rest frames of one lip state, and a check of the two rest
+    windows against each other.
+
+    LipW is 0 at neutral (seed 2.1): the lips at rest. Closed and open lips at rest differ in
+    width (the corners move with the jaw), so the neutral width is the median over the rest
+    frames (first and last ``rest_s`` of the sweep, valid widths) with closed lips (opening
+    ``aperture_px`` at most ``closed_aperture`` x the width); with no closed rest frame, over
+    the open ones; without an opening (colour fallback), over all rest frames.
+
+    Returns ``{"neutral_px", "state" (closed/open/any/none), "n", "start_px", "end_px",
+    "closed_px", "open_px", "diff_px", "ok", "reason"}``: ``start_px``/``end_px`` are the
+    medians of the chosen state's frames in each window; ``ok`` is False when both windows
+    have such frames and differ by more than ``tolerance`` x the neutral width (the speaker
+    was not at the same rest at both ends, or the tracker changed its corner there).
     """
+    t = np.asarray(frame_t_s, dtype=float)
     w = np.asarray(width_px, dtype=float)
-    sel = rest_mask(frame_t_s, sweep_start_s, sweep_end_s, rest_s) & np.isfinite(w)
-    return float(np.median(w[sel])) if sel.any() else float("nan")
+    ok_w = np.isfinite(w)
+    start = (t >= sweep_start_s) & (t < sweep_start_s + rest_s) & ok_w
+    end = (t > sweep_end_s - rest_s) & (t <= sweep_end_s) & ok_w
+    rest = start | end
+    nan = float("nan")
+    out = {"neutral_px": nan, "state": "none", "n": 0, "start_px": nan, "end_px": nan,
+           "closed_px": nan, "open_px": nan, "diff_px": nan, "ok": True, "reason": ""}
+    if not rest.any():
+        out["reason"] = "no valid frame in the rest windows"
+        return out
+    med = lambda sel: float(np.median(w[sel])) if sel.any() else nan  # noqa: E731
+    ap = None if aperture_px is None else np.asarray(aperture_px, dtype=float)
+    if ap is None or not np.isfinite(ap[rest]).any():
+        state, sel = "any", rest
+    else:
+        closed = np.isfinite(ap) & (ap <= closed_aperture * np.where(ok_w, w, np.inf))
+        opened = np.isfinite(ap) & ~closed
+        out["closed_px"], out["open_px"] = med(rest & closed), med(rest & opened)
+        state, sel = ("closed", rest & closed) if (rest & closed).any() else \
+            ("open", rest & opened)
+    neutral = med(sel)
+    out.update(neutral_px=neutral, state=state, n=int(sel.sum()), start_px=med(sel & start),
+               end_px=med(sel & end))
+    if np.isfinite(out["start_px"]) and np.isfinite(out["end_px"]):
+        out["diff_px"] = out["end_px"] - out["start_px"]
+        if abs(out["diff_px"]) > tolerance * neutral:
+            out["ok"] = False
+            out["reason"] = (f"rest windows disagree: {out['start_px']:.1f} px at the start, "
+                             f"{out['end_px']:.1f} px at the end ({state} lips; tolerance "
+                             f"{100 * tolerance:g} % of {neutral:.1f} px)")
+    else:
+        out["reason"] = f"{state} lips at rest in one window only"
+    return out
 
 
 def lipw_normalise(width_px, neutral_px: float, max_narrow_px: float, max_spread_px: float,

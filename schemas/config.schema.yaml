@@ -63,6 +63,8 @@ properties:
       max_uncovered_s: {type: number, minimum: 0, default: 0.2, description: sweep time the video may miss at either end}
       mesh_every: {type: integer, minimum: 1, default: 2, description: "face-mesh net on every n-th frame, interpolated between (1: every frame; docs/LIPWIDTH.md)"}
       mesh_max_step_px: {type: number, exclusiveMinimum: 0, default: 1.5, description: "a mouth point moving more than this per frame makes the net run on the skipped frame too"}
+      rest_closed_aperture: {type: number, minimum: 0, default: 0.08, description: "rest frames with a mesh opening up to this fraction of the width count as closed lips (the neutral width's state)"}
+      rest_tolerance: {type: number, minimum: 0, default: 0.03, description: "the two rest windows' widths may differ by this fraction of the neutral width before the sweep is flagged"}
   segments:
     type: object
     additionalProperties: true

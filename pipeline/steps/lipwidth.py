@@ -2,7 +2,9 @@
 
 Reads the session's video for the sweep, tracks the lip corners (``pipeline.facemesh``),
 smooths and times the width (``pipeline.lipwidth``) and writes ``write_stage_h5`` datasets
-``frame_t_s``, ``width_px``, ``width_raw_px``, ``confidence``, ``corners_px``, ``valid``.
+``frame_t_s``, ``width_px``, ``width_raw_px``, ``confidence``, ``corners_px``, ``valid``,
+``aperture_px``, and the tracker's quality per frame: ``corners_mesh_px`` (the face mesh's own
+corners), ``refine_rejected`` and ``colour_bound`` (per corner), ``on_fallback``.
 A sweep without usable video (none listed, missing, unreadable, truncated, shorter than the
 sweep, wrong frame rate, no face) gets a ``missing`` record: the corpus goes on without LipW.
 """
@@ -19,7 +21,8 @@ STAGE = "lipwidth"
 DEFAULTS = {"enabled": True, "method": "auto", "smoothing": "none", "smoothing_window": 5,
             "offset_check": True, "min_confidence": 0.2, "min_found_fraction": 0.5,
             "rest_s": 0.3, "fps_tolerance": 0.01, "max_uncovered_s": 0.2,
-            "mesh_every": 2, "mesh_max_step_px": 1.5}
+            "mesh_every": 2, "mesh_max_step_px": 1.5, "rest_closed_aperture": 0.08,
+            "rest_tolerance": 0.03}
 
 
 class VideoMissing(PipelineError):
@@ -140,9 +143,15 @@ def _measure(frames, sweep, net, video_opts: dict, opts: dict, model_reason: str
     valid = found & same & (conf >= float(opts["min_confidence"]))
     raw_valid = np.where(valid, raw, np.nan)
     width = lipwidth.smooth_width(raw_valid, opts["smoothing"], int(opts["smoothing_window"]))
-    neutral = lipwidth.neutral_width_px(t, width, sweep_start, sweep_end, float(opts["rest_s"]))
+    rest = lipwidth.neutral_rest(t, width, sweep_start, sweep_end, float(opts["rest_s"]),
+                                 aperture_px=res["aperture_px"],
+                                 closed_aperture=float(opts["rest_closed_aperture"]),
+                                 tolerance=float(opts["rest_tolerance"]))
+    neutral = rest["neutral_px"]
     if not np.isfinite(neutral):
         warnings.append("no valid frame in the rest windows: neutral width unknown")
+    elif not rest["ok"]:
+        warnings.append(f"neutral width: {rest['reason']}")
     check = {"done": False}
     if opts["offset_check"]:
         if res["method"] == "mesh" and sweep.has_role("upper_lip") and sweep.has_role("lower_lip"):
@@ -158,6 +167,10 @@ def _measure(frames, sweep, net, video_opts: dict, opts: dict, model_reason: str
                                 f"check video.offset_s")
         else:
             check["reason"] = "needs the mesh method and both lip coils"
+    # frames not measured by the refined mesh corners: the colour fallback, or a refinement
+    # rejected for disagreeing with the mesh (the mesh corner kept, not valid)
+    fallback = found & (np.array([m == "colour" for m in res["frame_method"]], dtype=bool)
+                        | res["refine_rejected"].any(axis=1))
     datasets = {
         "frame_t_s": t,
         "width_px": width,
@@ -166,18 +179,26 @@ def _measure(frames, sweep, net, video_opts: dict, opts: dict, model_reason: str
         "corners_px": res["corners_px"],
         "valid": valid.astype(np.uint8),
         "aperture_px": res["aperture_px"],
+        "corners_mesh_px": res["corners_mesh_px"],
+        "refine_rejected": res["refine_rejected"].astype(np.uint8),
+        "colour_bound": res["colour_bound"].astype(np.uint8),
+        "on_fallback": fallback.astype(np.uint8),
     }
     attrs = {"method": res["method"], "fps": fps, "offset_s": offset_s,
              "neutral_width_px": neutral, "offset_check": check, "warnings": warnings,
              "smoothing": opts["smoothing"], "smoothing_window": int(opts["smoothing_window"]),
              "found_fraction": float(found.mean()), "valid_fraction": float(valid.mean()),
              "n_frames": n, "face_box": video_opts.get("face_box"),
-             "mesh_every": mesh_every}
+             "mesh_every": mesh_every, "neutral_check": rest,
+             "fallback_fraction": float(fallback[found].mean()) if found.any() else 0.0,
+             "rejected_fraction": float(res["refine_rejected"].any(axis=1)[found].mean())
+             if found.any() else 0.0}
     return datasets, attrs
 
 
 UNITS = {"frame_t_s": "s", "width_px": "px", "width_raw_px": "px", "corners_px": "px",
-         "aperture_px": "px", "confidence": "0..1", "valid": "bool"}
+         "aperture_px": "px", "confidence": "0..1", "valid": "bool", "corners_mesh_px": "px",
+         "refine_rejected": "bool", "colour_bound": "bool", "on_fallback": "bool"}
 
 
 def run(args) -> int:
