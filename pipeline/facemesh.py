@@ -36,6 +36,7 @@ MAX_MESH_DISAGREE = 0.3                      # of the mesh width: a refinement f
 REJECTED_CONFIDENCE = 0.1                    # a rejected corner's confidence (below min_confidence)
 LIP_LEVEL = 0.2                              # of the lip-to-skin a* contrast: where the lips end
 START_LEVEL = 0.35                           # ... where the second search for the dark line starts
+BEYOND_RED = 0.1                            # of the width: a dark-line end this far past it is doubtful
 MIN_LIP_CONTRAST = 4.0                       # a* units; below, colour does not bound a corner
 LINE_INSIDE = 0.04                           # of the width: where a corner's height is taken
 SETTLE_PASSES = 4                            # mesh passes on a fresh face box, at most
@@ -223,13 +224,15 @@ def refine_corners(image: np.ndarray, left_px, right_px, iterations: int = 3,
         if conf <= 0.0:
             c, conf = results[1]
         else:
-            # per corner, the answer whose end of the dark line is nearer the end of the red
+            # per corner: the answer from the rough corners, unless it lies well beyond the
+            # red and the other one is nearer the red's end
             c = c.copy()
             for k, sign in ((0, -1.0), (1, 1.0)):
                 if not np.isfinite(u_start[k]):
                     continue
-                d = [abs(sign * np.dot(r[0][k] - centre, axis) - u_start[k]) for r in results]
-                if d[1] < d[0]:
+                u = [sign * np.dot(r[0][k] - centre, axis) for r in results]
+                if u[0] - u_start[k] > BEYOND_RED * w_rough and \
+                        abs(u[1] - u_start[k]) < abs(u[0] - u_start[k]):
                     c[k] = results[1][0][k]
             conf = min(conf, results[1][1])
     if conf > 0.0:
@@ -327,7 +330,8 @@ def _onto_lip_line(grey, corners, rough):
     parabola) just inside the corner. The mesh's corners sit 1-2 px off the line on the GRID
     clips, and the corner search only moves along the axis through them."""
     centre, axis, normal, width = _mouth_frame(rough)
-    half = max(2.5, 0.08 * width)
+    # a narrow search: a moustache or a shadow a few px above or below must not win
+    half = 2.0 + 0.02 * width
     v = np.arange(-half, half + 1e-9, 0.25)
     out = corners.copy()
     for k, sign in ((0, -1.0), (1, 1.0)):

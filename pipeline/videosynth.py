@@ -157,24 +157,114 @@ def _jaw_shift(roi: np.ndarray, jaw_px: float, origin_y: float) -> np.ndarray:
     return cv2.remap(roi, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
-def render_frame(width_px: float, open_px: float, jaw_px: float, noise=None) -> np.ndarray:
-    """One BGR uint8 frame with the mouth of the given corner distance and opening (px)."""
+#: faces the tracker finds hard, drawn on request (:func:`render_frame`'s ``hard``)
+HARD_CASES = ("moustache", "beard", "dark_skin", "creases", "lighting")
+#: skin tone of ``dark_skin`` (BGR gain on the whole face, lips included)
+_DARK_SKIN_GAIN = np.array([0.40, 0.45, 0.55], np.float32)
+_HAIR_BGR = np.array([30, 34, 40], np.float32)
+
+
+def _hair_band(roi: np.ndarray, origin_px, rng_seed: int = 7) -> None:
+    """A moustache: a dark, textured band over the upper lip whose ends hang down to the
+    corners' height 2-14 px beyond the neutral corners (in the face, not moving with the
+    mouth: a wide mouth's corners end up under it)."""
+    h, w = roi.shape[:2]
+    x = np.arange(w, dtype=np.float32) + origin_px[0] - MOUTH_CX_PX
+    y = np.arange(h, dtype=np.float32)[:, None] + origin_px[1] - MOUTH_CY_PX
+    half = NEUTRAL_WIDTH_PX / 2.0
+    top = -UPPER_LIP_PX - 9.0 + 0.0 * x
+    # the band's lower edge: just above the upper lip in the middle, down to the corners'
+    # height at the sides
+    bottom = np.where(np.abs(x) < half - 4, -UPPER_LIP_PX - 1.0,
+                      -UPPER_LIP_PX - 1.0 + (UPPER_LIP_PX + 0.5)
+                      * np.clip((np.abs(x) - half + 4) / 8.0, 0, 1))
+    inside = (y >= top[None, :]) & (y <= bottom[None, :]) & (np.abs(x) < half + 14)[None, :]
+    tex = np.random.default_rng(rng_seed).uniform(0.55, 1.0, (h, w)).astype(np.float32)
+    a = (inside * tex)[..., None]
+    roi *= 1.0 - a
+    roi += a * _HAIR_BGR
+
+
+def _beard_shadow(roi: np.ndarray, origin_px) -> None:
+    """Stubble shadow: the skin all around the mouth (upper lip, cheeks beside the corners,
+    chin) darkened and greyed, soft edges; the lips are drawn over it."""
     import cv2
 
+    h, w = roi.shape[:2]
+    x = np.arange(w, dtype=np.float32) + origin_px[0] - MOUTH_CX_PX
+    y = np.arange(h, dtype=np.float32)[:, None] + origin_px[1] - MOUTH_CY_PX
+    m = np.broadcast_to((y > -UPPER_LIP_PX - 8.0), (h, w)).astype(np.float32) + 0.0 * x
+    # back to none at the drawn region's edges
+    yy, xx = np.arange(h, dtype=np.float32), np.arange(w, dtype=np.float32)
+    m *= np.clip(np.minimum(yy, h - 1 - yy) / 15.0, 0, 1)[:, None] \
+        * np.clip(np.minimum(xx, w - 1 - xx) / 15.0, 0, 1)[None, :]
+    m = cv2.GaussianBlur(m, (0, 0), 3.0)[..., None]
+    grey = roi.mean(axis=2, keepdims=True)
+    shadow = 0.6 * (0.5 * roi + 0.5 * grey) + np.array([8, 6, 2], np.float32)
+    roi[:] = roi * (1.0 - 0.8 * m) + shadow * 0.8 * m
+
+
+def _creases(roi: np.ndarray, width_px: float, origin_px) -> None:
+    """Short dark creases continuing the line between closed lips beyond each corner (1.5 px
+    gap, 9 px long, curving down): the skin folds beside a commissure, shadowed skin (the
+    skin's own colour at 45 %)."""
+    cx = MOUTH_CX_PX - origin_px[0]
+    cy = MOUTH_CY_PX - origin_px[1]
+    t = np.linspace(0.0, 1.0, 12)
+    for sign in (-1.0, 1.0):
+        x = cx + sign * (width_px / 2.0 + 1.5 + 9.0 * t)
+        y = cy + 0.3 + 3.0 * t ** 2
+        line = np.stack([x, y], 1)
+        poly = np.concatenate([line + [0, -0.6], line[::-1] + [0, 0.6]])
+        skin = roi[int(round(cy)) + 4, int(round(cx + sign * (width_px / 2.0 + 6.0)))]
+        _fill(roi, poly, skin * 0.45, alpha=0.85)
+
+
+def render_frame(width_px: float, open_px: float, jaw_px: float, noise=None,
+                 hard=()) -> np.ndarray:
+    """One BGR uint8 frame with the mouth of the given corner distance and opening (px).
+
+    ``hard``: any of :data:`HARD_CASES`: a moustache band above the lips whose ends hang down
+    beside the corners, a beard shadow around the mouth, darker skin (the whole face and the
+    lips, :data:`_DARK_SKIN_GAIN`), creases continuing the lip line beside closed lips
+    (opening < 2 px), a lighting gradient across the face (x0.55 at the image's left edge to
+    x1.25 at its right). The corners stay exactly at centre +- width/2."""
+    import cv2
+
+    unknown = set(hard) - set(HARD_CASES)
+    if unknown:
+        raise ValueError(f"hard cases {sorted(unknown)}: expected some of {HARD_CASES}")
     frame = base_face().copy()
     x0, y0, x1, y1 = _ROI
+    origin = (float(x0), float(y0))
     roi = _jaw_shift(frame[y0:y1, x0:x1], jaw_px, float(y0)).astype(np.float32)
-    render_mouth(roi, width_px, open_px, jaw_px, origin_px=(float(x0), float(y0)))
+    if "beard" in hard:
+        _beard_shadow(roi, origin)
+    if "moustache" in hard:
+        _hair_band(roi, origin)
+    render_mouth(roi, width_px, open_px, jaw_px, origin_px=origin)
+    if "creases" in hard and open_px < 2.0:
+        _creases(roi, width_px, origin)
     roi = cv2.GaussianBlur(roi, (0, 0), 0.7)
-    if noise is not None:
-        roi += noise[y0:y1, x0:x1]
     frame[y0:y1, x0:x1] = np.clip(roi, 0, 255).astype(np.uint8)
+    if "dark_skin" in hard or "lighting" in hard:
+        f = frame.astype(np.float32)
+        if "dark_skin" in hard:
+            f *= _DARK_SKIN_GAIN
+        if "lighting" in hard:
+            f *= np.linspace(0.55, 1.25, FRAME_W_PX, dtype=np.float32)[None, :, None]
+        frame = np.clip(f, 0, 255).astype(np.uint8)
+    if noise is not None:
+        f = frame[y0:y1, x0:x1].astype(np.float32) + noise[y0:y1, x0:x1]
+        frame[y0:y1, x0:x1] = np.clip(f, 0, 255).astype(np.uint8)
     return frame
 
 
-def write_demo_video(out_path, frame_t_s, lipw, ljawh, liph, seed: int = 0) -> np.ndarray:
+def write_demo_video(out_path, frame_t_s, lipw, ljawh, liph, seed: int = 0,
+                     hard=()) -> np.ndarray:
     """Write a 25 fps frontal MJPG video (360x288) of the virtual speaker; return the
-    ground-truth lip-corner distance in px per frame.
+    ground-truth lip-corner distance in px per frame. ``hard``: hard cases drawn in every
+    frame (:func:`render_frame`).
 
     ``frame_t_s``: frame times (s), one per frame (only their number is used: the video's
     frame rate is 25 fps); ``lipw``, ``ljawh``, ``liph``: normalised parameters at those times.
@@ -205,7 +295,7 @@ def write_demo_video(out_path, frame_t_s, lipw, ljawh, liph, seed: int = 0) -> n
             raise RuntimeError(f"OpenCV cannot write MJPG video to {tmp}")
         try:
             for i in range(n):
-                vw.write(render_frame(width[i], opening[i], jaw[i], noises[order[i]]))
+                vw.write(render_frame(width[i], opening[i], jaw[i], noises[order[i]], hard))
         finally:
             vw.release()
     return width
