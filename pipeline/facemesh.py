@@ -36,7 +36,8 @@ MAX_MESH_DISAGREE = 0.3                      # of the mesh width: a refinement f
 REJECTED_CONFIDENCE = 0.1                    # a rejected corner's confidence (below min_confidence)
 LIP_LEVEL = 0.2                              # of the lip-to-skin a* contrast: where the lips end
 START_LEVEL = 0.35                           # ... where the second search for the dark line starts
-BEYOND_RED = 0.1                            # of the width: a dark-line end this far past it is doubtful
+RED_MARGIN = 0.0                             # of the width: how far past the red a corner may lie
+BEYOND_RED = 0.05                           # of the width: a dark-line end this far past it is doubtful
 MIN_LIP_CONTRAST = 4.0                       # a* units; below, colour does not bound a corner
 LINE_INSIDE = 0.04                           # of the width: where a corner's height is taken
 SETTLE_PASSES = 4                            # mesh passes on a fresh face box, at most
@@ -313,14 +314,15 @@ def _bound_by_lip_colour(corners, rough, u_red, info):
     """Move a corner inwards to where the lip colour ends (``u_red``, px from the centre of
     the rough corners), if the dark line runs past it: there it is a crease, a moustache or
     a shadow."""
-    centre, axis, _, _ = _mouth_frame(rough)
+    centre, axis, _, width = _mouth_frame(rough)
     out = corners.copy()
     for k, sign in ((0, -1.0), (1, 1.0)):
         if not np.isfinite(u_red[k]):
             continue
         u_dark = float(sign * np.dot(corners[k] - centre, axis))
-        if u_dark > u_red[k]:
-            out[k] = corners[k] - sign * axis * (u_dark - u_red[k])
+        u_max = u_red[k] + RED_MARGIN * width
+        if u_dark > u_max:
+            out[k] = corners[k] - sign * axis * (u_dark - u_max)
             info["colour_bound"][k] = True
     return out
 
