@@ -11,6 +11,9 @@ Measures, single-threaded, frames per second of
   way): CPU s per sweep (goal <= 0.18 s with one thread) and real time factor, with one cv2
   thread and with cv2's default thread pool,
 and prints each with its ratio to the baseline. Goal: tracker >= 200 frames/s/core.
+The previous tracker (``pipeline/facemesh.py`` at ``--baseline-ref``, read from git: each
+frame's refinement started from the last frame's answer, no lip-colour bound) is timed in the
+same run on the same frames, and the new tracker's ratio to it printed.
 Decoding is outside the timed loops of the tracker (the same for every method).
 """
 
@@ -38,6 +41,51 @@ from pipeline import facemesh, videosynth  # noqa: E402
 from pipeline.steps.fetch_model import ensure_model  # noqa: E402
 
 GRID = ROOT.parent / "shared" / "data" / "real" / "video" / "grid"
+#: the last commit with the history-dependent tracker
+BASELINE_REF = "9c4b0bc"
+SERVER_WAIT_S = 180.0
+
+
+def load_previous_tracker(ref: str):
+    """``pipeline/facemesh.py`` as of git ``ref``, imported as a separate module; None (and
+    the reason) when git or the commit is not there."""
+    import importlib.util
+
+    try:
+        src = subprocess.run(["git", "-C", str(ROOT), "show", f"{ref}:pipeline/facemesh.py"],
+                             capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError) as e:
+        return None, f"git show {ref}:pipeline/facemesh.py failed: {e}"
+    tmp = Path(tempfile.mkdtemp()) / "facemesh_previous.py"
+    tmp.write_text(src)
+    spec = importlib.util.spec_from_file_location("facemesh_previous", tmp)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod, ""
+
+
+def wait_for_server(sock: Path, server: subprocess.Popen, timeout_s: float = SERVER_WAIT_S):
+    """Wait until the fork server accepts connections on ``sock``; RuntimeError with the
+    reason when it exits first or does not answer within ``timeout_s`` (a busy machine took
+    34 s to start it)."""
+    import socket
+
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        if server.poll() is not None:
+            raise RuntimeError(f"fork server exited with code {server.returncode} before "
+                               f"listening on {sock}")
+        if sock.exists():
+            s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            try:
+                s.connect(str(sock))
+                return time.monotonic() - t0
+            except OSError:
+                pass
+            finally:
+                s.close()
+        time.sleep(0.1)
+    raise RuntimeError(f"fork server not listening on {sock} after {timeout_s:.0f} s")
 
 
 def frames_of(path):
@@ -110,10 +158,7 @@ def step_cpu_per_sweep(session, files, model, out_dir: Path, threads: int | None
     server = subprocess.Popen([sys.executable, "-c", code], cwd=str(ROOT), env=env)
     saved = {fd: os.dup(fd) for fd in (1, 2)}
     try:
-        for _ in range(300):
-            if sock.exists():
-                break
-            time.sleep(0.05)
+        wait_for_server(sock, server)
         os.environ["MASSY_JOB_TIMES"] = str(times)
         null = os.open(os.devnull, os.O_WRONLY)
         os.dup2(null, 1)  # the jobs' logs
@@ -141,6 +186,8 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--model", type=Path, default=ROOT / "resources" / "face_landmark.tflite")
     ap.add_argument("--sweeps", type=int, default=5, help="demo sweeps for the step figure")
+    ap.add_argument("--baseline-ref", default=BASELINE_REF,
+                    help="git commit of the previous tracker to time in the same run")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     model = ensure_model(args.model)
@@ -186,6 +233,18 @@ def main(argv=None):
         for f in clips_frames:
             facemesh.track_frames(f[:1], net)
 
+    previous, why = load_previous_tracker(args.baseline_ref)
+
+    def per_frame_rate(mod):
+        """Frames/s/core of a tracker module per frame: whole clips minus their first frame
+        (face detection, crop settling)."""
+        whole = best_rate(lambda: [mod.track_frames(f, net) for f in clips_frames], n,
+                          args.repeats)
+        first = len(clips_frames) / best_rate(
+            lambda: [mod.track_frames(f[:1], net) for f in clips_frames], len(clips_frames),
+            args.repeats)
+        return 1.0 / ((n / whole - first) / (n - len(clips_frames)))
+
     def colour():
         for f, tr in zip(clips_frames, tracked):
             c = tr["corners_mesh_px"][0]
@@ -200,6 +259,7 @@ def main(argv=None):
     first = len(clips_frames) / best_rate(tracker_first_frames, len(clips_frames), args.repeats)
     per_frame = (n / trk - first) / (n - len(clips_frames))
     trk_pf = 1.0 / per_frame
+    prev_pf = per_frame_rate(previous) if previous is not None else float("nan")
     col = best_rate(colour, n, args.repeats)
     nd = 250
     t = np.arange(nd) / 25.0
@@ -220,6 +280,12 @@ def main(argv=None):
     print(f"{'tracker per frame (crop+mesh+refine)':38s} {trk_pf:14.0f} {trk_pf / base:10.2f}"
           f"  >= 200  {'met' if trk_pf >= 200 else 'NOT met'}")
     print(f"{'tracker, whole clips (with detection)':38s} {trk:14.0f} {trk / base:10.2f}")
+    if previous is not None:
+        print(f"{'previous tracker per frame (' + args.baseline_ref + ')':38s} {prev_pf:14.0f}"
+              f" {prev_pf / base:10.2f}")
+        print(f"{'tracker / previous tracker':38s} {trk_pf / prev_pf:14.2f}")
+    else:
+        print(f"previous tracker not timed: {why}")
     print(f"{'colour fallback':38s} {col:14.0f} {col / base:10.2f}")
     print(f"{'demo video writing (videosynth)':38s} {syn:14.0f} {syn / base:10.2f}  >= 300"
           f"  {'met' if syn >= 300 else 'NOT met'}")

@@ -1223,6 +1223,11 @@ def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True,
     parts.append(coverage_html(cov, db, qa_links))
     parts.append(sweep_flags_html(sweep_flags(derived, speaker)))
 
+    parts.append(f'<h3 id="lwq-{esc(speaker)}">Lip width quality per sweep</h3>')
+    from pipeline.lipwidth_quality import section as lipwidth_quality
+
+    parts.append(lipwidth_quality(derived, speaker, draw=qa_thumbs)["html"])
+
     parts.append("<h3>Normalisation ranges</h3>")
     parts.append("<p>Raw values (per-sweep parameter units) at the normalised anchors of each "
                  "parameter (seed 2.1); the mapping is piecewise linear through them.</p>")

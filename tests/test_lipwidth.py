@@ -339,3 +339,54 @@ def test_qa_figure_with_targets_and_without(tmp_path, model):
     _qa(tmp_path, session, lw, tmp_path / "absent.h5")
     write_rejected(lw, "lipwidth", "lipwidth: no video", status="missing")
     _qa(tmp_path, session, lw, targets)
+
+
+def test_neutral_width_from_one_lip_state():
+    """Closed lips at rest (opening 0.5 px) are 50 px wide, open ones (8 px) 56 px: the neutral
+    width is the closed lips' alone; the two rest windows agree."""
+    t = lipwidth.frame_times_s(100, 25.0, 0.0)
+    w = np.full(100, 45.0)
+    ap = np.full(100, 10.0)
+    w[:8], ap[:8] = 50.0, 0.5
+    w[-8:], ap[-8:] = 50.4, 0.5
+    w[2:5], ap[2:5] = 56.0, 8.0   # the lips part for a moment at the start
+    r = lipwidth.neutral_rest(t, w, 0.0, 4.0, 0.3, aperture_px=ap)
+    assert r["state"] == "closed" and r["ok"]
+    assert r["neutral_px"] == pytest.approx(50.2, abs=0.21)
+    assert r["open_px"] == pytest.approx(56.0) and r["closed_px"] == pytest.approx(50.2, abs=0.21)
+    # no closed rest frame: the open ones; no opening at all: every rest frame
+    assert lipwidth.neutral_rest(t, w, 0.0, 4.0, aperture_px=np.full(100, 9.0))["state"] == "open"
+    assert lipwidth.neutral_rest(t, w, 0.0, 4.0)["state"] == "any"
+
+
+def test_neutral_check_flags_disagreeing_rest_windows():
+    t = lipwidth.frame_times_s(100, 25.0, 0.0)
+    w = np.full(100, 45.0)
+    ap = np.full(100, 0.5)
+    w[:8], w[-8:] = 50.0, 53.0   # 6 % apart
+    r = lipwidth.neutral_rest(t, w, 0.0, 4.0, aperture_px=ap, tolerance=0.03)
+    assert not r["ok"] and "disagree" in r["reason"]
+    assert r["diff_px"] == pytest.approx(3.0)
+    assert lipwidth.neutral_rest(t, w, 0.0, 4.0, aperture_px=ap, tolerance=0.07)["ok"]
+
+
+def test_step_quality_fields_and_report_section(tmp_path, model):
+    from pipeline.lipwidth_quality import section
+
+    session, sf, gt, t = make_case(tmp_path)
+    out = tmp_path / "derived" / "spk" / "lipwidth" / "s1.h5"
+    out.parent.mkdir(parents=True)
+    data, status = run_step(session, sf, model, out)
+    assert status["status"] == "ok"
+    n = t.size
+    assert data["corners_mesh_px"].shape == (n, 2, 2)
+    assert data["refine_rejected"].shape == (n, 2) and data["colour_bound"].shape == (n, 2)
+    assert data["on_fallback"].shape == (n,)
+    a = data["attrs"]
+    assert a["neutral_check"]["state"] in ("closed", "open") and a["neutral_check"]["ok"]
+    assert 0.0 <= a["fallback_fraction"] <= 1.0 and 0.0 <= a["rejected_fraction"] <= 1.0
+    sec = section(tmp_path / "derived", "spk")
+    assert len(sec["rows"]) == 1 and sec["rows"][0][0] == "s1"
+    assert sec["figure"].startswith("data:image/png;base64,")
+    assert len(sec["frames"]) >= 3 and not sec["notes"]
+    assert "Lip" not in sec["html"][:0] and "<table" in sec["html"]
