@@ -975,6 +975,12 @@ def _tokens(s: SpeakerData) -> dict | None:
     return {"html": Markup(html_)} if html_ else None
 
 
+def _lipwidth_quality(s: SpeakerData) -> dict:
+    from pipeline.reporting.lipwidth_quality import section
+
+    return {"html": Markup(section(s.derived, s.speaker, draw=s.qa_thumbs)["html"])}
+
+
 def _setup(s: SpeakerData) -> dict:
     from pipeline.reporting.speaker_setup import speaker_setup, speaker_setup_html
 
@@ -984,6 +990,7 @@ def _setup(s: SpeakerData) -> dict:
 SPEAKER_SECTIONS = [
     Section("fragment.html.j2", "Recording set-up and calibration", _setup, anchor="setup"),
     Section("coverage.html.j2", "Corpus coverage", _coverage, anchor="cov"),
+    Section("fragment.html.j2", "Lip width quality per sweep", _lipwidth_quality, anchor="lwq"),
     Section("normalisation.html.j2", "Normalisation ranges",
             lambda s: {"rows": normalisation_rows(s.norm)}),
     Section("database.html.j2", "Pattern database", _database),

@@ -2,7 +2,9 @@
 
 Reads the session's video for the sweep, tracks the lip corners, smooths and times the width
 (``pipeline.lipwidth.measure``, with ``pipeline.facemesh``) and writes ``write_stage_h5`` datasets
-``frame_t_s``, ``width_px``, ``width_raw_px``, ``confidence``, ``corners_px``, ``valid``.
+``frame_t_s``, ``width_px``, ``width_raw_px``, ``confidence``, ``corners_px``, ``valid``,
+``aperture_px``, and the tracker's quality per frame: ``corners_mesh_px`` (the face mesh's own
+corners), ``refine_rejected`` and ``colour_bound`` (per corner), ``on_fallback``.
 A sweep without usable video (none listed, missing, unreadable, truncated, shorter than the
 sweep, wrong frame rate, no face) gets a ``missing`` record: the corpus goes on without LipW.
 """
@@ -100,7 +102,8 @@ def _image_kind(path) -> str:
 
 
 UNITS = {"frame_t_s": "s", "width_px": "px", "width_raw_px": "px", "corners_px": "px",
-         "aperture_px": "px", "confidence": "0..1", "valid": "bool"}
+         "aperture_px": "px", "confidence": "0..1", "valid": "bool", "corners_mesh_px": "px",
+         "refine_rejected": "bool", "colour_bound": "bool", "on_fallback": "bool"}
 
 
 def run(args) -> int:
