@@ -463,7 +463,8 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto",
 
     Returns arrays per frame: ``corners_px`` (n,2,2, NaN where not found), ``corners_mesh_px``,
     ``confidence``, ``aperture_px`` (mesh inner-lip distance), ``presence``, ``mesh_run``
-    (bool: the net ran on the frame), ``frame_method`` (list of "mesh"/"colour"/""), and
+    (bool: the net ran on the frame), ``frame_method`` (list of "mesh"/"colour"/""),
+    ``landmarks_px`` (n, 468, 2: the mesh points, NaN where the mesh found no face), and
     ``method`` (what was used for most frames).
     """
     import cv2
@@ -514,7 +515,12 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto",
                     fmeth[i] = "colour"
     used = [m for m in fmeth if m]
     main = max(set(used), key=used.count) if used else ""
+    landmarks = np.full((n, 468, 2), np.nan)
+    for i, pts in enumerate(mesh_pts):
+        if pts is not None:
+            landmarks[i] = pts
     return {
+        "landmarks_px": landmarks,
         "corners_px": corners,
         "corners_mesh_px": mesh_c,
         "confidence": conf,

@@ -2,7 +2,8 @@
 
 Reads the session's video for the sweep, tracks the lip corners (``pipeline.facemesh``),
 smooths and times the width (``pipeline.lipwidth``) and writes ``write_stage_h5`` datasets
-``frame_t_s``, ``width_px``, ``width_raw_px``, ``confidence``, ``corners_px``, ``valid``.
+``frame_t_s``, ``width_px``, ``width_raw_px``, ``confidence``, ``corners_px``, ``valid``,
+``aperture_px`` and ``landmarks_px`` (the face mesh per frame).
 A sweep without usable video (none listed, missing, unreadable, truncated, shorter than the
 sweep, wrong frame rate, no face) gets a ``missing`` record: the corpus goes on without LipW.
 """
@@ -166,6 +167,9 @@ def _measure(frames, sweep, net, video_opts: dict, opts: dict, model_reason: str
         "corners_px": res["corners_px"],
         "valid": valid.astype(np.uint8),
         "aperture_px": res["aperture_px"],
+        # the whole mesh per frame, for the face model's displacers (float32: 0.01 px is
+        # far below the mesh's own noise, and it halves the file)
+        "landmarks_px": res["landmarks_px"].astype(np.float32),
     }
     attrs = {"method": res["method"], "fps": fps, "offset_s": offset_s,
              "neutral_width_px": neutral, "offset_check": check, "warnings": warnings,
@@ -177,7 +181,7 @@ def _measure(frames, sweep, net, video_opts: dict, opts: dict, model_reason: str
 
 
 UNITS = {"frame_t_s": "s", "width_px": "px", "width_raw_px": "px", "corners_px": "px",
-         "aperture_px": "px", "confidence": "0..1", "valid": "bool"}
+         "aperture_px": "px", "confidence": "0..1", "valid": "bool", "landmarks_px": "px"}
 
 
 def run(args) -> int:
