@@ -34,6 +34,9 @@ STEPS = {
     "cross-validate": ("pipeline.steps.cross_validate", "held-out errors of the refitted models"),
     "evaluate": ("pipeline.steps.evaluate", "cross-validated errors of both models"),
     "synthesize": ("pipeline.steps.synthesize", "parameter tracks from a phone chain"),
+    "face-model": ("pipeline.steps.face_model", "the speaker's face model (displacers)"),
+    "animate": ("pipeline.steps.animate", "render a phone chain or tracks as a face video"),
+    "face-demo": ("pipeline.steps.face_demo", "render the demo phrases and a pattern sweep"),
     "qa": ("pipeline.steps.qa", "QA plot of one pattern"),
     "report": ("pipeline.steps.report", "the HTML report"),
 }
