@@ -111,3 +111,35 @@ properties:
       hold_fraction_per_param:
         type: object
         additionalProperties: {type: number, minimum: 0, maximum: 1}
+  face:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: the face model's demo videos (rules/face.smk, docs/FACE.md)
+    properties:
+      enabled: {type: boolean, default: true, description: fit the face model and render the demo videos}
+      fps: {type: number, exclusiveMinimum: 0, default: 25}
+      size:
+        type: array
+        items: {type: integer, minimum: 64, multipleOf: 2}
+        minItems: 2
+        maxItems: 2
+        default: [640, 360]
+        description: video width and height, px
+      compare_sweep:
+        type: string
+        default: ""
+        description: pattern sweep whose video the report shows beside its animation; empty = the first pattern sweep of the sheet
+      phrases:
+        type: array
+        description: demo phrases, each a name and MBROLA .pho lines (phone duration_ms)
+        default:
+          - {name: mama-lief, pho: "_ 150\nm 80\na 140\nm 80\na 160\nl 70\ni: 170\nf 90\n_ 150"}
+          - {name: guten-tag, pho: "_ 150\ng 70\nu: 130\nt 60\n@ 80\nn 70\nt 70\na: 180\nk 90\n_ 150"}
+        items:
+          type: object
+          additionalProperties: false
+          required: [name, pho]
+          properties:
+            name: {type: string, pattern: "^[A-Za-z0-9][A-Za-z0-9_-]*$"}
+            pho: {type: string}
