@@ -2,7 +2,7 @@
 
 ``reports/index.html`` is one self-contained file: CSS inline, figures inlined as base64 PNG,
 no scripts, no external URLs; the only links are anchors inside the page and relative links to
-the full-size QA plots beside it. Per speaker:
+the full-size QA plots and the face model's videos beside it. Per speaker:
 
 1. corpus coverage: the 9 x 15 grid of patterns (present / rejected / not recorded), every
    rejected sweep once with the first stage that rejected it and why, and missing lip width as
@@ -15,7 +15,8 @@ the full-size QA plots beside it. Per speaker:
 7. beyond the seed (its section 5): PCA of the corrected coil data vs the six parameters, and
    video lip width vs articulograph lip protrusion;
 8. in demo mode, the check against the ground truth (demo_check.json);
-9. the QA plots as a gallery of thumbnails linking to the full plots.
+9. the face model: its fit's residuals and the demo videos (``pipeline.face_report``);
+10. the QA plots as a gallery of thumbnails linking to the full plots.
 
 Everything may be missing or rejected: a section says what is missing instead of failing.
 """
@@ -1266,6 +1267,10 @@ def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True,
     parts.append(pca_part)
     parts.append("<h3>Beyond the seed: lip width (video) vs lip protrusion (articulograph)</h3>")
     parts.append(lip_part)
+
+    from pipeline.face_report import face_section_html
+
+    parts.append(face_section_html(derived, reports, speaker))
 
     if qa_thumbs:
         parts.append(f"<h3>QA plots ({len(qa_links)})</h3>")

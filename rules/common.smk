@@ -157,6 +157,7 @@ def final_outputs():
             f"{DERIVED}/{spk}/models/dominance_seed.h5",
             f"{DERIVED}/{spk}/evaluation.csv",
         ]
+    out += face_outputs()  # rules/face.smk
     out.append(f"{REPORTS}/index.html")  # its inputs bring every QA plot
     return out
 
@@ -229,6 +230,7 @@ def report_inputs(wildcards):
         "seed_model": [f"{d}/{s}/models/dominance_seed.h5" for s in SPEAKERS],
         "evaluation": [f"{d}/{s}/evaluation.json" for s in SPEAKERS],
     }
+    inp["face"] = face_outputs()  # rules/face.smk
     if DEMO_MODE:
         inp["demo_check"] = [f"{d}/{s}/demo_check.json" for s in SPEAKERS]
     return inp
