@@ -16,7 +16,8 @@ how much of that point's movement six straight lines cannot explain.
 
 Frontal: the mesh of each frame is first brought onto the first usable frame's upper face
 (a similarity transform fitted to landmarks the mouth and jaw do not move: forehead, nose
-bridge, eye corners), so head movement in front of the camera is not taken for articulation.
+bridge, eye corners, smoothed over 2 s), so head movement in front of the camera is not taken
+for articulation.
 The mesh keeps the mouth close to its average shape and reports only about half of a real
 width change (``pipeline.facemesh``); the two mouth-corner landmarks are therefore replaced by
 the lip-width step's refined corners in the frames where those are valid.
@@ -27,6 +28,7 @@ side view is not measured by a coil: it is the upper envelope of the tongue coil
 corpus (the tongue touches the palate in the alveolar, palatal and velar closures), drawn
 ``PALATE_MARGIN_MM`` above it.
 
+The fit is refined once without each point's outlying frames (tracking glitches).
 A parameter that never varies in the data (LipW without video, LLipR without labiodentals) is
 left out of the regression: its displacer is zero and marked not estimable.
 
@@ -62,18 +64,24 @@ MIDSAGITTAL_STEP = 4            # every 4th EMA sample (50 Hz at 200 Hz) enters 
 PALATE_MARGIN_MM = 1.0
 TONGUE_ROLES = ("tongue_tip", "tongue_blade", "tongue_dorsum")
 MIN_FRAMES = 10                 # fewer usable frames: no fit
+ALIGN_WINDOW_FRAMES = 50        # the head-pose alignment is smoothed over 2 s at 25 fps
+OUTLIER_MADS = 4.0              # a point's frame farther than this from its fit is refitted out
 
 
 # ---------------------------------------------------------------------------------------------
 # the regression
 
 
-def fit_displacers(positions, values, params=PARAMETERS, min_frames: int = MIN_FRAMES) -> dict:
+def fit_displacers(positions, values, params=PARAMETERS, min_frames: int = MIN_FRAMES,
+                   robust: bool = True) -> dict:
     """Neutral points and displacers of ``positions`` (n_frames, k, d) on ``values``
     (n_frames, len(params)) normalised parameter values, by linear least squares per point.
 
     A frame enters a point's fit when the point and every estimable parameter are finite in it.
     A parameter is estimable when it varies (std > 1e-6) over the frames where it is finite.
+    ``robust``: a point's frames farther from the fit than ``OUTLIER_MADS`` robust standard
+    deviations above the median distance are left out of that point's second solve (and of
+    its residual; ``n_outliers`` counts them).
     Returns ``neutral`` (k, d), ``displacers`` (P, k, d), ``residual_rms`` (k,) (RMS over the
     frames of the Euclidean error, units of ``positions``), ``motion_rms`` (k,) (RMS distance
     from the point's mean: how much it moves at all), ``n_frames`` (k,), ``estimable`` (P,).
@@ -94,6 +102,7 @@ def fit_displacers(positions, values, params=PARAMETERS, min_frames: int = MIN_F
     res = np.full(k, np.nan)
     motion = np.full(k, np.nan)
     counts = pt_ok.sum(axis=0)
+    dropped = np.zeros(k, dtype=int)
     # points seen in the same frames share one solve (the mesh: all or none per frame)
     patterns: dict = {}
     for j in range(k):
@@ -104,16 +113,30 @@ def fit_displacers(positions, values, params=PARAMETERS, min_frames: int = MIN_F
         Xs = X[rows]
         Ys = Y[rows][:, cols, :].reshape(int(rows.sum()), -1)
         coef, *_ = np.linalg.lstsq(Xs, Ys, rcond=None)
-        fit = Xs @ coef
-        err = (Ys - fit).reshape(-1, len(cols), d)
-        res[cols] = np.sqrt((err ** 2).sum(axis=2).mean(axis=0))
+        err = (Ys - Xs @ coef).reshape(-1, len(cols), d)
+        if robust:
+            # a frame the tracker got wrong for a point (a corner refined onto a crease) would
+            # pull that point's fit: drop it for that point, and solve once more
+            dist = np.sqrt((err ** 2).sum(axis=2))
+            med = np.median(dist, axis=0)
+            mad = 1.4826 * np.median(np.abs(dist - med), axis=0)
+            bad = dist > med + OUTLIER_MADS * np.maximum(mad, 0.05)
+            dropped[cols] = bad.sum(axis=0)
+            for c in np.flatnonzero(bad.any(axis=0)):
+                keep = ~bad[:, c]
+                if keep.sum() > X.shape[1]:
+                    sl = slice(c * d, (c + 1) * d)
+                    coef[:, sl] = np.linalg.lstsq(Xs[keep], Ys[keep, sl], rcond=None)[0]
+            err = (Ys - Xs @ coef).reshape(-1, len(cols), d)
+            err = np.where(bad[..., None], np.nan, err)
+        res[cols] = np.sqrt(np.nanmean((err ** 2).sum(axis=2), axis=0))
         dev = Ys.reshape(-1, len(cols), d) - Ys.reshape(-1, len(cols), d).mean(axis=0)
         motion[cols] = np.sqrt((dev ** 2).sum(axis=2).mean(axis=0))
         coef = coef.reshape(X.shape[1], len(cols), d)
         out_neutral[cols] = coef[0]
         out_disp[np.flatnonzero(est)[:, None], np.array(cols)[None, :]] = coef[1:]
     return {"neutral": out_neutral, "displacers": out_disp, "residual_rms": res,
-            "motion_rms": motion, "n_frames": counts, "estimable": est}
+            "motion_rms": motion, "n_frames": counts, "n_outliers": dropped, "estimable": est}
 
 
 def apply_displacers(neutral, displacers, values, params=PARAMETERS) -> np.ndarray:
@@ -142,19 +165,35 @@ def similarity_to(src, dst):
     return s, R, mu_d - s * R @ mu_s
 
 
-def align_frames(landmarks_px, reference_px=None, rigid=RIGID) -> np.ndarray:
-    """Each frame's mesh (n, 468, 2) moved onto ``reference_px`` (468, 2; default the first
-    complete frame) by the similarity fitted to the ``rigid`` landmarks. NaN frames stay NaN."""
+def align_frames(landmarks_px, reference_px=None, rigid=RIGID,
+                 window_frames: int = ALIGN_WINDOW_FRAMES) -> np.ndarray:
+    """Each frame's mesh (n, 468, 2, frames in time order) moved onto ``reference_px``
+    (468, 2; default the first complete frame) by the similarity fitted to the ``rigid``
+    landmarks, its scale, angle and shift smoothed over ``window_frames`` (moving mean).
+
+    The smoothing is why: the mesh as a whole shifts by up to a pixel with the shape of the
+    mouth (its crop follows the face's extent), while the refined mouth corners are measured
+    in the image and do not; a per-frame alignment would carry that shift onto them. Head
+    movement in front of the camera is slow beside it. NaN frames stay NaN."""
+    from scipy.ndimage import uniform_filter1d
+
     L = np.asarray(landmarks_px, dtype=float)
     out = np.full_like(L, np.nan)
-    ok = np.isfinite(L).all(axis=(1, 2))
-    if not ok.any():
+    ok = np.flatnonzero(np.isfinite(L).all(axis=(1, 2)))
+    if not ok.size:
         return out
-    ref = L[np.flatnonzero(ok)[0]] if reference_px is None else np.asarray(reference_px, float)
+    ref = L[ok[0]] if reference_px is None else np.asarray(reference_px, float)
     idx = list(rigid)
-    for i in np.flatnonzero(ok):
+    par = []
+    for i in ok:
         s, R, t = similarity_to(L[i, idx], ref[idx])
-        out[i] = s * L[i] @ R.T + t
+        par.append([s, np.arctan2(R[1, 0], R[0, 0]), t[0], t[1]])
+    par = np.array(par)
+    if window_frames > 1 and len(par) > 1:
+        par = uniform_filter1d(par, min(int(window_frames), len(par)), axis=0, mode="nearest")
+    for i, (s, a, tx, ty) in zip(ok, par):
+        c, si = np.cos(a), np.sin(a)
+        out[i] = s * L[i] @ np.array([[c, -si], [si, c]]).T + [tx, ty]
     return out
 
 
@@ -344,8 +383,8 @@ def build_frontal(sets: list[dict], params=PARAMETERS) -> dict | None:
         return None
     return {"neutral_px": fit["neutral"], "displacers_px": fit["displacers"],
             "residual_px": fit["residual_rms"], "motion_px": fit["motion_rms"],
-            "n_frames": fit["n_frames"], "estimable": fit["estimable"].astype(np.uint8),
-            "triangles": tessellate(fit["neutral"]),
+            "n_frames": fit["n_frames"], "n_outliers": fit["n_outliers"],
+            "estimable": fit["estimable"].astype(np.uint8), "triangles": tessellate(fit["neutral"]),
             "attrs": {"n_sweeps": len(pts), "n_frames_total": int(len(Y)),
                       "units": "px of the speaker's video, aligned on the upper face"}}
 
@@ -372,7 +411,7 @@ def build_midsagittal(sets: list[dict], params=PARAMETERS) -> dict | None:
     nose = np.nanmedian(np.array(noses), axis=0) if noses else np.array([np.nan, np.nan])
     return {"roles": roles, "neutral_mm": fit["neutral"], "displacers_mm": fit["displacers"],
             "residual_mm": fit["residual_rms"], "motion_mm": fit["motion_rms"],
-            "n_samples": fit["n_frames"], "estimable": fit["estimable"].astype(np.uint8),
+            "n_samples": fit["n_frames"], "n_outliers": fit["n_outliers"], "estimable": fit["estimable"].astype(np.uint8),
             "palate_mm": palate_line(np.concatenate(tongue)), "nose_mm": nose,
             "attrs": {"n_sweeps": len(pts), "sample_step": MIDSAGITTAL_STEP,
                       "units": "mm, head frame (upper incisor at the origin)"}}
