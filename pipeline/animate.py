@@ -368,8 +368,10 @@ def write_video(path, frames, size, fps: float = FPS, audio=None, crf: int = 23)
             cmd += ["-i", str(audio)]
         cmd += ["-map", "0:v:0"] + (["-map", "1:a:0", "-c:a", "aac", "-b:a", "96k",
                                      "-shortest"] if audio is not None else [])
-        # one encoder thread: the workflow gives a render job one core
-        cmd += ["-c:v", "libx264", "-preset", "veryfast", "-crf", str(crf), "-pix_fmt",
+        # one encoder thread: the workflow gives a render job one core; ultrafast: the
+        # encoder then costs less than the drawing (300 vs 230 frames per CPU second), and
+        # flat-shaded drawings stay small (about 6 kB a frame)
+        cmd += ["-c:v", "libx264", "-preset", "ultrafast", "-crf", str(crf), "-pix_fmt",
                 "yuv420p", "-threads", "1", "-movflags", "+faststart", "-f", "mp4", str(tmp)]
         proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stderr=subprocess.PIPE)
         try:
