@@ -186,6 +186,8 @@ def _videos_html(reports, speaker: str) -> str:
                      f"{ph['n_frames']} frames):</p>")
         parts.append('<div class="gallery">' + "".join(
             _video(rel + f, f"{m} model") for m, f in ph["videos"].items()) + "</div>")
+        for n in ph.get("notes", []):
+            parts.append(f'<p class="missing">{esc(n)}</p>')
     r = man.get("render", {})
     if r.get("frames"):
         parts.append(f"<p>Drawing: {r['frames']} frames at {man['size'][0]}x{man['size'][1]}, "

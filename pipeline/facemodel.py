@@ -408,6 +408,12 @@ def build_midsagittal(sets: list[dict], params=PARAMETERS) -> dict | None:
         if s.get("nose_mm") is not None:
             noses.append(s["nose_mm"])
     fit = fit_displacers(np.concatenate(pts), np.concatenate(vals), params)
+    keep = np.isfinite(fit["neutral"]).all(axis=1)  # coils with too few usable samples go
+    if not keep.any():
+        return None
+    roles = [r for r, k in zip(roles, keep) if k]
+    fit = {k: (v[:, keep] if k == "displacers" else v[keep] if k != "estimable" else v)
+           for k, v in fit.items()}
     nose = np.nanmedian(np.array(noses), axis=0) if noses else np.array([np.nan, np.nan])
     return {"roles": roles, "neutral_mm": fit["neutral"], "displacers_mm": fit["displacers"],
             "residual_mm": fit["residual_rms"], "motion_mm": fit["motion_rms"],

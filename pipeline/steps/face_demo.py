@@ -103,6 +103,15 @@ def run(args) -> int:
         write_video(out_dir / name, timer.wrap(renderer, np.asarray(values)), size, fps)
         return name
 
+    def animate(chain, m, name, notes):
+        """Render a chain with model m; bad data (an empty database...) is noted, not fatal."""
+        try:
+            values, _ = chain_values(chain, m, args.db, args.dominance, fps, hold)
+        except (PipelineError, ValueError) as e:
+            notes.append(f"{m} model: {e}")
+            return None
+        return render(values, name)
+
     manifest = {"speaker": args.speaker, "fps": fps, "size": list(size),
                 "frontal": model["frontal"] is not None,
                 "frontal_reason": model["frontal_reason"], "phrases": [], "compare": None}
@@ -110,18 +119,17 @@ def run(args) -> int:
         phones, lines = parse_phone_text(ph["pho"], f"face.phrases[{ph['name']}]")
         chain = viseme_chain(phones, ph["name"], lines)
         rec = {"name": ph["name"], "pho": ph["pho"], "duration_s": chain.duration_s,
-               "n_frames": frame_count(chain.duration_s, fps), "videos": {}}
+               "n_frames": frame_count(chain.duration_s, fps), "videos": {}, "notes": []}
         for m in MODELS:
-            values, _ = chain_values(chain, m, args.db, args.dominance, fps, hold)
-            rec["videos"][m] = render(values, f"{ph['name']}.{m}.mp4")
+            name = animate(chain, m, f"{ph['name']}.{m}.mp4", rec["notes"])
+            if name:
+                rec["videos"][m] = name
         manifest["phrases"].append(rec)
 
     if args.sweep and args.segments is not None:
         cmp = {"sweep": args.sweep, "videos": {}, "notes": []}
         seg, st = read_stage_h5(args.segments)
-        if seg is None or not len(seg.get("phone", [])):
-            cmp["notes"].append(f"no segments: {st.get('reason') or st['status']}")
-        else:
+        if seg is not None:
             video, vopts = _video_of(args.session, args.sweep)
             t_lo, t_hi = -float("inf"), float("inf")
             if video is not None:
@@ -129,14 +137,19 @@ def run(args) -> int:
                 t_lo = float(vopts.get("offset_s", 0.0))
                 t_hi = t_lo + _video_duration_s(video)
             phones, t0 = chain_of_segments(seg, t_lo, t_hi)
+        if seg is None or not phones:
+            cmp["notes"].append(f"no segments: {st.get('reason') or st['status']}" if seg is None
+                                else "no labelled phone inside the recorded video")
+        else:
             chain = viseme_chain(phones, f"segments of {args.sweep}")
             n = frame_count(chain.duration_s, fps)
             cmp.update(pattern=seg["attrs"].get("pattern", ""), t_start_s=t0,
                        t_end_s=t0 + chain.duration_s, n_frames=n,
                        phones=" ".join(p for p, _ in phones))
             for m in MODELS:
-                values, _ = chain_values(chain, m, args.db, args.dominance, fps, hold)
-                cmp["videos"][m] = render(values, f"{args.sweep}.{m}.mp4")
+                name = animate(chain, m, f"{args.sweep}.{m}.mp4", cmp["notes"])
+                if name:
+                    cmp["videos"][m] = name
             par, pst = read_stage_h5(args.parameters) if args.parameters else (None, {})
             if par is not None:
                 vals = normalised_values(par, load_normalisation(args.normalisation))
