@@ -357,3 +357,64 @@ def test_a_browser_plays_the_video(virtual, tmp_path):
                           "--dump-dom", page.as_uri()], capture_output=True, text=True,
                          timeout=120)
     assert '<div id="r">ok 640</div>' in res.stdout, res.stdout[-500:]
+
+
+def test_face_demo_step_renders_phrases_and_a_sweep(virtual, tmp_path):
+    from pipeline.fit import (db_from_model, fit_least_squares, model_from_fits,
+                              problem_from_db, save_model)
+    from pipeline.patterndb import save_pattern_db
+    from tests.test_synth import model
+
+    m = model()
+    db = db_from_model(m.I, m.D, noise=0.005, seed=1)
+    save_pattern_db(tmp_path / "db.h5", db)
+    fits = [fit_least_squares(problem_from_db(db, p), starts=1) for p in PARAMETERS]
+    save_model(tmp_path / "dom.h5", model_from_fits(fits, {"db_sha256": "x"}))
+    face = tmp_path / "face_model.h5"
+    facemodel.save_face_model(face, virtual["model"])
+    files = speaker_without_video(tmp_path, n_sweeps=1)  # parameters and a normalisation
+    write_stage_h5(tmp_path / "seg.h5", "segments",
+                   {"start_s": np.array([0.0, 0.3, 0.4, 0.55, 0.65]),
+                    "end_s": np.array([0.3, 0.4, 0.55, 0.65, 0.9]),
+                    "phone": ["_", "m", "a", "m", "a"]}, {"pattern": "p-a"}, name="s0")
+    out = tmp_path / "face" / "face_demo.json"
+    opts = {"fps": 25, "size": [320, 180], "hold_fraction": 0.6,
+            "phrases": [{"name": "ma", "pho": "_ 100\nm 80\na 200\n_ 100"}]}
+    assert main(["face-demo", "--speaker", "nv", "--face", str(face), "--db",
+                 str(tmp_path / "db.h5"), "--dominance", str(tmp_path / "dom.h5"),
+                 "--normalisation", str(tmp_path / "normalisation.json"), "--sweep", "s0",
+                 "--segments", str(tmp_path / "seg.h5"), "--parameters",
+                 files["parameters"][0], "--out", str(out),
+                 "--options", json.dumps(opts)]) == 0
+    man = json.loads(out.read_text())
+    assert man["phrases"][0]["n_frames"] == 12
+    assert set(man["phrases"][0]["videos"]) == {"dominance", "pattern"}
+    cmp = man["compare"]
+    assert cmp["n_frames"] == frame_count(0.9, 25.0) and cmp["phones"] == "_ m a m a"
+    assert set(cmp["videos"]) == {"dominance", "pattern", "measured-tracks"}
+    assert cmp["notes"] == ["no video recorded for this sweep"]
+    for v in list(cmp["videos"].values()) + list(man["phrases"][0]["videos"].values()):
+        cap = cv2.VideoCapture(str(out.parent / v))
+        assert cap.read()[0] and cap.get(cv2.CAP_PROP_FRAME_WIDTH) == 320
+    assert man["render"]["frames"] == 2 * 12 + 3 * cmp["n_frames"]
+    # and the report's section shows them
+    from pipeline.face_report import _videos_html
+
+    (tmp_path / "rep" / "face" / "nv").mkdir(parents=True)
+    shutil.copy(out, tmp_path / "rep" / "face" / "nv" / "face_demo.json")
+    html = _videos_html(tmp_path / "rep", "nv")
+    assert html.count("<video") == 5 and 'src="face/nv/s0.dominance.mp4"' in html
+
+
+def test_report_section_gives_the_residuals(virtual, tmp_path):
+    from pipeline.face_report import face_section_html, residual_summary
+
+    (tmp_path / "d" / "v").mkdir(parents=True)
+    facemodel.save_face_model(tmp_path / "d" / "v" / "face_model.h5", virtual["model"])
+    html = face_section_html(tmp_path / "d", tmp_path / "r", "v")
+    assert "residual over the 468 landmarks" in html and "tongue_tip" in html
+    assert "data:image/png;base64" in html and "face_demo.json missing" in html
+    summ = residual_summary(virtual["model"])
+    assert 0 < summ["frontal"]["median_px"] < 2.0
+    assert summ["midsagittal"]["tongue_tip"]["residual_mm"] < 0.01  # the geometry is linear
+    assert "face_model.h5 missing" in face_section_html(tmp_path / "d", tmp_path / "r", "x")
