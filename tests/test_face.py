@@ -416,5 +416,6 @@ def test_report_section_gives_the_residuals(virtual, tmp_path):
     assert "data:image/png;base64" in html and "face_demo.json missing" in html
     summ = residual_summary(virtual["model"])
     assert 0 < summ["frontal"]["median_px"] < 2.0
-    assert summ["midsagittal"]["tongue_tip"]["residual_mm"] < 0.01  # the geometry is linear
+    # the jaw rotates: its x swing is what six straight lines miss (about 0.1 mm)
+    assert summ["midsagittal"]["tongue_tip"]["residual_mm"] < 0.3
     assert "face_model.h5 missing" in face_section_html(tmp_path / "d", tmp_path / "r", "x")
