@@ -86,8 +86,12 @@ def _residual_figure(f) -> str | None:
     return uri
 
 
+#: inline: the report's gallery style sizes thumbnails, not videos
+ROW = '<div style="display:flex;flex-wrap:wrap;gap:10px;align-items:flex-end">'
+
+
 def _video(rel: str, label: str, width: int = 320) -> str:
-    return (f'<figure><video controls loop muted preload="metadata" width="{width}" '
+    return (f'<figure style="margin:0;width:auto"><video controls loop muted preload="metadata" width="{width}" '
             f'src="{esc(rel)}"></video><figcaption>{esc(label)}</figcaption></figure>')
 
 
@@ -177,14 +181,14 @@ def _videos_html(reports, speaker: str) -> str:
                 (("measured", "recorded video"), ("measured-tracks", "measured parameters"),
                  ("dominance", "dominance model"), ("pattern", "pattern selection model"))
                 if k in v]
-        parts.append('<div class="gallery">' + "".join(figs) + "</div>")
+        parts.append(ROW + "".join(figs) + "</div>")
         for n in cmp.get("notes", []):
             parts.append(f'<p class="missing">{esc(n)}</p>')
     for ph in man.get("phrases", []):
         pho = " ".join(ln.split()[0] for ln in ph["pho"].splitlines() if ln.split())
         parts.append(f"<p>Phrase {esc(ph['name'])} (/{esc(pho)}/, {_f(ph['duration_s'])} s, "
                      f"{ph['n_frames']} frames):</p>")
-        parts.append('<div class="gallery">' + "".join(
+        parts.append(ROW + "".join(
             _video(rel + f, f"{m} model") for m, f in ph["videos"].items()) + "</div>")
         for n in ph.get("notes", []):
             parts.append(f'<p class="missing">{esc(n)}</p>')
