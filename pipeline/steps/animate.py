@@ -19,7 +19,7 @@ from pipeline.steps._common import add_options_argument, log, parse_options, set
 
 def add_arguments(p):
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--input", help="MBROLA .pho or 'phone duration_ms' lines")
+    src.add_argument("--input", help="MBROLA .pho or 'phone duration_ms' lines; '-' reads stdin")
     src.add_argument("--tracks", type=Path, help="parameter tracks .csv/.tsv (synthesize's)")
     p.add_argument("--model", choices=("pattern", "dominance"), default=None,
                    help="with --input: which articulation model makes the tracks")
@@ -151,7 +151,8 @@ def run(args) -> int:
         else:
             hold = args.hold_fraction if args.hold_fraction is not None \
                 else float(opts.get("hold_fraction", 0.6))
-            chain = read_phone_file(args.input)
+            chain = read_phone_file("<stdin>", sys.stdin.read()) if args.input == "-" \
+                else read_phone_file(args.input)
             values, syn = chain_values(chain, args.model, args.db, args.dominance, fps, hold,
                                        opts.get("abort"))
             for w in syn.warnings:
