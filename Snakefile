@@ -20,6 +20,7 @@ include: "rules/sweeps.smk"
 include: "rules/patterns.smk"
 include: "rules/models.smk"
 include: "rules/tokens.smk"
+include: "rules/face.smk"
 include: "rules/report.smk"
 
 

@@ -382,6 +382,9 @@ def _measure(frames, sweep, net, video_opts: dict, opts: dict, model_reason: str
         "refine_rejected": res["refine_rejected"].astype(np.uint8),
         "colour_bound": res["colour_bound"].astype(np.uint8),
         "on_fallback": fallback.astype(np.uint8),
+        # the whole mesh per frame, for the face model's displacers (float32: 0.01 px is
+        # far below the mesh's own noise, and it halves the file)
+        "landmarks_px": res["landmarks_px"].astype(np.float32),
     }
     attrs = {"method": res["method"], "fps": fps, "offset_s": offset_s,
              "neutral_width_px": neutral, "offset_check": check, "warnings": warnings,
