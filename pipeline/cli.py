@@ -36,6 +36,7 @@ STEPS = {
     "synthesize": ("pipeline.steps.synthesize", "parameter tracks from a phone chain"),
     "qa": ("pipeline.steps.qa", "QA plot of one pattern"),
     "report": ("pipeline.steps.report", "the HTML report"),
+    "viewer": ("pipeline.steps.viewer", "the interactive sweep viewer of one speaker"),
 }
 
 
