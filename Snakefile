@@ -19,6 +19,7 @@ include: "rules/lipwidth.smk"
 include: "rules/sweeps.smk"
 include: "rules/patterns.smk"
 include: "rules/models.smk"
+include: "rules/viewer.smk"
 include: "rules/report.smk"
 
 

@@ -1191,6 +1191,10 @@ def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True,
 
     d = Path(derived) / speaker
     parts = [f'<h2 id="spk-{esc(speaker)}">Speaker {esc(speaker)}</h2>']
+    if (Path(reports) / "viewer" / speaker / "index.html").is_file():
+        parts.append(f'<p class="viewer"><a href="viewer/{esc(speaker)}/index.html">Sweep '
+                     f'viewer</a>: every sweep of {esc(speaker)} (rejected ones with their '
+                     f'reason) with coils, parameters, targets and video on one time cursor.</p>')
     db = None
     if (d / "pattern_db.h5").is_file():
         try:

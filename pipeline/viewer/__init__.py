@@ -94,16 +94,14 @@ def track_tolerance(x, fraction: float = TRACK_TOL_FRACTION) -> float:
 
 
 def rounded(x, decimals: int):
-    """A nested list of ``x`` rounded to ``decimals``, NaN as None (JSON null)."""
+    """A (nested) list of ``x`` rounded to ``decimals``, NaN and inf as None (JSON null)."""
     a = np.round(np.asarray(x, dtype=float), decimals)
-    out = a.tolist()
-
-    def fix(v):
-        if isinstance(v, list):
-            return [fix(u) for u in v]
-        return None if v != v or v in (math.inf, -math.inf) else v
-
-    return fix(out)
+    bad = ~np.isfinite(a)
+    if not bad.any():
+        return a.tolist()
+    o = a.astype(object)
+    o[bad] = None
+    return o.tolist()
 
 
 def decimals_for(x, digits: int = 4) -> int:

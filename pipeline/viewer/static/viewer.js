@@ -2,7 +2,7 @@
    parameter tracks with segments and target frames, the reference rigidity trace and the
    video frame with the lip corners. Plain canvas code, no library. Each sweep's data is a
    script file (data/<sweep>.js) inserted on demand: it calls MassyViewer.receive(name, doc).
-   Pages opened from file:// may not fetch() local files, but may load scripts. */
+   Pages opened from file:// may not fetch local files (Chromium), but may load scripts. */
 (function () {
   'use strict';
 

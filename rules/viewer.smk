@@ -1,0 +1,25 @@
+# The interactive sweep viewer per speaker (reports/viewer/<speaker>/index.html): the page and
+# one data file per sweep, from the per-sweep outputs and the raw video. One job per speaker,
+# not per sweep: Snakemake's cost per job is what every DAG build pays (docs/WORKFLOW.md).
+
+
+rule viewer:
+    input:
+        # every sweep's job, one file each (the step reads the other stages' files beside it)
+        targets=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/targets/{{sweep}}.h5", wc.speaker),
+    output:
+        directory(f"{REPORTS}/viewer/{{speaker}}"),
+    params:
+        session=session_file,
+        derived=DERIVED,
+    conda:
+        "../envs/pipeline.yaml"
+    log:
+        "logs/{speaker}/viewer.log",
+    threads: 2
+    resources:
+        mem_mb=1500,
+        runtime=10,
+    shell:
+        "python -m pipeline viewer --session {params.session:q} --derived {params.derived:q}"
+        " --out {output:q} --threads {threads} > {log:q} 2>&1"
