@@ -195,7 +195,7 @@
   }
 
   function coilMapper(cv, lim) {
-    var m = {l: 42, r: 10, t: 22, b: 30};
+    var m = {l: 42, r: 44, t: 22, b: 30};  // right: room for the labels
     var w = cv.width - m.l - m.r, h = cv.height - m.t - m.b;
     var s = Math.min(w / (lim.x1 - lim.x0), h / (lim.y1 - lim.y0));
     var ox = m.l + (w - s * (lim.x1 - lim.x0)) / 2, oy = m.t + (h - s * (lim.y1 - lim.y0)) / 2;
@@ -454,7 +454,12 @@
     }
     var k = frameAt(t);
     V.frame = k;
-    if (k < 0) { g.fillStyle = '#ddd'; g.fillText('no frame at ' + t.toFixed(3) + ' s', 20, cv.height / 2); return; }
+    if (k < 0) {
+      g.fillStyle = '#ddd';
+      g.fillText('no frame at ' + t.toFixed(3) + ' s: the video covers ' + vd.frame_t_s[0].toFixed(3) +
+        '-' + vd.frame_t_s[vd.n - 1].toFixed(3) + ' s', 20, cv.height / 2);
+      return;
+    }
     var cw = vd.cell[0], ch = vd.cell[1], sx = (k % vd.cols) * cw, sy = Math.floor(k / vd.cols) * ch;
     var s = Math.min(cv.width / cw, (cv.height - 20) / ch), dw = cw * s, dh = ch * s;
     var ox = (cv.width - dw) / 2, oy = 0;
@@ -574,9 +579,10 @@
     $('tracks').addEventListener('mousedown', onPointer);
     $('tracks').addEventListener('mousemove', onPointer);
     var m = /sweep=([^&]+)/.exec(location.hash), first = m ? decodeURIComponent(m[1]) : null;
-    if (!first || !entry(first)) {
+    if (!first || !entry(first)) {  // the first usable pattern sweep, else any
       var ok = INDEX.sweeps.filter(function (e) { return e.status === 'ok'; });
-      first = (ok[0] || INDEX.sweeps[0] || {}).name;
+      var pat = ok.filter(function (e) { return e.kind === 'pattern'; });
+      first = (pat[0] || ok[0] || INDEX.sweeps[0] || {}).name;
     }
     V.wanted = first;
     filter();
