@@ -2,7 +2,7 @@
 scripts/check_report_chromium.py), opened from file:// as a user would, and check it:
 
 1. the page opens and draws its first sweep (time from navigation start, ms);
-2. choosing another sweep changes the coil canvas;
+2. choosing another sweep (the cursor mid-sweep) changes the coil canvas and the video frame;
 3. arrow keys step the cursor one sample each (shift: 10) and change the coil canvas and the
    video frame;
 4. space plays at the chosen speed and space again pauses;
@@ -116,6 +116,9 @@ def run_checks(page_path: str, screenshot: str | None = None, max_open_ms: float
             res["open_wall_ms"] = round(1000 * (time.monotonic() - t0), 1)
             st = p.state()
             res["open_ms"] = round(st["openedMs"], 1)
+            # where the time went: page and script parsed, first sweep's data file run
+            res["script_start_ms"] = round(st["startMs"], 1)
+            res["data_received_ms"] = round(st["receivedMs"], 1)
             res["n_sweeps"] = p.eval("MASSY_VIEWER_INDEX.sweeps.length")
             res["first_sweep"] = st["sweep"]
             ck["opens_in_time"] = res["open_ms"] < max_open_ms
@@ -127,14 +130,19 @@ def run_checks(page_path: str, screenshot: str | None = None, max_open_ms: float
             ok = p.eval("MASSY_VIEWER_INDEX.sweeps.filter(function (e) { return e.status === "
                         "'ok' && e.name !== MassyViewer.state().sweep; }).sort(function (a, b) "
                         "{ return b.video - a.video; }).map(function (e) { return e.name; })")
-            coils0 = p.fingerprint("coils")
+            n = p.state()["n"]
+            p.eval(f"MassyViewer.setIndex({n // 2})")
+            before = {c: p.fingerprint(c) for c in ("coils", "video")}
             if ok:
                 target = ok[0]
                 p.choose("sweep", target)
-                p.wait(f"MassyViewer.state().sweep === {json.dumps(target)} && "
-                       "MassyViewer.state().i === 0")
+                p.wait(f"MassyViewer.state().shown === {json.dumps(target)}")
                 res["chosen_sweep"] = target
-                ck["sweep_choice_changes_coils"] = diff(coils0, p.fingerprint("coils")) > 0.01
+                after = {c: p.fingerprint(c) for c in ("coils", "video")}
+                res["choice_coil_change"] = round(diff(before["coils"], after["coils"]), 3)
+                res["choice_video_change"] = round(diff(before["video"], after["video"]), 3)
+                ck["sweep_choice_changes_coils"] = res["choice_coil_change"] > 0.01
+                ck["sweep_choice_changes_video"] = res["choice_video_change"] > 0.01
             # move the cursor: into the middle of the sweep, shift+right, then one right
             st = p.state()
             n = st["n"]

@@ -199,7 +199,7 @@ def _run_browser(page: Path, tmp_path: Path) -> dict:
 
 @pytest.mark.slow
 def test_viewer_in_headless_chromium(viewer, tmp_path):
-    """From file://: no console errors; a chosen sweep and the arrow keys change the coil
+    """From file://: no console errors; choosing a sweep and the arrow keys change the coil
     canvas and the video frame; space plays and pauses; a rejected sweep shows its reason."""
     _, rows, out = viewer
     res = _run_browser(out / "index.html", tmp_path)
@@ -239,6 +239,6 @@ def test_135_sweep_speaker_opens_under_2_s(tmp_path):
     res = _run_browser(out / "index.html", tmp_path)
     assert res["n_sweeps"] == 135
     # every sweep is the same recording here: choosing another one draws the same coils
-    failed = [k for k, ok in res["checks"].items() if not ok and k != "sweep_choice_changes_coils"]
+    failed = [k for k, ok in res["checks"].items() if not ok and not k.startswith("sweep_choice")]
     assert not failed, json.dumps(res, indent=1)
     assert res["open_ms"] < 2000

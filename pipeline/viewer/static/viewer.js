@@ -106,7 +106,7 @@
     $('banner').className = 'banner note';
     $('banner').textContent = 'loading ' + name + '…';
     var s = document.createElement('script');
-    s.src = e.file;
+    s.src = e.file.split('/').map(encodeURIComponent).join('/');
     s.async = true;
     s.onerror = function () {
       V.errors.push('data file ' + e.file + ' not found');
@@ -120,6 +120,7 @@
   }
 
   V.receive = function (name, doc) {
+    if (!V.receivedMs) V.receivedMs = performance.now();
     V.cache[name] = doc;
     V.loads += 1;
     if (V.wanted === name) show(doc);
@@ -155,23 +156,30 @@
     }
     doc.notes.forEach(function (n) { lines.push(n); });
     b.textContent = lines.join(' — ');
-    prepareImage(doc, function () {
-      buildStatic(doc);
-      setIndex(V.tb ? Math.min(V.i, V.tb.n - 1) : 0, true);
-      if (!V.ready) {
-        V.ready = true;
-        V.openedMs = performance.now();
-      }
-    });
+    // the frame atlas decodes while the coils and tracks are drawn
+    var waiting = doc.video && !doc._img;
+    if (waiting) prepareImage(doc, function () { if (V.shown === doc.name) { drawAll(); shown(doc); } });
+    buildStatic(doc);
+    // the cursor keeps its sample: repetitions of a pattern compare at the same moment
+    setIndex(V.tb ? Math.min(V.i, V.tb.n - 1) : 0, true);
+    V.shown = doc.name;
+    if (!waiting) shown(doc);
+  }
+
+  function shown(doc) {
+    V.drawn = doc.name;
+    if (!V.ready) {
+      V.ready = true;
+      V.openedMs = performance.now();
+    }
   }
 
   function prepareImage(doc, done) {
-    if (!doc.video || doc._img) { done(); return; }
     var img = new Image();
-    img.onload = function () { doc._img = img; if (V.doc === doc) done(); };
+    img.onload = function () { doc._img = img; done(); };
     img.onerror = function () {
       V.errors.push('frame atlas of ' + doc.name + ' could not be decoded');
-      doc.video = null; if (V.doc === doc) done();
+      doc.video = null; done();
     };
     img.src = doc.video.atlas;
   }
@@ -449,7 +457,8 @@
     g.fillStyle = '#333'; g.fillRect(0, 0, cv.width, cv.height);
     g.font = '12px sans-serif';
     if (!vd || !V.doc._img) {
-      g.fillStyle = '#ddd'; g.fillText('no video for this sweep', 20, cv.height / 2);
+      g.fillStyle = '#ddd';
+      g.fillText(vd ? 'decoding the frames…' : 'no video for this sweep', 20, cv.height / 2);
       V.frame = -1; return;
     }
     var k = frameAt(t);
@@ -564,14 +573,15 @@
   }
 
   V.state = function () {
-    return {sweep: V.doc ? V.doc.name : null, i: V.i, t: V.t, frame: V.frame, ready: V.ready,
-      openedMs: V.openedMs, playing: V.playing, loads: V.loads, errors: V.errors.slice(),
+    return {sweep: V.doc ? V.doc.name : null, shown: V.drawn || null, i: V.i, t: V.t, frame: V.frame, ready: V.ready,
+      openedMs: V.openedMs, startMs: V.startMs, receivedMs: V.receivedMs, playing: V.playing, loads: V.loads, errors: V.errors.slice(),
       banner: $('banner').textContent, n: V.tb ? V.tb.n : 0};
   };
   V.load = load;
   V.setIndex = setIndex;
 
   function start() {
+    V.startMs = performance.now();
     buildPicker();
     $('play').addEventListener('click', function () { if (V.playing) stop(); else play(); this.blur(); });
     $('speed').addEventListener('change', function () { this.blur(); });
