@@ -74,7 +74,7 @@ def _index(out: Path) -> dict:
 
 def test_files_and_index(viewer):
     root, rows, out = viewer
-    assert {p.name for p in out.iterdir()} == {"index.html", "viewer.js", "viewer.css", "data"}
+    assert {p.name for p in out.iterdir()} == {"index.html", "data"}
     assert sorted(p.name for p in (out / "data").iterdir()) == sorted(
         f"{r['sweep']}.js" for r in rows)
     idx = _index(out)
@@ -87,9 +87,9 @@ def test_files_and_index(viewer):
     assert by["p-a"]["video"] and by["p-a"]["duration_s"] == pytest.approx(3.0, abs=0.01)
     assert idx["pattern_order"] == ["p-a", "t-i", "k-o", "f-u"]  # the inventory's order
     # only scripts and images load: nothing a file:// page may not do
-    js = (out / "viewer.js").read_text()
-    assert "fetch(" not in js and "XMLHttpRequest" not in js
     page = (out / "index.html").read_text()
+    assert "fetch(" not in page and "XMLHttpRequest" not in page
+    assert "function drawCoils" in page and "<link" not in page  # script and style inline
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", page, re.I)
 
 

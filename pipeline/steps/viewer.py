@@ -13,7 +13,7 @@ def add_arguments(p):
     p.add_argument("--derived", default="derived",
                    help="the derived/ folder (per-sweep outputs in <derived>/<speaker>/<stage>/)")
     p.add_argument("--out", required=True, type=Path,
-                   help="folder to write (index.html, viewer.js, viewer.css, data/)")
+                   help="folder to write (index.html, data/<sweep>.js)")
     p.add_argument("--threads", type=int, default=1, help="sweeps gathered in parallel")
 
 

@@ -17,7 +17,7 @@ scripts). A data file calls ``MassyViewer.receive(name, doc)`` with:
 
 Everything here reads the documented per-sweep outputs (``headcorrect``, ``lipwidth``,
 ``segments``, ``parameters``, ``targets``) and the raw video; the drawing is plain canvas code
-in ``static/viewer.js`` (docs/REPORT.md says why no plotting library).
+in ``static/viewer.js`` (docs/VIEWER.md says why no plotting library).
 """
 
 from __future__ import annotations
@@ -433,22 +433,29 @@ def data_script(doc: dict) -> str:
 
 
 def page_html(speaker: str, index: list[dict]) -> str:
-    """The viewer page: the index inline, the script and style beside it."""
+    """The viewer page, one file: the index, the script and the style inline (each further
+    file is a request the page would wait for before its first sweep)."""
     import html
 
     order = {p: i for i, p in enumerate(PATTERN_IDS)}
     meta = {"speaker": speaker, "sweeps": index, "pattern_order": sorted(
         {e["pattern"] for e in index if e["pattern"]}, key=lambda p: (order.get(p, 1e9), p)),
         "parameters": list(PARAMETERS)}
-    template = (STATIC / "page.html").read_text(encoding="utf-8")
-    return (template.replace("{{speaker}}", html.escape(speaker))
+    parts = {name: (STATIC / name).read_text(encoding="utf-8")
+             for name in ("page.html", "viewer.css", "viewer.js")}
+    for name in ("viewer.css", "viewer.js"):  # inlined: no request before the first sweep
+        if "</" + ("style" if name.endswith("css") else "script") in parts[name].lower():
+            raise ValueError(f"{STATIC / name} would end its own element when inlined")
+    return (parts["page.html"].replace("{{css}}", parts["viewer.css"])
+            .replace("{{js}}", parts["viewer.js"])
+            .replace("{{speaker}}", html.escape(speaker))
             .replace("{{index_json}}", _json(meta)))
 
 
 def write_viewer(out_dir, speaker: str, derived_spk, rows: list[dict],
                  video_opts: dict | None = None, threads: int = 1) -> dict:
-    """Write the viewer of one speaker into ``out_dir``: ``index.html``, ``viewer.js``,
-    ``viewer.css`` and ``data/<sweep>.js`` per sweep of the sheet ``rows``. Returns a
+    """Write the viewer of one speaker into ``out_dir``: ``index.html`` (script and style
+    inline) and ``data/<sweep>.js`` per sweep of the sheet ``rows``. Returns a
     summary (counts, bytes). A sweep whose data cannot be gathered still gets a data file
     saying why (the page shows it as rejected)."""
     from concurrent.futures import ThreadPoolExecutor
@@ -480,8 +487,6 @@ def write_viewer(out_dir, speaker: str, derived_spk, rows: list[dict],
     else:
         results = [one(r) for r in rows]
     index = [r[0] for r in results]
-    for name in ("viewer.js", "viewer.css"):
-        write_text(out / name, (STATIC / name).read_text(encoding="utf-8"))
     page = page_html(speaker, index)
     write_text(out / "index.html", page)
     sizes = [r[1] for r in results]

@@ -58,11 +58,12 @@
 
   function filtered() {
     var p = $('f-pattern').value, s = $('f-status').value;
-    var u = $('f-utterance').value.trim().toLowerCase();
+    // "papa" finds "p a p a": phones are space separated, typed ones need not be
+    var squash = function (x) { return (x || '').toLowerCase().replace(/\s+/g, ''); };
+    var u = squash($('f-utterance').value);
     return INDEX.sweeps.filter(function (e) {
       return (!p || e.pattern === p) && (!s || statusOf(e) === s) &&
-        (!u || (e.utterance || '').toLowerCase().indexOf(u) >= 0 ||
-         e.name.toLowerCase().indexOf(u) >= 0);
+        (!u || squash(e.utterance).indexOf(u) >= 0 || squash(e.name).indexOf(u) >= 0);
     });
   }
 
