@@ -123,9 +123,10 @@ def run_checks(page_path: str, screenshot: str | None = None, max_open_ms: float
                 p.wait("!!(window.MassyViewer && MassyViewer.state().ready)", timeout=30)
                 wall = round(1000 * (time.monotonic() - t0), 1)
                 st = p.state()
-                res["open_attempts_ms"].append(round(st["openedMs"], 1))
-                if st["openedMs"] <= min(res["open_attempts_ms"]):
-                    res["open_ms"], res["open_wall_ms"] = round(st["openedMs"], 1), wall
+                ms = round(st["openedMs"], 1)
+                res["open_attempts_ms"].append(ms)
+                if ms <= min(res["open_attempts_ms"]):
+                    res["open_ms"], res["open_wall_ms"] = ms, wall
                     # where the time went: page and script parsed, first sweep's data run
                     res["script_start_ms"] = round(st["startMs"], 1)
                     res["data_received_ms"] = round(st["receivedMs"], 1)
