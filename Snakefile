@@ -21,6 +21,7 @@ include: "rules/patterns.smk"
 include: "rules/models.smk"
 include: "rules/tokens.smk"
 include: "rules/face.smk"
+include: "rules/viewer.smk"
 include: "rules/report.smk"
 
 

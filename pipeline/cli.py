@@ -43,6 +43,7 @@ STEPS = {
     "qa": ("pipeline.steps.qa", "QA plot of one pattern"),
     "demo-check": ("pipeline.steps.demo_check", "the virtual speaker's outputs against its truth"),
     "report": ("pipeline.steps.report", "the HTML report"),
+    "viewer": ("pipeline.steps.viewer", "the interactive sweep viewer of one speaker"),
 }
 
 

@@ -280,6 +280,7 @@ def report_inputs(wildcards):
         "model": [f"{d}/{s}/models/dominance.h5" for s in SPEAKERS],
         "seed_model": [f"{d}/{s}/models/dominance_seed.h5" for s in SPEAKERS],
         "evaluation": [f"{d}/{s}/evaluation.json" for s in SPEAKERS],
+        "viewer": [f"{REPORTS}/viewer/{s}" for s in SPEAKERS],  # linked from each speaker
     }
     inp["face"] = face_outputs()  # rules/face.smk
     if DEMO_MODE:

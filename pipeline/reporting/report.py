@@ -1031,7 +1031,9 @@ def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True,
             title = f"{title} ({len(ctx['figures'])})"
         parts.append({"title": title, "anchor": f"{sec.anchor}-{speaker}" if sec.anchor else "",
                       "html": Markup(render(sec.template, speaker=speaker, **ctx))})
-    html_ = render("speaker.html.j2", speaker=speaker, notes=s.notes, sections=parts)
+    viewer = (Path(reports) / "viewer" / speaker / "index.html").is_file()
+    html_ = render("speaker.html.j2", speaker=speaker, notes=s.notes, sections=parts,
+                   viewer=viewer)
     return html_, {"speaker": speaker, **{k: v for k, v in s.cov.items() if k.startswith("n_")}}
 
 
