@@ -178,7 +178,7 @@ def test_mouth_box_and_atlas():
 
 
 def test_report_links_the_viewer(viewer):
-    from pipeline.report import speaker_section
+    from pipeline.reporting.report import speaker_section
 
     root, _, _ = viewer
     html, _ = speaker_section(root / "derived", root / "reports", "demo", qa_thumbs=False)

@@ -200,7 +200,7 @@ def sweep_status(stages: dict) -> dict:
     """``{"status": "ok"|"rejected"|"absent", "stage", "reason", "lipwidth"}``: the first stage
     (in pipeline order) that rejected the sweep; lip width ``missing`` is a note, not a
     rejection (the sweep goes on without LipW)."""
-    from pipeline.report import first_rejection
+    from pipeline.reporting.report import first_rejection
 
     sts = {s: st for s, (_, st) in stages.items() if st["status"] != "absent"}
     rej = first_rejection(sts)
@@ -229,7 +229,7 @@ def utterance_of(row: dict, segments: dict | None) -> str:
 
 def _ema_part(sweep, qc: dict, params: dict | None):
     """Coils, parameters and rigidity on one (decimated) time base."""
-    from pipeline.qa import rigidity_deviation_mm
+    from pipeline.reporting.qa import rigidity_deviation_mm
 
     t = sweep.t_s
     pos = np.where(sweep.valid[:, :, None], sweep.pos_mm, np.nan)
@@ -311,7 +311,7 @@ def video_part(video: str | None, lw: dict | None, t_range, fps: float, offset_s
     ``(part, note)``; part None (and note why) when there is no video to show."""
     import cv2
 
-    from pipeline.qa import read_frames
+    from pipeline.reporting.qa import read_frames
 
     if not video:
         return None, "no video listed for this sweep"
