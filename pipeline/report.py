@@ -1247,6 +1247,11 @@ def speaker_section(derived, reports, speaker: str, qa_thumbs: bool = True,
         parts.append("<p>Left of the grey line the 9 consonant visemes, right the 15 vowels. "
                      "Hatched, pale D bars: not identifiable from the data (the fit's "
                      "profile standard error is too large).</p>")
+        if all(int(r.get("n_targets") or 0) == 0 for m in models.values() if m
+               for r in m.values()):
+            parts.append('<p class="missing">Dominance model: no data: no pattern with targets '
+                         'to fit (every sweep rejected or no pattern left; see the rejected '
+                         'sweeps); the model files hold the start values.</p>')
         parts.append(models_table(models))
         parts.append(_img(models_fig.result(), "I and D per viseme"))
     else:

@@ -433,7 +433,9 @@ def test_workflow_with_every_sweep_rejected_builds_and_says_why(tmp_path):
     ev = json.loads((d / "evaluation.json").read_text())
     assert ev["rows"] == [] and ev["no_data"].startswith("no data: ")
     page = html.unescape((proj / "reports" / "index.html").read_text())
-    assert "Evaluation: no data: " in page
+    assert "Evaluation: no data: " in page and "Dominance model: no data: " in page
+    meta = json.loads((d / "models" / "dominance.json").read_text())["meta"]
+    assert meta["no_data"].startswith("no data: ")
     table = page[page.index("<h4>Rejected sweeps"):]
     table = table[:table.index("</table>")]
     n = len(doc["sweeps"])

@@ -81,9 +81,12 @@ def run(args) -> int:
                            margin=margin, options=opts)
     log.info("%s random search: SSE %.6g RMSE %.4g (%d iterations, %.2f s)", args.param,
              rs.sse, rs.rmse, rs.info["iterations"], rs.time_s)
-    save_model(args.out, model_from_fits([lsq], model_meta(args.db, db, "least_squares", opts)))
-    save_model(args.seed_out, model_from_fits([rs], model_meta(args.db, db, "random_search",
-                                                               opts)))
+    no_data = {"no_data": f"no data: {args.db} has no targets for {args.param} (every sweep "
+                          f"rejected or no pattern left): the start values"} if prob.n == 0 else {}
+    save_model(args.out, model_from_fits([lsq], {**model_meta(args.db, db, "least_squares", opts),
+                                                 **no_data}))
+    save_model(args.seed_out, model_from_fits([rs], {**model_meta(args.db, db, "random_search",
+                                                                  opts), **no_data}))
     return 0
 
 
