@@ -40,7 +40,8 @@ def read_textgrid(path, tier: str = "phones") -> list[tuple[float, float, str]]:
     except FileNotFoundError:
         raise InputError(path, "file", "a Praat TextGrid", "no such file") from None
     except Exception as e:  # praatio raises assorted errors for malformed files
-        raise InputError(path, "file", "a Praat TextGrid", f"{type(e).__name__}: {e}") from None
+        raise InputError(path, "file", "a Praat TextGrid",
+                         f"{type(e).__name__}: {' '.join(str(e).split())}") from None
     names = list(tg.tierNames)
     interval = [n for n in names if tg.getTier(n).tierType == textgrid.INTERVAL_TIER]
     if not interval:

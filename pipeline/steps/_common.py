@@ -81,7 +81,8 @@ def rejecting(stage: str, out_h5, name: str = "", speaker: str = "", info: dict 
         try:
             fn()
         except PipelineError as e:
-            reason = f"{stage}: {e}"
+            # one line: a reason is a table cell in the report and a label in QA figures
+            reason = f"{stage}: " + " ".join(str(e).split())
             log.warning("sweep %s rejected: %s", name, reason)
             log.debug("%s", traceback.format_exc())
             write_rejected(out_h5, stage, reason, name=name, speaker=speaker, info=info)
