@@ -942,7 +942,9 @@ def _models(s: SpeakerData) -> dict:
     if not s.models:
         return {"rows": []}
     headers, rows = models_rows(s.models)
-    return {"headers": headers, "rows": rows, "uri": s.models_fig.result()}
+    no_data = all(int(r.get("n_targets") or 0) == 0 for m in s.models.values() if m
+                  for r in m.values())
+    return {"headers": headers, "rows": rows, "uri": s.models_fig.result(), "no_data": no_data}
 
 
 def _predictions(s: SpeakerData) -> dict:
