@@ -121,9 +121,9 @@ _SESSIONS: dict = {}
 
 def load_session(path) -> Session:
     """The validated session file. Cached per process by path, size and modification time:
-    chained steps of one job (``--then``) each load it, the fork server loads the workflow's
-    sessions once for all its jobs, and parsing plus validating a 137-sweep session costs
-    ~25 ms. Each caller gets its own copy of the cached document."""
+    the stages of one sweep's job (``process-sweep``) each load it, the fork server loads the
+    workflow's sessions once for all its jobs, and parsing plus validating a 137-sweep session
+    costs ~25 ms. Each caller gets its own copy of the cached document."""
     path = Path(path)
     try:
         st = path.stat()

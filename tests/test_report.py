@@ -320,3 +320,26 @@ def test_gallery_uses_the_qa_steps_thumbnail(tmp_path):
     jpg.write_bytes(b"\xff\xd8 a jpeg")
     assert qa_thumbnails([png]) == ["data:image/jpeg;base64," +
                                     base64.b64encode(jpg.read_bytes()).decode()]
+
+
+def test_a_section_is_a_template_and_a_context_function(built, monkeypatch):
+    """SPEAKER_SECTIONS is the report's hook: a Section added to it is rendered in its place
+    with its own context; a context of None leaves the section out."""
+    from pipeline.reporting import report as R
+
+    root, _, _, _ = built
+    seen = []
+
+    def context(data):
+        seen.append(data.speaker)
+        return {"db": {"n_present": 7, "syllable": 3, "n_holes": 0}, "uri": None}
+
+    monkeypatch.setattr(R, "SPEAKER_SECTIONS", [
+        R.Section("database.html.j2", "An added section", context, anchor="added"),
+        R.Section("database.html.j2", "A section left out", lambda data: None),
+        *R.SPEAKER_SECTIONS])
+    html, _ = R.speaker_section(root / "derived", root / "reports", "demo", qa_thumbs=False)
+    assert seen == ["demo"]
+    assert '<h3 id="added-demo">An added section</h3>' in html
+    assert "7 of 135 patterns present" in html and "A section left out" not in html
+    assert html.index("An added section") < html.index("Corpus coverage")
