@@ -28,7 +28,7 @@ STEPS = {
     "normalise": ("pipeline.steps.normalise", "corpus normalisation of the parameters"),
     "pattern-db": ("pipeline.steps.pattern_db", "the pattern database P(C|V), P(V|C)"),
     "fit-dominance": ("pipeline.steps.fit_dominance", "fit the dominance model (one parameter)"),
-    "merge-dominance": ("pipeline.steps.merge_dominance", "merge per-parameter fits into one model"),
+    "merge-dominance": ("pipeline.steps.merge_dominance", "merge per-parameter fits into a model"),
     "cross-validate": ("pipeline.steps.cross_validate", "held-out errors of the refitted models"),
     "evaluate": ("pipeline.steps.evaluate", "cross-validated errors of both models"),
     "synthesize": ("pipeline.steps.synthesize", "parameter tracks from a phone chain"),

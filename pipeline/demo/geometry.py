@@ -1,8 +1,9 @@
 """Midsagittal geometry of the virtual speaker: normalised parameters -> coil positions (mm).
 
 Head-fixed frame (docs/ARCHITECTURE.md): upper incisor at the origin, x anterior, y superior.
-The geometry is built so that equations 3a-e (docs/TARGETS.md, pipeline/parameters.py) with the session's calibration
-constants recover each parameter exactly up to an affine map (docs/VIRTUAL_SPEAKER.md):
+The geometry is built so that equations 3a-e (``pipeline.parameters``, docs/TARGETS.md) with
+the session's calibration constants recover each parameter exactly up to an affine map
+(docs/VIRTUAL_SPEAKER.md):
 
 - the jaw coil rotates about a condyle; the rotation angle is chosen so that jaw Y falls
   linearly with LJawH (eq. 3a is then exact in Y; its x movement is what 3a neglects);

@@ -19,7 +19,7 @@ def add_arguments(p):
 
 def run(args) -> int:
     setup_logging()
-    from pipeline.atomic import sha256_file, write_json
+    from pipeline.atomic import write_json
     from pipeline.normalise import REST_EDGE_S, build_normalisation, neutral_values
     from pipeline.sweep import read_stage_h5
 
