@@ -33,7 +33,7 @@ STEPS = {
     "token-fit": ("pipeline.steps.token_fit", "dominance model fitted to utterance chains"),
     "utterance-eval": ("pipeline.steps.utterance_eval", "k-fold evaluation over utterances"),
     "fit-dominance": ("pipeline.steps.fit_dominance", "fit the dominance model (one parameter)"),
-    "merge-dominance": ("pipeline.steps.merge_dominance", "merge per-parameter fits into one model"),
+    "merge-dominance": ("pipeline.steps.merge_dominance", "merge per-parameter fits into a model"),
     "cross-validate": ("pipeline.steps.cross_validate", "held-out errors of the refitted models"),
     "evaluate": ("pipeline.steps.evaluate", "cross-validated errors of both models"),
     "synthesize": ("pipeline.steps.synthesize", "parameter tracks from a phone chain"),
