@@ -388,6 +388,10 @@ def reference_from_sweeps(sweeps, options: dict | None = None, session_reference
                     "note": "no readable sweep to build the reference shape from"}
         out = reference_3d(sweeps, roles)
         out["source"] = "all sweeps" if all_sweeps else "rest or bite-plate trials"
+        plates = [sw for sw in sweeps if all(r in sw.roles for r in PLATE_ROLES)
+                  and sw.attrs.get("kind") == "bite_plate"]
+        if plates:
+            _occlusal_3d(out, plates, o)
         return out
     method = "bite_plate" if o["reference_angle"] == "bite_plate" else "session_mean"
     if all_sweeps:
@@ -442,6 +446,34 @@ def reference_from_sweeps(sweeps, options: dict | None = None, session_reference
         out["note"] = ("no coils with roles occlusal_front and occlusal_back: the mean "
                        "reference direction while the plate is held")
     return out
+
+
+def _occlusal_3d(ref: dict, plates, options: dict) -> None:
+    """Turn a 3D reference shape about its lateral axis so that the bite plate's back ->
+    front line (coils ``occlusal_back``, ``occlusal_front``, measured in the bite-plate trial
+    after the rigid fit) comes out along +x: the occlusal frame (in place)."""
+    from pipeline.rigid3d import correct_3d, sweep_xyz
+
+    d = []
+    for sw in plates:
+        head, valid, _ = correct_3d(sweep_xyz(sw), sw.roles, sw.fs_hz, ref, options, sw.name)
+        f = head[:, sw.roles.index("occlusal_front"), :2]
+        b = head[:, sw.roles.index("occlusal_back"), :2]
+        w = f - b
+        ok = np.isfinite(w).all(axis=1)
+        d.append(np.arctan2(w[ok, 1], w[ok, 0]))
+    a = np.concatenate(d) if d else np.empty(0)
+    if a.size == 0:
+        ref["note"] = "bite-plate trial without valid plate samples: frame not turned"
+        return
+    delta = np.radians(circular_mean_deg(a))
+    c, s = np.cos(-delta), np.sin(-delta)
+    tpl = np.asarray(ref["template_mm"], float)
+    x, y = tpl[:, 0].copy(), tpl[:, 1].copy()
+    tpl[:, 0], tpl[:, 1] = c * x - s * y, s * x + c * y
+    ref["template_mm"] = tpl.tolist()
+    ref["occlusal_offset_deg"] = float(np.degrees(delta))
+    ref["frame"] += "; turned into the occlusal plane of the bite-plate trial"
 
 
 def rigid_transform(pos_mm: np.ndarray, nose_mm: np.ndarray, incisor_mm: np.ndarray,

@@ -122,3 +122,30 @@ def test_session_median_and_method_none():
     out, qc = correct_sweep(sweeps[2], none)
     assert qc["reference_method"] == "none" and qc["anatomy"]["ok"]
     np.testing.assert_allclose(out.pos_mm, sweeps[2].pos_mm)
+
+
+def test_rigid_3d_turned_into_the_occlusal_plane():
+    rng = np.random.default_rng(5)
+    # a bite plate at -10 deg in the head-fixed frame (anterior-down)
+    a = np.radians(-10.0)
+    plate = np.array([[4.0, -2.0, 0.0], [4.0 - 30 * np.cos(a), -2.0 - 30 * np.sin(a), 0.0]])
+    sweeps = []
+    for name, kind in (("s0", "other"), ("plate", "bite_plate")):
+        s, X = _sweep_3d(300, rng, name=name)
+        # the plate moves with the head: fit the head's motion from the ears and nose
+        R, t, _ = kabsch(np.concatenate([s.pos_mm, s.extra["z_mm"][..., None]], 2)[:, :3],
+                         X[0, :3])
+        Rinv = np.transpose(R, (0, 2, 1))
+        dev = np.einsum("nij,kj->nki", Rinv, plate) - np.einsum("nij,nj->ni", Rinv, t)[:, None]
+        pos = np.concatenate([s.pos_mm, dev[..., :2]], 1)
+        z = np.concatenate([s.extra["z_mm"], dev[..., 2]], 1)
+        sweeps.append(Sweep(pos_mm=pos, coil_names=[str(i) for i in range(11)],
+                            roles=s.roles + ["occlusal_front", "occlusal_back"], fs_hz=100.0,
+                            name=name, extra={"z_mm": z}, attrs={"kind": kind}))
+    ref = reference_from_sweeps(sweeps, None, {"method": "rigid_3d",
+                                               "sensors": ["ear_right", "ear_left", "nose"]})
+    assert "occlusal plane" in ref["frame"]
+    out, qc = correct_sweep(sweeps[1], ref)
+    w = out.coil("occlusal_front") - out.coil("occlusal_back")
+    ang = np.degrees(np.arctan2(w[50:-50, 1], w[50:-50, 0]))
+    assert np.abs(ang).max() < 0.05
