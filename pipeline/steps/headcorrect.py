@@ -4,7 +4,10 @@ Two modes (rules/sweeps.smk):
 - ``--reference-only --session S --sweeps ID ... --out reference.json``: mean reference angle
   and distance over the given rest or bite-plate sweeps, read from their raw files (or
   ``--inputs A.h5 ...``: from ingested sweeps). Sweeps that cannot be read are skipped; none
-  left gives method ``per_sweep_mean``;
+  left gives method ``per_sweep_mean``. The session's ``reference`` section picks the method
+  (``two_point``, ``rigid_3d``, ``none``); when the sweeps given are pattern or other sweeps
+  (the session has no rest or bite-plate trial) the 2D angle is their median
+  (``session_median``);
 - ``--sweep-file IN.h5 --reference reference.json --out OUT.h5 [--qc OUT.qc.json]``: the QC
   is in the output's ``/qc`` group; ``--qc`` also writes its scalars as JSON, for a look by
   hand (the workflow does not: one output file fewer per sweep keeps the DAG cheap).
