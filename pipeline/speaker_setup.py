@@ -24,6 +24,15 @@ def _load_json(path):
         return None
 
 
+def _qc_scalars(path) -> dict:
+    """The QC scalars of a head-corrected sweep file (its ``/qc`` JSON attribute only: the
+    arrays and positions are not read)."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        return json.loads(f["qc"].attrs.get("qc_json", "{}")) if "qc" in f else {}
+
+
 def speaker_setup(derived, speaker: str) -> dict:
     """The data of the section (JSON-able)."""
     from pipeline.sweep import read_stage_h5, read_status
@@ -34,12 +43,15 @@ def speaker_setup(derived, speaker: str) -> dict:
     norm = _load_json(d / "normalisation.json") or {}
     deviations, residual_p99, anatomy_rejections = [], {}, []
     for f in sorted((d / "headcorrect").glob("*.h5")):
-        st = read_status(f)
+        try:
+            st = read_status(f)
+        except Exception:  # an unreadable file is the coverage table's to report
+            continue
         if st["status"] != "ok":
             if "anatomy check" in st.get("reason", ""):
                 anatomy_rejections.append({"sweep": f.stem, "reason": st["reason"]})
             continue
-        qc = st.get("qc", {})
+        qc = _qc_scalars(f)
         if qc.get("deviation_from_reference_deg") is not None:
             deviations.append(float(qc["deviation_from_reference_deg"]))
         for r, v in (qc.get("residual_per_reference_mm") or {}).items():

@@ -96,6 +96,7 @@ def test_llipr_on_labiodentals_only(vsb_run):
 def test_no_video_no_lipw_and_the_report(vsb_run):
     html = (vsb_run / "reports/index.html").read_text()
     assert 'id="setup-vsb"' in html and "session_median" in html
+    assert "Sweeps' mean head angle against it" in html
     assert "LipW source: none (135 sweeps)" in html
     assert '<td class="warn"' not in html  # no "ok, no LipW" cell: video: none is no fault
     assert not (vsb_run / "logs/fetch_face_model.log").exists()  # no face model fetched
