@@ -103,6 +103,13 @@ def run(args) -> int:
     doc = build_normalisation(targets, neutrals, estimates, calibration)
     doc["skipped"] = skipped
     doc["neutral_source"] = neutral_source
+    lipw_units = {d["attrs"].get("lipw_units", "px") for _, d in params
+                  if d["attrs"].get("lipw_status") == "ok"}
+    if lipw_units == {"mm"}:  # LipW from lip-corner coils throughout
+        doc["parameters"]["LipW"]["units"] = "mm"
+    elif len(lipw_units) > 1:
+        doc["flags"].append("LipW mixes video (px) and lip-corner coils (mm) across sweeps: "
+                            "its normalisation is not meaningful")
     if neutral_flagged:
         doc["flags"].append(f"neutral positions from the {neutral_source}: the speaker may "
                             "already move there (record rest trials or label pauses)")
