@@ -3,7 +3,10 @@
 ``--session S --sweeps ID ... --out reference.json``: mean reference angle and nose-incisor
 distance over the given rest or bite-plate sweeps, read from their raw files (or ``--inputs
 A.h5 ...``: from ingested sweeps). Sweeps that cannot be read are skipped; none left gives
-method ``per_sweep_mean`` (docs/HEADMOTION.md). The file is the input of every sweep's
+method ``per_sweep_mean`` (docs/HEADMOTION.md). The session's ``reference`` section picks the
+method (``two_point``, ``rigid_3d``, ``none``); when the sweeps given are pattern or other
+sweeps (the session has no rest or bite-plate trial) the 2D angle is their median
+(``session_median``). The file is the input of every sweep's
 head correction (``headcorrect --reference``).
 """
 
