@@ -61,6 +61,13 @@ def _alternation(values):
     return "|".join(sorted({v.replace(".", r"\.") for v in values})) or "^$"
 
 
+SWEEPS_PER_JOB = int(config["sweeps_per_job"])
+BATCH_NAMES = []  # the batch rules (rules/batches.smk) when SWEEPS_PER_JOB > 1
+#: the sweeps process_sweep makes: all of them, or none when batches make them
+PER_SWEEP_JOB_IDS = _alternation([s for v in SWEEPS.values() for s in v]) \
+    if SWEEPS_PER_JOB == 1 else "(?!)"
+
+
 wildcard_constraints:
     speaker=_alternation(SPEAKERS),
     sweep=_alternation([s for v in SWEEPS.values() for s in v]),

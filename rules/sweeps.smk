@@ -33,6 +33,8 @@ rule process_sweep:
         sweep_inputs,
         reference=f"{DERIVED}/{{speaker}}/reference.json",
         model=MODEL_FILE,
+    wildcard_constraints:
+        sweep=PER_SWEEP_JOB_IDS,  # none in batches (rules/batches.smk)
     output:
         ingest=f"{DERIVED}/{{speaker}}/ingest/{{sweep}}.h5",
         headcorrect=f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.h5",

@@ -13,6 +13,11 @@ properties:
     type: boolean
     default: true
     description: run jobs through one process that has the heavy modules imported (pipeline/server.py)
+  sweeps_per_job:
+    type: integer
+    minimum: 1
+    default: 1
+    description: "sweeps processed by one job (rules/batches.smk): 1 = one job per sweep; more cuts Snakemake's cost per job on large corpora, and a changed sweep re-runs its whole batch (docs/WORKFLOW.md)"
   demo:
     type: object
     additionalProperties: false
