@@ -1,0 +1,52 @@
+"""Batches of sweeps per job (config ``sweeps_per_job``, rules/batches.smk): the DAG."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _snapshot(dst: Path) -> Path:
+    try:
+        files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT,
+                               capture_output=True, text=True, check=True).stdout.splitlines()
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip("needs a git checkout of the project to snapshot it")
+    for rel in files:
+        if (ROOT / rel).is_file():
+            (dst / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / rel, dst / rel)
+    shutil.copy2(ROOT / "scripts" / "fixture_tiny.yaml", dst / "fixture.yaml")
+    return dst
+
+
+def _dry_run(work: Path, *config) -> str:
+    p = subprocess.run([sys.executable, "-m", "snakemake", "-n", "-p", "--configfile",
+                        "fixture.yaml", "--config", *config, "--", "all"], cwd=work,
+                       capture_output=True, text=True)
+    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
+    return p.stdout + p.stderr
+
+
+def test_batches_replace_the_per_sweep_jobs(tmp_path):
+    work = _snapshot(tmp_path / "w")
+    one = _dry_run(work, "sweeps_per_job=1")
+    four = _dry_run(work, "sweeps_per_job=4")
+    jobs1 = set(re.findall(r"^rule (process_sweeps?(?:_\d+)?):", one, flags=re.M))
+    jobs4 = re.findall(r"^rule (process_sweeps?(?:_\d+)?):", four, flags=re.M)
+    assert jobs1 == {"process_sweep"}
+    # the fixture's 9 sweeps (2 rest trials, 3 patterns, 4 sentences) in batches of 4, 4, 1
+    assert sorted(jobs4) == ["process_sweeps_1", "process_sweeps_2", "process_sweeps_3"]
+    # each batch runs process_sweep's own command for each of its sweeps
+    sweeps = re.findall(r"--sweep (\S+) --out derived/demo/ingest/\1\.h5", one)
+    assert len(sweeps) == 9
+    for sw in sweeps:
+        assert four.count(f"--sweep {sw} --out derived/demo/ingest/{sw}.h5") == 1, sw
+        assert f"derived/demo/targets/{sw}.h5" in four
