@@ -7,6 +7,9 @@ derived: derived
 reports: reports
 # Jobs start in a fork server that imported numpy, h5py, OpenCV... once (pipeline/server.py).
 fork_server: true
+# Sweeps per job of the per-sweep chain (rules/batches.smk); 1 = one job per sweep. Large
+# corpora (thousands of sweeps) run faster in batches; a changed sweep re-runs its batch.
+sweeps_per_job: 1
 
 # The virtual speaker: when enabled, the rule simulate_demo writes its corpus into demo.folder.
 demo:
