@@ -85,6 +85,8 @@ rule process_sweep:
         consistency=f"{DERIVED}/{{speaker}}/consistency.json",
         calibration=f"{DERIVED}/{{speaker}}/calibration.json",
         model=face_model,
+    wildcard_constraints:
+        sweep=PER_SWEEP_JOB_IDS,  # none in batches (rules/batches.smk)
     output:
         ingest=f"{DERIVED}/{{speaker}}/ingest/{{sweep}}.h5",
         headcorrect=f"{DERIVED}/{{speaker}}/headcorrect/{{sweep}}.h5",
