@@ -11,6 +11,8 @@ import yaml
 
 from pipeline.inventory import VISEME_IDS
 
+pytestmark = pytest.mark.slow
+
 EMA = ("LJawH", "LipH", "TongueTipH", "TongueBackH", "LLipR")
 
 

@@ -10,7 +10,7 @@ import shutil
 import pytest
 import yaml
 
-pytestmark = pytest.mark.real
+pytestmark = [pytest.mark.real, pytest.mark.slow]
 
 
 def _raw(real_dir, dst):
