@@ -11,8 +11,10 @@ width change. Each corner is therefore refined from the image: along the line th
 mesh corners, the darkest value across a thin band (the dark line between the lips, the
 mouth opening, or the shadow at the corner of a smile) is followed outwards until it rises
 40 % of the way from the darkest level in the last part of the mouth before the corner to the
-skin beyond it; that crossing, interpolated to sub-pixel, is the corner (docs/LIPWIDTH.md has
-the measurements).
+skin beyond it; that crossing, interpolated to sub-pixel, is the corner, unless it lies beyond
+where the lip colour ends (then a crease, moustache or shadow continues the line: the colour
+end is the corner). Each frame is refined from its own mesh corners only; a refinement too far
+from the mesh is rejected (docs/LIPWIDTH.md has the steps and the measurements).
 
 Without the model, or when no face is found by it, :func:`colour_corners` segments the lips by
 pseudo-hue (R/(R+G)) in the mouth region of the face box: less accurate (2-7 px median on the
