@@ -65,25 +65,24 @@ def load_previous_tracker(ref: str):
 
 
 def wait_for_server(sock: Path, server: subprocess.Popen, timeout_s: float = SERVER_WAIT_S):
-    """Wait until the fork server accepts connections on ``sock``; RuntimeError with the
-    reason when it exits first or does not answer within ``timeout_s`` (a busy machine took
-    34 s to start it)."""
-    import socket
+    """Wait until the fork server's socket exists and is a Unix socket (the server binds and
+    listens before it writes nothing else); RuntimeError with the reason when the server
+    exits first or the socket is not there within ``timeout_s`` (a busy machine took 34 s to
+    start it). Returns the seconds waited."""
+    import stat
 
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout_s:
         if server.poll() is not None:
             raise RuntimeError(f"fork server exited with code {server.returncode} before "
                                f"listening on {sock}")
-        if sock.exists():
-            s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-            try:
-                s.connect(str(sock))
-                return time.monotonic() - t0
-            except OSError:
-                pass
-            finally:
-                s.close()
+        try:
+            if stat.S_ISSOCK(os.stat(sock).st_mode):
+                time.sleep(0.2)  # bound, then listening a moment later
+                if server.poll() is None:
+                    return time.monotonic() - t0
+        except FileNotFoundError:
+            pass
         time.sleep(0.1)
     raise RuntimeError(f"fork server not listening on {sock} after {timeout_s:.0f} s")
 
