@@ -15,7 +15,7 @@ the full-size QA plots and the face model's videos beside it. Per speaker:
 7. beyond the seed (its section 5): PCA of the corrected coil data vs the six parameters, and
    video lip width vs articulograph lip protrusion;
 8. in demo mode, the check against the ground truth (demo_check.json);
-9. the face model: its fit's residuals and the demo videos (``pipeline.face_report``);
+9. the face model: its fit's residuals and the demo videos (``pipeline.reporting.face_report``);
 10. the QA plots as a gallery of thumbnails linking to the full plots.
 
 Everything may be missing or rejected: a section says what is missing instead of failing.
