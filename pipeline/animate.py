@@ -1,7 +1,8 @@
 """Rendering a face model's animation: frontal mesh and midsagittal view, written as H.264 MP4.
 
 Not part of the method: this is how a reader sees what a model does. Each frame is drawn with
-OpenCV from six normalised parameter values (``pipeline.facemodel.apply_displacers``):
+OpenCV from six normalised parameter values (neutral plus the displacers, as
+``pipeline.facemodel.apply_displacers`` combines them):
 
 - left, the frontal face: the speaker's mesh (neutral + displacers), its triangles filled with
   flat Lambert shading (the 2-D landmarks carry no depth; each vertex gets the depth of an
@@ -22,8 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.facemodel import (EYE_LEFT, EYE_RIGHT, FACE_OVAL, LIPS_INNER, LIPS_OUTER,
-                                apply_displacers)
+from pipeline.facemodel import EYE_LEFT, EYE_RIGHT, FACE_OVAL, LIPS_INNER, LIPS_OUTER
 from pipeline.inventory import NEUTRAL, PARAM_RANGE, PARAMETERS
 
 FPS = 25.0
