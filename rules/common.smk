@@ -228,7 +228,7 @@ def report_inputs(wildcards):
         "model": [f"{d}/{s}/models/dominance.h5" for s in SPEAKERS],
         "seed_model": [f"{d}/{s}/models/dominance_seed.h5" for s in SPEAKERS],
         "evaluation": [f"{d}/{s}/evaluation.json" for s in SPEAKERS],
-        "viewer": [f"{REPORTS}/viewer/{s}" for s in SPEAKERS],  # linked from each speaker
+        "viewer": [f"{REPORTS}/viewer/{s}/index.html" for s in SPEAKERS],  # linked per speaker
     }
     if DEMO_MODE:
         inp["demo_check"] = [f"{d}/{s}/demo_check.json" for s in SPEAKERS]

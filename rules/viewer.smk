@@ -1,6 +1,9 @@
 # The interactive sweep viewer per speaker (reports/viewer/<speaker>/index.html): the page and
 # one data file per sweep, from the per-sweep outputs and the raw video. One job per speaker,
-# not per sweep: Snakemake's cost per job is what every DAG build pays (docs/WORKFLOW.md).
+# not per sweep: Snakemake's cost per job and per file is what every DAG build pays
+# (docs/WORKFLOW.md). So the page is the one declared output; the data files beside it
+# (data/<sweep>.js) are the step's own, and it rebuilds only those whose inputs changed
+# (data/sources.json): one changed sweep costs this job one sweep, not the speaker.
 
 
 rule viewer:
@@ -8,10 +11,11 @@ rule viewer:
         # every sweep's job, one file each (the step reads the other stages' files beside it)
         targets=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/targets/{{sweep}}.h5", wc.speaker),
     output:
-        directory(f"{REPORTS}/viewer/{{speaker}}"),
+        f"{REPORTS}/viewer/{{speaker}}/index.html",
     params:
         session=session_file,
         derived=DERIVED,
+        folder=f"{REPORTS}/viewer/{{speaker}}",
     conda:
         "../envs/pipeline.yaml"
     log:
@@ -22,4 +26,4 @@ rule viewer:
         runtime=10,
     shell:
         "python -m pipeline viewer --session {params.session:q} --derived {params.derived:q}"
-        " --out {output:q} --threads {threads} > {log:q} 2>&1"
+        " --out {params.folder:q} --threads {threads} > {log:q} 2>&1"

@@ -76,7 +76,7 @@ def test_files_and_index(viewer):
     root, rows, out = viewer
     assert {p.name for p in out.iterdir()} == {"index.html", "data"}
     assert sorted(p.name for p in (out / "data").iterdir()) == sorted(
-        f"{r['sweep']}.js" for r in rows)
+        [f"{r['sweep']}.js" for r in rows] + ["sources.json"])
     idx = _index(out)
     assert idx["speaker"] == "demo" and [e["name"] for e in idx["sweeps"]] == [
         r["sweep"] for r in rows]
@@ -143,6 +143,33 @@ def test_rejected_and_videoless_sweeps(viewer):
     nov = _doc(out, next(r["sweep"] for r in rows if r["pattern"] == "k-o"))
     assert nov["video"] is None and any("no video" in n for n in nov["notes"])
     assert nov["ema"]["n"] == 600 and len(nov["targets"]) == 8
+
+
+def test_only_changed_sweeps_are_rebuilt(viewer, tmp_path):
+    import os
+
+    from pipeline.viewer import write_viewer
+
+    root, rows, _ = viewer
+    d = root / "derived" / "demo"
+    out = tmp_path / "viewer"
+    sheet = [{**r, "kind": "pattern"} for r in rows]
+    args = (out, "demo", d, sheet, {"fps": 25.0, "offset_s": 0.0})
+    assert write_viewer(*args, code_version="v1")["n_rebuilt"] == 4
+    first = {p.name: p.read_bytes() for p in (out / "data").glob("*.js")}
+    assert write_viewer(*args, code_version="v1")["n_rebuilt"] == 0
+    t = d / "segments" / f"{rows[1]['sweep']}.h5"
+    st = t.stat()
+    os.utime(t, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # as if its job re-ran
+    assert write_viewer(*args, code_version="v1")["n_rebuilt"] == 1
+    assert {p.name: p.read_bytes() for p in (out / "data").glob("*.js")} == first
+    assert write_viewer(*args, code_version="v2")["n_rebuilt"] == 4  # new code: all again
+    s = write_viewer(out, "demo", d, sheet[:2], {"fps": 25.0, "offset_s": 0.0},
+                     code_version="v2")
+    assert s["n_sweeps"] == 2 and s["n_rebuilt"] == 0
+    assert sorted(p.name for p in (out / "data").glob("*.js")) == sorted(
+        f"{r['sweep']}.js" for r in rows[:2])
+    assert len(_index(out)["sweeps"]) == 2
 
 
 def test_decimation_keeps_what_is_drawn():

@@ -452,20 +452,61 @@ def page_html(speaker: str, index: list[dict]) -> str:
             .replace("{{index_json}}", _json(meta)))
 
 
+def sources_signature(derived_spk, row: dict, video_opts: dict | None) -> list:
+    """What a sweep's data file is made from, as (name, size, mtime_ns) of each per-sweep
+    output and of the video, plus the video options: a data file whose signature is unchanged
+    is kept as it is."""
+    sig = []
+    paths = [Path(derived_spk) / st / f"{row['sweep']}.h5" for st in STAGES]
+    if row.get("video"):
+        paths.append(Path(row["video"]))
+    for p in paths:
+        try:
+            st = p.stat()
+            sig.append([str(p), st.st_size, st.st_mtime_ns])
+        except OSError:
+            sig.append([str(p), None, None])
+    return sig + [json.dumps(video_opts or {}, sort_keys=True)]
+
+
+#: The viewer's record of what each data file was made from (``data/sources.json``).
+SOURCES = "sources.json"
+
+
 def write_viewer(out_dir, speaker: str, derived_spk, rows: list[dict],
-                 video_opts: dict | None = None, threads: int = 1) -> dict:
+                 video_opts: dict | None = None, threads: int = 1,
+                 code_version: str = "") -> dict:
     """Write the viewer of one speaker into ``out_dir``: ``index.html`` (script and style
-    inline) and ``data/<sweep>.js`` per sweep of the sheet ``rows``. Returns a
-    summary (counts, bytes). A sweep whose data cannot be gathered still gets a data file
-    saying why (the page shows it as rejected)."""
+    inline) and ``data/<sweep>.js`` per sweep of the sheet ``rows``. Returns a summary
+    (counts, bytes, how many data files were rebuilt).
+
+    Incremental: ``data/sources.json`` records each data file's signature
+    (``sources_signature``) and the code version; a sweep whose signature and code are
+    unchanged keeps its file (one changed sweep re-runs this job, but only that sweep is
+    read and its video decoded again). Data files of sweeps no longer in the sheet are
+    removed. A sweep whose data cannot be gathered still gets a data file saying why (the
+    page shows it as rejected)."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from pipeline.atomic import write_text
+    from pipeline.atomic import write_json, write_text
 
     out = Path(out_dir)
-    (out / "data").mkdir(parents=True, exist_ok=True)
+    data = out / "data"
+    data.mkdir(parents=True, exist_ok=True)
+    try:
+        old = json.loads((data / SOURCES).read_text(encoding="utf-8"))
+        if old.get("code_version") != code_version or not code_version:
+            old = {}
+    except (OSError, ValueError):
+        old = {}
+    old_sweeps = old.get("sweeps", {}) if isinstance(old, dict) else {}
 
     def one(row):
+        rel = f"data/{row['sweep']}.js"
+        sig = sources_signature(derived_spk, row, video_opts)
+        prev = old_sweeps.get(row["sweep"])
+        if prev and prev.get("signature") == sig and (out / rel).is_file():
+            return prev["entry"], prev["bytes"], sig, False
         try:
             doc = sweep_doc(derived_spk, row, video_opts)
         except Exception as e:  # a bug in one sweep's data must not hide the other sweeps
@@ -476,16 +517,22 @@ def write_viewer(out_dir, speaker: str, derived_spk, rows: list[dict],
                    "reason": f"viewer could not read the sweep: {type(e).__name__}: {e}",
                    "lipwidth": "", "notes": [], "ema": None, "rigidity": None,
                    "parameters": None, "segments": [], "targets": [], "video": None}
-        rel = f"data/{row['sweep']}.js"
         text = data_script(doc)
         write_text(out / rel, text)
-        return index_entry(doc, rel), len(text.encode("utf-8"))
+        return index_entry(doc, rel), len(text.encode("utf-8")), sig, True
 
     if threads > 1 and len(rows) > 1:
         with ThreadPoolExecutor(max_workers=threads) as ex:
             results = list(ex.map(one, rows))
     else:
         results = [one(r) for r in rows]
+    keep = {f"{r['sweep']}.js" for r in rows}
+    for f in data.glob("*.js"):
+        if f.name not in keep:
+            f.unlink()
+    write_json(data / SOURCES, {"code_version": code_version, "sweeps": {
+        r["sweep"]: {"signature": sig, "entry": entry, "bytes": n}
+        for r, (entry, n, sig, _) in zip(rows, results)}})
     index = [r[0] for r in results]
     page = page_html(speaker, index)
     write_text(out / "index.html", page)
@@ -493,4 +540,5 @@ def write_viewer(out_dir, speaker: str, derived_spk, rows: list[dict],
     return {"speaker": speaker, "n_sweeps": len(index),
             "n_rejected": sum(e["status"] == "rejected" for e in index),
             "n_video": sum(e["video"] for e in index), "page_bytes": len(page.encode()),
-            "data_bytes_total": int(sum(sizes)), "data_bytes_max": int(max(sizes or [0]))}
+            "data_bytes_total": int(sum(sizes)), "data_bytes_max": int(max(sizes or [0])),
+            "n_rebuilt": sum(r[3] for r in results)}
