@@ -15,6 +15,9 @@
   var KIND_FILL = {C: 'rgba(31,119,180,0.10)', V: 'rgba(255,127,14,0.12)',
     pause: 'rgba(127,127,127,0.12)'};
   var TRAIL_S = 0.5;
+  // CPU-backed canvases: the views copy off-screen layers on every cursor move, which a
+  // GPU-backed canvas (or its software emulation, e.g. headless) makes ten times slower
+  var CTX = {willReadFrequently: true};
 
   var V = window.MassyViewer = {
     cache: {}, wanted: null, doc: null, i: 0, t: 0, playing: false, ready: false,
@@ -230,7 +233,7 @@
   function staticCoils(doc) {
     var cv = document.createElement('canvas');
     cv.width = $('coils').width; cv.height = $('coils').height;
-    var g = cv.getContext('2d');
+    var g = cv.getContext('2d', CTX);
     g.fillStyle = '#fff'; g.fillRect(0, 0, cv.width, cv.height);
     g.font = '12px sans-serif'; g.fillStyle = '#222';
     g.fillText('coils after head correction (midsagittal, mm)', 42, 14);
@@ -277,7 +280,7 @@
   }
 
   function drawCoils(i) {
-    var doc = V.doc, cv = $('coils'), g = cv.getContext('2d');
+    var doc = V.doc, cv = $('coils'), g = cv.getContext('2d', CTX);
     g.drawImage(V.layers.coils.canvas, 0, 0);
     var M = V.layers.coils.map;
     if (!M) return;
@@ -335,7 +338,7 @@
   function staticTracks(doc) {
     var cv = document.createElement('canvas');
     cv.width = $('tracks').width; cv.height = $('tracks').height;
-    var g = cv.getContext('2d');
+    var g = cv.getContext('2d', CTX);
     g.fillStyle = '#fff'; g.fillRect(0, 0, cv.width, cv.height);
     var rows = trackRows(doc), tr = timeRange(doc);
     var W = cv.width - TM.l - TM.r, H = (cv.height - TM.t - TM.b) / rows.length;
@@ -423,7 +426,7 @@
   }
 
   function drawTracks(i) {
-    var cv = $('tracks'), g = cv.getContext('2d'), L = V.layers.tracks;
+    var cv = $('tracks'), g = cv.getContext('2d', CTX), L = V.layers.tracks;
     g.drawImage(L.canvas, 0, 0);
     if (!V.tb) return;
     var x = L.tx(V.t);
@@ -454,7 +457,7 @@
   }
 
   function drawVideo(t) {
-    var cv = $('video'), g = cv.getContext('2d'), vd = V.doc.video;
+    var cv = $('video'), g = cv.getContext('2d', CTX), vd = V.doc.video;
     g.fillStyle = '#333'; g.fillRect(0, 0, cv.width, cv.height);
     g.font = '12px sans-serif';
     if (!vd || !V.doc._img) {
@@ -514,7 +517,7 @@
   }
 
   function drawAll() {
-    if (V.doc.ema) drawCoils(V.i); else $('coils').getContext('2d').drawImage(V.layers.coils.canvas, 0, 0);
+    if (V.doc.ema) drawCoils(V.i); else $('coils').getContext('2d', CTX).drawImage(V.layers.coils.canvas, 0, 0);
     drawTracks(V.i);
     drawVideo(V.t);
     var tb = V.tb, r = $('readout');
