@@ -148,7 +148,7 @@ def test_rejected_and_videoless_sweeps(viewer):
 def test_only_changed_sweeps_are_rebuilt(viewer, tmp_path):
     import os
 
-    from pipeline.viewer import write_viewer
+    from pipeline.reporting.viewer import write_viewer
 
     root, rows, _ = viewer
     d = root / "derived" / "demo"
