@@ -31,7 +31,8 @@ GOAL_FPS = 100.0
 
 
 def virtual_face_model():
-    from pipeline import facemodel, videosynth
+    from pipeline import facemodel
+    from pipeline.demo import videosynth
     from pipeline.facemesh import load_net, track_frames
     from pipeline.steps.fetch_model import ensure_model
 

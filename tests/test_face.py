@@ -9,7 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline import facemodel, videosynth
+from pipeline import facemodel
+from pipeline.demo import videosynth
 from pipeline.animate import FaceRenderer, frame_count, render_video
 from pipeline.cli import main
 from pipeline.demo.geometry import COILS, coil_positions_mm
