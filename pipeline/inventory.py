@@ -128,11 +128,7 @@ _IPA_TO_SAMPA = {
     "ʔ": "?", "ɑ": "a", "æ": "E", "ɣ": "x", "ʝ": "j", "ʋ": "v", "ɫ": "l",
 }
 _TRANSPARENT = {"h", "?", "ɦ", "ʔ"}
-_PAUSES = {"", "_", "#", "sil", "pau", "sp", "<p:>", "<p>", "p:", "pause", "<sil>", "spn",
-           # breath and noise symbols of synthesis voices and annotation conventions: no
-           # articulation target of their own, the face is at rest
-           "__", "%", "br", "<br>", "breath", "<breath>", "hbr", "noise", "<noise>", "ns",
-           "nsn", "<nsn>", "<spn>", "garbage", "<garbage>", "<usb>", "<nib>", "<ghm>"}
+_PAUSES = {"", "_", "#", "sil", "pau", "sp", "<p:>", "<p>", "p:", "pause", "<sil>", "spn"}
 _DIPHTHONGS = {"aI": ("a", "ih"), "aU": ("a", "uh"), "OY": ("oh", "yh"), "OI": ("oh", "yh"),
                "ai": ("a", "ih"), "au": ("a", "uh"), "oy": ("oh", "yh"), "Oy": ("oh", "yh"),
                "ɔʏ": ("oh", "yh"), "aɪ": ("a", "ih"), "aʊ": ("a", "uh"), "ɔɪ": ("oh", "yh"),

@@ -94,6 +94,11 @@ def _number(tok: str, source, where, what):
         raise InputError(source, where, what, repr(tok)) from None
 
 
+#: Breath and noise symbols of synthesis voices: in a phone chain to synthesise they have no
+#: articulation target of their own and are read as pauses (in recorded annotations they
+#: stay labels of their own: the segment step keeps them as unknown).
+VOICE_PAUSES = frozenset({"__", "%", "br", "<br>", "breath", "<breath>", "hbr", "noise",
+                          "<noise>", "ns", "nsn", "<nsn>", "<spn>", "garbage", "<garbage>"})
 #: Separators of MBROLA pitch points: ``50 120`` and ``(50,120)`` are the same point.
 _PITCH_SEPARATORS = str.maketrans({"(": " ", ")": " ", ",": " "})
 
@@ -104,14 +109,14 @@ def parse_phone_text(text: str, source: str = "<input>", pauses=()):
     Lines: ``phone duration_ms [pitch points]``, a pitch point being ``pos% Hz`` or
     ``(pos%,Hz)``; pitch is ignored. ``;`` starts a comment; blank lines and MBROLA's flush
     lines (``#``) are skipped; line ends may be LF, CRLF or CR, and NUL bytes (left by some
-    editors and converters) are dropped. ``pauses``: further phone symbols read as pauses (a
-    voice's own breath or noise symbols; common ones are in docs/INVENTORY.md). Returns
+    editors and converters) are dropped. Breath and noise symbols (``VOICE_PAUSES``) and
+    ``pauses``, a voice's own further symbols, are read as pauses. Returns
     ``(phones, lines)``: a list of ``(phone, duration_s)`` and the 1-based line number of
     each. Raises InputError naming the line for a missing or non-numeric duration, an odd
     pitch point and for an empty chain.
     """
     phones, lines = [], []
-    pauses = set(pauses)
+    pauses = VOICE_PAUSES | set(pauses)
     text = text.replace("\x00", "")
     for no, line in enumerate(text.splitlines(), start=1):
         body = line.split(";", 1)[0].strip()
