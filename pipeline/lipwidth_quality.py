@@ -177,7 +177,8 @@ def section(derived, speaker: str, draw: bool = True) -> dict:
     for name, (data, q) in sweeps.items():
         nc = q["neutral"]
         flag = "" if nc.get("ok", True) else "disagree"
-        rows.append([name, q["method"], _fmt(q["median_disagree_px"]),
+        rows.append([f'<td class="sweep">{html.escape(name)}</td>', q["method"],
+                     _fmt(q["median_disagree_px"]),
                      _fmt(q["p95_disagree_px"]), _fmt(q["fallback_fraction"], pct=True),
                      _fmt(q["rejected_fraction"], pct=True),
                      _fmt(q["colour_bound_fraction"], 0, pct=True),

@@ -386,7 +386,7 @@ def test_step_quality_fields_and_report_section(tmp_path, model):
     assert a["neutral_check"]["state"] in ("closed", "open") and a["neutral_check"]["ok"]
     assert 0.0 <= a["fallback_fraction"] <= 1.0 and 0.0 <= a["rejected_fraction"] <= 1.0
     sec = section(tmp_path / "derived", "spk")
-    assert len(sec["rows"]) == 1 and sec["rows"][0][0] == "s1"
+    assert len(sec["rows"]) == 1 and ">s1<" in sec["rows"][0][0]
     assert sec["figure"].startswith("data:image/png;base64,")
     assert len(sec["frames"]) >= 3 and not sec["notes"]
-    assert "Lip" not in sec["html"][:0] and "<table" in sec["html"]
+    assert "<table" in sec["html"] and sec["html"].count("<img") >= 4
