@@ -89,8 +89,9 @@ def measure(frames, sweep, net, video_opts: dict, opts: dict, model_reason: str 
     With ``mesh_every`` > 1 the net runs on fewer frames (the corners are refined from the
     image on all, from interpolated mesh corners between); the lip widths change little
     (docs/LIPWIDTH.md has the figures), but the interpolated opening makes the offset check
-    warn more often on sweeps with little movement (11 instead of 3 of the 137 demo sweeps). So a sweep whose check warns is measured again with the net on every
-    frame, and that check is the one reported.
+    warn more often on sweeps with little movement (11 instead of 3 of the 137 demo sweeps).
+    So a sweep whose check warns is measured again with the net on every frame, and that
+    check is the one reported.
     """
     mesh_every = int(opts["mesh_every"])
     datasets, attrs = _measure(frames, sweep, net, video_opts, opts, model_reason, mesh_every)
