@@ -14,10 +14,11 @@ displacement per unit of parameter p (its range's maximum is 1 unit away from ne
 six parameters). The fit's residual per point (RMS of the Euclidean error over the frames) says
 how much of that point's movement six straight lines cannot explain.
 
-Frontal: the mesh of each frame is first brought onto the first usable frame's upper face
-(a similarity transform fitted to landmarks the mouth and jaw do not move: forehead, nose
-bridge, eye corners, smoothed over 2 s), so head movement in front of the camera is not taken
-for articulation.
+Frontal: the mesh of each frame is first brought onto a reference upper face, the mean mesh
+of the first sweep with a mesh (a similarity transform fitted to landmarks the mouth and jaw
+do not move: forehead, nose bridge, eye corners, smoothed over 2 s), so head movement in front
+of the camera is not taken for articulation. The mean, not one frame: a single frame's mesh is
+shifted by up to a pixel with its mouth's shape, and that shift would move the whole model.
 The mesh keeps the mouth close to its average shape and reports only about half of a real
 width change (``pipeline.facemesh``); the two mouth-corner landmarks are therefore replaced by
 the lip-width step's refined corners in the frames where those are valid.
@@ -370,7 +371,9 @@ def build_frontal(sets: list[dict], params=PARAMETERS) -> dict | None:
         if not ok.any():
             continue
         if ref is None:
-            ref = L[np.flatnonzero(ok)[0]]
+            # the mean face of the first sweep: the mesh's own per-frame shift averages out,
+            # so the model's coordinates are the image's of that sweep (a steady head)
+            ref = L[ok].mean(axis=0)
         pts.append(align_frames(L, ref))
         vals.append(np.asarray(s["values"], float))
     if not pts:

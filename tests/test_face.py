@@ -104,27 +104,36 @@ def test_a_parameter_that_never_varies_is_not_estimable():
 
 
 def test_displacers_on_the_virtual_speakers_video_within_half_a_pixel(virtual):
+    """The virtual speaker draws its mouth corners at (centre -+ width / 2, MOUTH_CY): they
+    move 13.2 px inwards per unit LipW, not at all with the other parameters or vertically."""
     f = virtual["model"]["frontal"]
     D = f["displacers_px"]
     for lm, sign in ((facemodel.CORNER_LEFT, 1.0), (facemodel.CORNER_RIGHT, -1.0)):
         want = np.zeros((6, 2))
         want[IDX["LipW"], 0] = sign * CORNER_PX_PER_LIPW
         err = np.abs(D[:, lm] - want)
-        # along the mouth (x), what the lip-width step measures in the image: within 0.5 px;
-        # the corners' height comes from the face mesh (the refinement runs along its mouth
-        # axis), which tilts by up to a pixel with the mouth's shape
         assert err[:, 0].max() <= 0.5, (lm, D[:, lm].round(2))
-        assert err[:, 1].max() <= 1.0, (lm, D[:, lm].round(2))
-    # the neutral corners where the virtual speaker draws them (the first frame's face is the
-    # reference of the alignment, and the face does not move)
+        assert err[:, 1].max() <= 0.5, (lm, D[:, lm].round(2))
+    # the neutral corners: the face does not move, so the model's coordinates (the mean face
+    # of the sweep) are the image's; their height within half a pixel of the drawn one
     half = videosynth.NEUTRAL_WIDTH_PX / 2
-    truth = [[videosynth.MOUTH_CX_PX - half, videosynth.MOUTH_CY_PX],
-             [videosynth.MOUTH_CX_PX + half, videosynth.MOUTH_CY_PX]]
+    truth = np.array([[videosynth.MOUTH_CX_PX - half, videosynth.MOUTH_CY_PX],
+                      [videosynth.MOUTH_CX_PX + half, videosynth.MOUTH_CY_PX]])
     got = f["neutral_px"][[facemodel.CORNER_LEFT, facemodel.CORNER_RIGHT]]
-    assert np.abs(got[:, 0] - np.array(truth)[:, 0]).max() <= 0.5, got
-    # (the height, from the mesh: 0.7-1.5 px off on this face)
-    assert np.abs(got[:, 1] - np.array(truth)[:, 1]).max() <= 2.0, got
-    # the forehead does not articulate (what it shows is the mesh's own shift with the mouth)
+    assert np.abs(got[:, 1] - truth[:, 1]).max() <= 0.5, got
+    # along the mouth the model gives back the corners the lip-width step measured (their
+    # own regression in image px, without alignment) within half a pixel; those sit 0.2-0.55
+    # px to the right of the drawn corners on this face (a bias of the corner refinement,
+    # whose own test allows 0.7 px), so against the drawing the bound is 1 px
+    track, V = virtual["track"], virtual["values"]
+    ok = track["confidence"] >= 0.2
+    X = np.column_stack([np.ones(int(ok.sum())), V[ok]])
+    measured = np.stack([np.linalg.lstsq(X, track["corners_px"][ok, c], rcond=None)[0][0]
+                         for c in (0, 1)])
+    assert np.abs(got[:, 0] - measured[:, 0]).max() <= 0.5, (got, measured)
+    assert np.abs(got[:, 0] - truth[:, 0]).max() <= 1.0, got
+    # the forehead does not articulate; what it shows is the mesh's own deformation with the
+    # mouth (0.4-0.8 px per parameter unit on this face), which the alignment cannot remove
     assert np.abs(D[:, 10]).max() < 1.0
 
 
