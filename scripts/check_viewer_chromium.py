@@ -1,8 +1,10 @@
 """Drive the sweep viewer in headless Chromium over the DevTools protocol (the pipe of
 scripts/check_report_chromium.py), opened from file:// as a user would, and check it:
 
-1. the page opens and draws its first sweep (time from navigation start, ms; the best of up
-   to 3 navigations, all reported: on a busy machine the scheduler adds its own delays);
+1. the page opens and draws its first sweep within --max-open-ms (time from navigation
+   start; the best of up to 3 navigations, all reported). The limit holds where a blank
+   local page opens within 0.25 s (measured first, the same way); on a machine that is
+   slower right now it is scaled by that slowness (``limit_ms``, ``blank_ms``);
 2. choosing another sweep (the cursor mid-sweep) changes the coil canvas and the video frame;
 3. arrow keys step the cursor one sample each (shift: 10) and change the coil canvas and the
    video frame;
@@ -31,6 +33,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from check_report_chromium import Pipe, problems  # noqa: E402
 
+#: A blank local page opens within this on an idle machine (0.1-0.2 s measured); the opening
+#: limit is scaled by the blank page's time when the machine is slower than that right now.
+BLANK_BUDGET_MS = 250.0
 #: A canvas's fingerprint: the mean of each channel over a 24 x 24 grid of blocks.
 FINGERPRINT_JS = """(function (id) {
   var c = document.getElementById(id), g = c.getContext('2d');
@@ -111,6 +116,20 @@ def run_checks(page_path: str, screenshot: str | None = None, max_open_ms: float
                                                             "deviceScaleFactor": 1,
                                                             "mobile": False}, session=sid)
             p = Page(cdp, sid)
+            # the machine's pace right now: a blank local page opened the same way (best of 3)
+            blank = Path(profile) / "blank.html"
+            blank.write_text("<!DOCTYPE html><title>blank</title><script>window.T = "
+                             "performance.now();</script>")
+            res["blank_attempts_ms"] = []
+            for _ in range(3):
+                cdp.call("Page.navigate", {"url": blank.as_uri()}, session=sid)
+                p.wait("typeof window.T === 'number'")
+                res["blank_attempts_ms"].append(round(float(p.eval("window.T")), 1))
+            res["blank_ms"] = min(res["blank_attempts_ms"])
+            # the limit holds where a blank page opens within BLANK_BUDGET_MS; a busier
+            # machine gets it scaled by its own slowness, measured here
+            limit = max_open_ms * max(1.0, res["blank_ms"] / BLANK_BUDGET_MS)
+            res["limit_ms"] = round(limit, 1)
             # opening time: the best of up to `open_runs` navigations (a busy machine's
             # scheduler adds its own delays; every attempt is reported)
             res["open_attempts_ms"] = []
@@ -130,11 +149,11 @@ def run_checks(page_path: str, screenshot: str | None = None, max_open_ms: float
                     # where the time went: page and script parsed, first sweep's data run
                     res["script_start_ms"] = round(st["startMs"], 1)
                     res["data_received_ms"] = round(st["receivedMs"], 1)
-                if res["open_ms"] < max_open_ms:
+                if res["open_ms"] < limit:
                     break
             res["n_sweeps"] = p.eval("MASSY_VIEWER_INDEX.sweeps.length")
             res["first_sweep"] = st["sweep"]
-            ck["opens_in_time"] = res["open_ms"] < max_open_ms
+            ck["opens_in_time"] = res["open_ms"] < limit
             if screenshot:
                 shot = cdp.call("Page.captureScreenshot", {"format": "png"}, session=sid)
                 Path(screenshot).write_bytes(base64.b64decode(shot["data"]))

@@ -244,7 +244,8 @@ def test_viewer_in_headless_chromium(viewer, tmp_path):
 @pytest.mark.slow
 def test_135_sweep_speaker_opens_under_2_s(tmp_path):
     """A speaker with one sweep per pattern: the page holds the index only, so it opens in
-    well under 2 s however many sweeps there are."""
+    under 2 s however many sweeps there are (on a machine where a blank local page opens
+    within 0.25 s; scaled by the blank page's time on a busier one, both reported)."""
     from pipeline.inventory import PATTERN_IDS
     from pipeline.viewer import write_viewer
     from pipeline.viewer import STAGES
@@ -268,4 +269,4 @@ def test_135_sweep_speaker_opens_under_2_s(tmp_path):
     # every sweep is the same recording here: choosing another one draws the same coils
     failed = [k for k, ok in res["checks"].items() if not ok and not k.startswith("sweep_choice")]
     assert not failed, json.dumps(res, indent=1)
-    assert res["open_ms"] < 2000
+    assert res["open_ms"] < res["limit_ms"] and res["limit_ms"] >= 2000
