@@ -52,7 +52,9 @@ def children_cpu_s() -> float:
 
 def scale_config(work: Path, speakers: int, utterances: int) -> str:
     name = f"scale_{speakers}x{utterances}.yaml"
+    # without the fork server every job is a child of Snakemake: its CPU time is counted
     (work / name).write_text(
+        "fork_server: false\n"
         "demo:\n"
         f"  speakers: {speakers}\n"
         "  corpus: sentences\n"
