@@ -143,5 +143,5 @@ def test_report_states_each_speaker(real_run):
     for spk in SESSIONS:
         assert f'id="setup-{spk}"' in html
     assert "rigid_3d" in html and "LipW source: coils" in html
-    assert "3D reference residual (p99, worst sweep): ear_right" in html
+    assert "3D reference residual (p99, worst sweep): ear_left" in html
     assert html.count("Calibration of equations 3b") >= 4
