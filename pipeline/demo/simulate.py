@@ -224,26 +224,36 @@ def _phone_durations(rng, phones_kinds):
     return d
 
 
-def _head_motion(rng, t_s, enabled: bool):
+#: The demo speaker's head motion: offset bound, sway amplitude range and sway frequency range
+#: (Hz), for the angle (deg) and for each translation axis (mm); the neck pivot and the
+#: helmet's offset in the device frame (mm).
+HEAD_MOTION = {"angle_deg": (2.0, (0.5, 2.0), (0.1, 0.4)),
+               "shift_mm": (2.0, (0.3, 1.5), (0.1, 0.4)),
+               "pivot_mm": NECK_PIVOT_MM, "offset_mm": DEVICE_OFFSET_MM}
+
+
+def _head_motion(rng, t_s, enabled: bool, motion: dict = HEAD_MOTION):
     """Slow smooth rigid motion: angle (rad) about the neck pivot and translation (mm), as
-    the device transform ``p_dev = R(angle) p_head + translation``."""
+    the device transform ``p_dev = R(angle) p_head + translation``. ``motion``: the sizes
+    (:data:`HEAD_MOTION`); each component is a random offset plus one random sine sway."""
     import numpy as np
 
     n = t_s.shape[0]
     if not enabled:
-        return np.zeros(n), np.tile(np.asarray(DEVICE_OFFSET_MM, float), (n, 1))
-    ang_deg = rng.uniform(-2.0, 2.0) + rng.uniform(0.5, 2.0) * np.sin(
-        2 * np.pi * rng.uniform(0.1, 0.4) * t_s + rng.uniform(0, 2 * np.pi))
-    shift = np.column_stack([
-        rng.uniform(-2.0, 2.0) + rng.uniform(0.3, 1.5) * np.sin(
-            2 * np.pi * rng.uniform(0.1, 0.4) * t_s + rng.uniform(0, 2 * np.pi))
-        for _ in range(2)])
+        return np.zeros(n), np.tile(np.asarray(motion["offset_mm"], float), (n, 1))
+
+    def sway(bound, amp, freq):
+        return rng.uniform(-bound, bound) + rng.uniform(*amp) * np.sin(
+            2 * np.pi * rng.uniform(*freq) * t_s + rng.uniform(0, 2 * np.pi))
+
+    ang_deg = sway(*motion["angle_deg"])
+    shift = np.column_stack([sway(*motion["shift_mm"]) for _ in range(2)])
     ang = np.radians(ang_deg)
-    piv = np.asarray(NECK_PIVOT_MM, float)
+    piv = np.asarray(motion["pivot_mm"], float)
     c, s = np.cos(ang), np.sin(ang)
     # rotation about the pivot: p -> R (p - piv) + piv, then shift and the helmet offset
     rp = np.column_stack([c * piv[0] - s * piv[1], s * piv[0] + c * piv[1]])
-    trans = piv - rp + shift + np.asarray(DEVICE_OFFSET_MM, float)
+    trans = piv - rp + shift + np.asarray(motion["offset_mm"], float)
     return ang, trans
 
 

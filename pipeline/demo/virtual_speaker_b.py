@@ -53,19 +53,17 @@ def session_doc(patterns=None) -> dict:
             "sweeps": sweeps}
 
 
+#: More head motion than the demo speaker's (pipeline.demo.simulate.HEAD_MOTION).
+HEAD_MOTION = {"angle_deg": (4.0, (1.0, 3.5), (0.15, 0.5)),
+               "shift_mm": (3.0, (0.5, 2.0), (0.1, 0.4)),
+               "pivot_mm": NECK_PIVOT_MM, "offset_mm": DEVICE_OFFSET_MM}
+
+
 def head_motion(rng, t_s):
     """Rigid head motion (device = R(angle) head + translation): angle (rad), translation."""
-    ang_deg = rng.uniform(-4.0, 4.0) + rng.uniform(1.0, 3.5) * np.sin(
-        2 * np.pi * rng.uniform(0.15, 0.5) * t_s + rng.uniform(0, 2 * np.pi))
-    shift = np.column_stack([
-        rng.uniform(-3.0, 3.0) + rng.uniform(0.5, 2.0) * np.sin(
-            2 * np.pi * rng.uniform(0.1, 0.4) * t_s + rng.uniform(0, 2 * np.pi))
-        for _ in range(2)])
-    ang = np.radians(ang_deg)
-    piv = np.asarray(NECK_PIVOT_MM, float)
-    c, s = np.cos(ang), np.sin(ang)
-    rp = np.column_stack([c * piv[0] - s * piv[1], s * piv[0] + c * piv[1]])
-    return ang, piv - rp + shift + np.asarray(DEVICE_OFFSET_MM, float)
+    from pipeline.demo.simulate import _head_motion
+
+    return _head_motion(rng, t_s, True, HEAD_MOTION)
 
 
 def simulate_pattern(pattern: str, model: dict, seed_seq) -> dict:
