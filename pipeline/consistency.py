@@ -36,15 +36,6 @@ import numpy as np
 
 from pipeline.sweep import PLATE_ROLES, REFERENCE_ROLES
 
-def _schema_defaults() -> dict:
-    from pipeline.config import schema
-
-    props = schema("config")["properties"]["consistency"]["properties"]
-    return {k: v["default"] for k, v in props.items()}
-
-
-#: thresholds (schemas/config.schema.yaml, section ``consistency``)
-DEFAULTS = _schema_defaults()
 #: pair findings shown per sweep (the rest are counted)
 SHOWN_PAIRS = 3
 #: pairs and ranges are measured between coils with these roles only
@@ -104,7 +95,10 @@ def check_session(features: dict, kinds: dict | None = None, options: dict | Non
     Returns ``{"medians": {...}, "sweeps": {sweep: {"status": "ok" | "rejected" |
     "flagged", "reasons": [...], "warnings": [...], "video": reason or None}}}``.
     """
-    o = {**DEFAULTS, **(options or {})}
+    from pipeline.config import section_options
+
+    # thresholds: the config's ``consistency`` section, the schema's defaults filled in
+    o = section_options("consistency", options)
     kinds = kinds or {}
     n_min = int(o["min_sweeps"])
     sweeps = sorted(features)

@@ -27,6 +27,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pipeline.fit import D_MIN, ideal_bounds
+
+#: the solver's settings and the identifiability test's (``fit_chains(options=...)`` may
+#: override them): tolerances of scipy's least_squares, its evaluation budget, the noise
+#: floor of the standard errors and the standard errors that make D and I identifiable
+SOLVER = {"d_min": D_MIN, "ftol": 1e-8, "xtol": 1e-8, "gtol": 1e-8, "max_nfev": 100,
+          "tr_solver": "lsmr", "sigma_floor": 0.01, "d_tolerance": 0.1, "i_tolerance": 0.05}
 from pipeline.inventory import PARAM_RANGE, PARAMETERS
 
 PAUSE = "pause"
@@ -289,11 +295,11 @@ def fit_chains(prob: ChainProblem, starts: int = 1, margin: float = 0.25,
     than two utterances, or fewer tokens than free unknowns."""
     from scipy.optimize import least_squares
 
-    opts = dict(options or {})
+    opts = {**SOLVER, **(options or {})}
     t0 = time.perf_counter()
     V = prob.V
     ilo, ihi = ideal_bounds(prob.param, margin)
-    d_min = float(opts.get("d_min", D_MIN))
+    d_min = float(opts["d_min"])
     lb = np.concatenate([np.full(V, ilo), np.full(V, d_min)])
     ub = np.concatenate([np.full(V, ihi), np.ones(V)])
     free = np.concatenate([prob.observed, prob.observed])
@@ -322,9 +328,9 @@ def fit_chains(prob: ChainProblem, starts: int = 1, margin: float = 0.25,
                 return residuals_and_jacobian(prob, full(z))[1][:, free]
 
             r = least_squares(f, x0[free], jac=jf, bounds=(lb[free], ub[free]), method="trf",
-                              ftol=opts.get("ftol", 1e-8), xtol=opts.get("xtol", 1e-8),
-                              gtol=opts.get("gtol", 1e-8), max_nfev=opts.get("max_nfev", 100),
-                              x_scale=1.0, tr_solver=opts.get("tr_solver", "lsmr"))
+                              ftol=opts["ftol"], xtol=opts["xtol"], gtol=opts["gtol"],
+                              max_nfev=opts["max_nfev"], x_scale=1.0,
+                              tr_solver=opts["tr_solver"])
             nfev += r.nfev
             s = 2.0 * r.cost
             start_sse.append(float(s))
@@ -337,8 +343,7 @@ def fit_chains(prob: ChainProblem, starts: int = 1, margin: float = 0.25,
     sse = float(((T - prob.y) ** 2).sum())
     rmse = float(np.sqrt(sse / max(prob.n, 1)))
     ident, iident, D_se, I_se = identifiability(
-        prob, best, rmse, opts.get("sigma_floor", 0.01), opts.get("d_tolerance", 0.1),
-        opts.get("i_tolerance", 0.05))
+        prob, best, rmse, opts["sigma_floor"], opts["d_tolerance"], opts["i_tolerance"])
     if not prob.n:
         reasons.append("no tokens with a finite target")
     return ChainFit(prob.param, prob.visemes, I, D, sse, rmse, prob.n, n_utt,

@@ -38,13 +38,6 @@ def face_outputs():
     return [f"{REPORTS}/face/{s}/face_demo.json" for s in SPEAKERS]
 
 
-def face_demo_options():
-    """The face section and the synthesis hold fraction as JSON (see opts in common.smk)."""
-    text = json.dumps({**FACE, "hold_fraction": config["synthesis"]["hold_fraction"]},
-                      sort_keys=True)
-    return re.sub(r"\{(?=\s*[.\w])", r"\\u007b", text)
-
-
 rule face_model:
     input:
         normalisation=f"{DERIVED}/{{speaker}}/normalisation.json",
@@ -79,7 +72,7 @@ rule face_demo:
     params:
         files=face_demo_files,
         session=session_file,
-        options=face_demo_options(),
+        options=opts("face", "synthesis"),
     conda:
         "../envs/pipeline.yaml"
     log:

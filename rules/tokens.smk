@@ -73,7 +73,7 @@ rule utterance_eval:
         session=session_file,
         targets=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/targets/{{sweep}}.h5", wc.speaker),
         parameters=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/parameters/{{sweep}}.h5", wc.speaker),
-        options=opts("fit"),
+        options=opts("fit", "synthesis"),
     conda:
         "../envs/pipeline.yaml"
     log:

@@ -387,8 +387,9 @@ def test_face_demo_step_renders_phrases_and_a_sweep(virtual, tmp_path):
                     "end_s": np.array([0.3, 0.4, 0.55, 0.65, 0.9]),
                     "phone": ["_", "m", "a", "m", "a"]}, {"pattern": "p-a"}, name="s0")
     out = tmp_path / "face" / "face_demo.json"
-    opts = {"fps": 25, "size": [320, 180], "hold_fraction": 0.6,
-            "phrases": [{"name": "ma", "pho": "_ 100\nm 80\na 200\n_ 100"}]}
+    opts = {"face": {"fps": 25, "size": [320, 180],
+                     "phrases": [{"name": "ma", "pho": "_ 100\nm 80\na 200\n_ 100"}]},
+            "synthesis": {"hold_fraction": 0.6}}
     assert main(["face-demo", "--speaker", "nv", "--face", str(face), "--db",
                  str(tmp_path / "db.h5"), "--dominance", str(tmp_path / "dom.h5"),
                  "--normalisation", str(tmp_path / "normalisation.json"), "--sweep", "s0",

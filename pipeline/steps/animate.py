@@ -127,18 +127,22 @@ def parse_size(text):
 def run(args) -> int:
     import sys
 
-    from pipeline.animate import FPS, SIZE, frame_count, render_video, values_at_frames
+    from pipeline.animate import frame_count, render_video, values_at_frames
     from pipeline.errors import InputError, PipelineError
     from pipeline.facemodel import load_face_model
     from pipeline.phonechain import read_phone_file
 
     setup_logging()
     try:
-        opts = parse_options(args)
-        fps = float(args.fps or opts.get("fps", FPS))
+        from pipeline.config import section_options
+
+        opts = parse_options(args)  # optional {"face": ..., "synthesis": ...}
+        face = section_options("face", opts.get("face"))
+        syn = section_options("synthesis", opts.get("synthesis"))
+        fps = float(args.fps or face["fps"])
         if not fps > 0:
             raise InputError("--fps", "value", "a positive frame rate", repr(fps))
-        size = parse_size(args.size) if args.size else tuple(opts.get("size", SIZE))
+        size = parse_size(args.size) if args.size else tuple(face["size"])
         if args.out.suffix.lower() != ".mp4":
             raise InputError(args.out, "file name", "an .mp4 output", repr(args.out.suffix))
         if args.audio is not None and not args.audio.is_file():
@@ -150,11 +154,11 @@ def run(args) -> int:
             values = values_at_frames(t, V, n, fps)
         else:
             hold = args.hold_fraction if args.hold_fraction is not None \
-                else float(opts.get("hold_fraction", 0.6))
+                else float(syn["hold_fraction"])
             chain = read_phone_file("<stdin>", sys.stdin.read()) if args.input == "-" \
                 else read_phone_file(args.input)
             values, syn = chain_values(chain, args.model, args.db, args.dominance, fps, hold,
-                                       opts.get("abort"))
+                                       syn["abort"])
             for w in syn.warnings:
                 log.warning("%s", w["message"])
         n = render_video(model, values, args.out, fps=fps, size=size, audio=args.audio)

@@ -42,7 +42,7 @@ def run(args) -> int:
     from pipeline.steps.ingest import raw_files
 
     setup_logging()
-    opts = parse_options(args)
+    opts = parse_options(args, "consistency")
     session = load_session(args.session)
     features, kinds, skipped = session_features(session)
     res = check_session(features, kinds, opts)

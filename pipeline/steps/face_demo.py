@@ -90,10 +90,13 @@ def run(args) -> int:
     from pipeline.steps.face_model import normalised_values
     from pipeline.sweep import read_stage_h5
 
-    opts = parse_options(args)
-    fps = float(opts.get("fps", 25.0))
-    size = tuple(int(v) for v in opts.get("size", (640, 360)))
-    hold = float(opts.get("hold_fraction", 0.6))
+    from pipeline.config import section_options
+
+    opts = parse_options(args)  # {"face": ..., "synthesis": ...}
+    face = section_options("face", opts.get("face"))
+    fps = float(face["fps"])
+    size = tuple(int(v) for v in face["size"])
+    hold = float(section_options("synthesis", opts.get("synthesis"))["hold_fraction"])
     out_dir = args.out.parent
     model = load_face_model(args.face)
     renderer = FaceRenderer(model, size)
@@ -115,7 +118,7 @@ def run(args) -> int:
     manifest = {"speaker": args.speaker, "fps": fps, "size": list(size),
                 "frontal": model["frontal"] is not None,
                 "frontal_reason": model["frontal_reason"], "phrases": [], "compare": None}
-    for ph in opts.get("phrases", []):
+    for ph in face["phrases"]:
         phones, lines = parse_phone_text(ph["pho"], f"face.phrases[{ph['name']}]")
         chain = viseme_chain(phones, ph["name"], lines)
         rec = {"name": ph["name"], "pho": ph["pho"], "duration_s": chain.duration_s,

@@ -28,10 +28,10 @@ def run(args) -> int:
     from pipeline.steps.tokens import load_corpus
     from pipeline.tokenfit import fit_all, fits_to_json
 
-    opts = parse_options(args)
+    opts = parse_options(args, "fit")
     phoneset, utts, _, _ = load_corpus(args.session, args.targets, args.normalisation)
-    fits = fit_all(utts, phoneset.visemes, starts=int(opts.get("token_starts", 1)),
-                   abort=opts.get("token_abort"), processes=args.threads)
+    fits = fit_all(utts, phoneset.visemes, starts=int(opts["token_starts"]),
+                   abort=opts["token_abort"], processes=args.threads)
     meta = {"phones": phoneset.name, "consonants": list(phoneset.consonants),
             "vowels": list(phoneset.vowels), "n_utterances": len(utts),
             "info": step_info(STAGE, opts, [args.session, args.normalisation])}

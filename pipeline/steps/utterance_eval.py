@@ -56,13 +56,17 @@ def run(args) -> int:
     from pipeline.steps.tokens import load_corpus
     from pipeline.uttereval import evaluate_utterances, literature_lines, plot_examples
 
-    opts = parse_options(args)
+    from pipeline.config import section_options
+
+    opts = parse_options(args)  # {"fit": ..., "synthesis": ...}
+    fit = section_options("fit", opts.get("fit"))
+    syn = section_options("synthesis", opts.get("synthesis"))
     phoneset, utts, _, norm = load_corpus(args.session, args.targets, args.normalisation)
     tracks = read_tracks(args.parameters, {u["utterance"] for u in utts}, norm)
-    doc = evaluate_utterances(utts, tracks, norm, phoneset, k=int(opts.get("eval_folds", 5)),
-                              seed=int(opts.get("seed", 7)),
-                              starts=int(opts.get("token_starts", 1)), processes=args.threads,
-                              hold_fraction=float(opts.get("hold_fraction", 0.6)))
+    doc = evaluate_utterances(utts, tracks, norm, phoneset, k=int(fit["eval_folds"]),
+                              seed=int(fit["seed"]), starts=int(fit["token_starts"]),
+                              processes=args.threads,
+                              hold_fraction=float(syn["hold_fraction"]))
     doc["phones"] = phoneset.name
     doc["info"] = step_info(STAGE, opts, [args.session, args.normalisation])
     write_json(args.out, doc)
