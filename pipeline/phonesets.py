@@ -168,18 +168,25 @@ def _load(path: str) -> PhoneSet:
     return _from_doc(doc, path)
 
 
-def load_phoneset(spec: str | None = None, folder=None) -> PhoneSet:
-    """The phone set named ``spec``: a built-in name (``de_sampa``, ``en_arpabet``,
-    ``en_mocha``) or a ``.yaml`` file relative to ``folder`` (the session's folder)."""
+def phoneset_path(spec: str | None = None, folder=None) -> Path:
+    """The file of the phone set named ``spec``: a built-in name (``de_sampa``,
+    ``en_arpabet``, ``en_mocha``) or a ``.yaml`` file relative to ``folder`` (the session's
+    folder). The workflow lists it as an input of the segmenting job, so an edited phone set
+    re-runs segmentation and everything after it."""
     spec = spec or DEFAULT
     if spec in builtin_names():
-        return _load(str(DATA / f"{spec}.yaml"))
+        return DATA / f"{spec}.yaml"
     if spec.endswith((".yaml", ".yml")) and folder is not None:
         from pipeline.session import resolve_inside
 
-        return _load(str(resolve_inside(Path(folder), spec, "phones", Path(folder))))
+        return Path(resolve_inside(Path(folder), spec, "phones", Path(folder)))
     raise ConfigError(f"phones: {spec!r}: expected one of {builtin_names()} or a .yaml file "
                       f"in the session folder")
+
+
+def load_phoneset(spec: str | None = None, folder=None) -> PhoneSet:
+    """The phone set named ``spec`` (see :func:`phoneset_path`)."""
+    return _load(str(phoneset_path(spec, folder)))
 
 
 def session_phoneset(session) -> PhoneSet:

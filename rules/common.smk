@@ -130,13 +130,31 @@ def session_file(wc):
 
 @input_function
 def sweep_inputs(wc):
-    """A sweep's raw files, video and labels file that exist. Missing ones are the steps' to
-    report: the reader rejects the sweep, the lip-width step records it without LipW, the
-    segment step rejects it or uses the annotations."""
+    """A sweep's raw files, video and labels file that exist, and the session's phone-set
+    file (the labels' mapping to visemes: an edited one re-segments). Missing ones are the
+    steps' to report: the reader rejects the sweep, the lip-width step records it without
+    LipW, the segment step rejects it or uses the annotations."""
     path, sess, _ = SESSIONS[wc.speaker]
     row = ROWS[(wc.speaker, wc.sweep)]
     files = [str(p) for p in raw_files(sess, sess.sweep_entry(wc.sweep), existing_only=True)]
-    return files + [row[k] for k in ("video", "labels") if row[k] and os.path.exists(row[k])]
+    files += [row[k] for k in ("video", "labels") if row[k] and os.path.exists(row[k])]
+    return files + PHONESET_FILES[wc.speaker]
+
+
+def _phoneset_files(sess):
+    """The session's phone-set file, when it names one that exists (a bad ``phones:`` is the
+    segment step's to report)."""
+    from pipeline.errors import ConfigError
+    from pipeline.phonesets import phoneset_path
+
+    try:
+        f = phoneset_path(sess.doc.get("phones"), sess.folder)
+    except ConfigError:
+        return []
+    return [str(f)] if f.is_file() else []
+
+
+PHONESET_FILES = {spk: _phoneset_files(sess) for spk, (_, sess, _) in SESSIONS.items()}
 
 
 def per_sweep(template, speaker, kinds=None):

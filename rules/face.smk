@@ -92,6 +92,7 @@ rule face_demo:
         "python -m pipeline face-demo --speaker {wildcards.speaker:q} --face {input.face:q}"
         " --db {input.db:q} --dominance {input.dominance:q}"
         " --normalisation {input.normalisation:q} --session {params.session:q}"
-        " --sweep {params.files[sweep]:q} --segments {params.files[segments]:q}"
-        " --parameters {params.files[parameters]:q} --out {output:q}"
+        # "=": an empty value (no pattern sweep to compare) stays an argument
+        " --sweep={params.files[sweep]:q} --segments={params.files[segments]:q}"
+        " --parameters={params.files[parameters]:q} --out {output:q}"
         " --options {params.options:q} > {log:q} 2>&1"

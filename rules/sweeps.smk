@@ -79,7 +79,7 @@ rule calibrate:
 
 rule process_sweep:
     input:
-        # raw files, video and labels; the session file is the reference's input
+        # raw files, video, labels and phone set; the session file is the reference's input
         sweep_inputs,
         reference=f"{DERIVED}/{{speaker}}/reference.json",
         consistency=f"{DERIVED}/{{speaker}}/consistency.json",

@@ -1,82 +1,20 @@
 """Every real recording in ../shared/data/real/ema/ through ``snakemake all``, one speaker each.
 
-The test writes a session per recording (as a lab would: format, channel roles, reference
-method, ``video: none``) into a temporary raw folder beside copies of the files, runs the
-workflow on it and checks head correction (the 3D references' residual), the parameters,
-LipW from Haskins' lip-corner coil and the report's set-up section per speaker. The labels
-of these files are English or MOCHA phones, not CVCVCVCV patterns: the chain is checked up to
-the per-sweep parameters. Skipped when the folder is absent.
+The run (the ``real_run`` fixture, tests/helpers/real_run.py: a session per recording as a lab
+would write it, in a temporary raw folder beside copies of the files) is shared with
+tests/test_tokens_real.py. Checked here: head correction (the 3D references' residual), the
+parameters, LipW from Haskins' lip-corner coil and the report's set-up section per speaker.
+The labels of these files are English or MOCHA phones, not CVCVCVCV patterns: their tokens
+are tests/test_tokens_real.py's. Skipped when the folder is absent.
 """
 
 import json
-import shutil
 
 import pytest
-import yaml
 
-from test_hardening import copy_project, snakemake
+from helpers.real_run import SESSIONS
 
 pytestmark = [pytest.mark.real, pytest.mark.slow]
-
-AG501_ROLES = {1: "ear_right", 2: "ear_left", 3: "nose", 4: "jaw", 5: "tongue_dorsum",
-               6: "tongue_blade", 7: "tongue_tip", 8: "upper_lip", 9: "lower_lip"}
-
-#: speaker -> (folder under ema/, session document without 'speaker')
-SESSIONS = {
-    "haskins_f01": ("haskins_mview", {
-        "format": "mview", "channels": {}, "video": "none",
-        "reference": {"method": "none", "frame": "Haskins IEEE corpus: already head-corrected "
-                      "(occlusal plane, x anterior, z superior)"},
-        "sweeps": [{"id": "F01_B01_S01_R01_N", "kind": "other",
-                    "file": "F01_B01_S01_R01_N.mat"}]}),
-    "emu_0020": ("emu_ssff", {
-        "format": "ssff", "channels": {}, "video": "none",
-        "reference": {"method": "none", "frame": "EMU demo database: already head-corrected"},
-        "sweeps": [{"id": "prosody_0020", "kind": "other",
-                    "file": "dfgspp_mo1_prosody_0020"}]}),
-    "ag501_0023": ("ag501_ema2wav", {
-        "format": "pos", "channels": AG501_ROLES, "video": "none",
-        "reference": {"method": "rigid_3d", "sensors": ["ear_right", "ear_left", "nose"]},
-        "sweeps": [{"id": "0023", "kind": "other", "file": "0023.pos"}]}),
-    "mocha_fsew0": ("mocha_fsew0", {
-        "format": "est", "channels": {}, "video": "none",
-        "sweeps": [{"id": "fsew0_001", "kind": "other", "file": "fsew0_001.ema",
-                    "labels": "fsew0_001.lab"}]}),
-    "ndi_example3": ("ndi_wave", {
-        "format": "ndi_tsv", "channels": {}, "video": "none",
-        "reference": {"method": "none", "frame": "unknown: the example documents no sensor "
-                      "placement"},
-        "sweeps": [{"id": "Example3", "kind": "other", "file": "Example3.tsv"}]}),
-}
-
-
-def write_sessions(real_dir, raw):
-    """Copies of the real files (the session may not point outside its folder) and one
-    session.yaml per speaker."""
-    for spk, (sub, doc) in SESSIONS.items():
-        src = real_dir / "ema" / sub
-        if not src.is_dir():
-            pytest.skip(f"{src} not present")
-        dst = raw / spk
-        shutil.copytree(src, dst)
-        (dst / "session.yaml").write_text(yaml.safe_dump({"speaker": spk, **doc},
-                                                         sort_keys=False))
-    return raw
-
-
-@pytest.fixture(scope="module")
-def real_run(tmp_path_factory):
-    from conftest import REAL
-
-    if not REAL.is_dir():
-        pytest.skip(f"real recordings not found at {REAL}")
-    proj = copy_project(tmp_path_factory.mktemp("proj"))
-    raw = write_sessions(REAL, proj / "realraw")
-    (proj / "real.yaml").write_text(yaml.safe_dump({
-        "raw": "realraw", "demo": {"enabled": False},
-        "fit": {"starts": 2, "random_search_iterations": 50}}))
-    snakemake(proj, "--configfile=real.yaml", "all", timeout=1200)
-    return proj
 
 
 def _status(path):

@@ -1,70 +1,18 @@
-"""Labelled real utterances through ``snakemake all --config raw=...``: MOCHA fsew0_001 (.lab,
-MOCHA labels), Haskins F01 (ARPAbet phones in the mview file) and EMU 0020 (no phone labels
-in the shared copy) each give a token table; with one utterance each, the chain fit is
-reported as underdetermined and the evaluation as not possible, and the run completes."""
+"""Labelled real utterances through ``snakemake all --config raw=...`` (the shared
+``real_run`` of tests/helpers/real_run.py): MOCHA fsew0_001 (.lab, MOCHA labels) and Haskins
+F01 (ARPAbet phones in the mview file, head correction ``method: none``) each give a token
+table from the workflow itself; EMU 0020 (``method: none``) has no phone labels in the shared
+copy, so its sweep goes through head correction and parameters and the report says it has no
+labels. With one utterance each, the chain fit is reported as underdetermined and the
+evaluation as not possible, and the run completes. An edited phone-set file re-segments."""
 
 import csv
 import json
-import shutil
+import os
 
 import pytest
-import yaml
 
 pytestmark = [pytest.mark.real, pytest.mark.slow]
-
-
-def _raw(real_dir, dst):
-    ema = real_dir / "ema"
-    need = [ema / "mocha_fsew0" / "fsew0_001.ema", ema / "haskins_mview" / "F01_B01_S01_R01_N.mat",
-            ema / "emu_ssff" / "dfgspp_mo1_prosody_0020.jaw"]
-    for f in need:
-        if not f.is_file():
-            pytest.skip(f"{f} not present")
-    # sessions name files inside their own folder: the recordings are copied to the test's
-    # temporary folder (never into the project)
-    m = dst / "fsew0"
-    m.mkdir(parents=True)
-    for ext in ("ema", "lab"):
-        shutil.copy(ema / "mocha_fsew0" / f"fsew0_001.{ext}", m)
-    (m / "session.yaml").write_text(yaml.safe_dump({
-        "speaker": "fsew0", "format": "est", "channels": {}, "phones": "en_mocha",
-        "sweeps": [{"id": "fsew0_001", "kind": "other", "file": "fsew0_001.ema",
-                    "labels": "fsew0_001.lab"}]}))
-    h = dst / "F01"
-    h.mkdir()
-    shutil.copy(ema / "haskins_mview" / "F01_B01_S01_R01_N.mat", h)
-    (h / "session.yaml").write_text(yaml.safe_dump({
-        "speaker": "F01", "format": "mview", "channels": {}, "phones": "en_arpabet",
-        "sweeps": [{"id": "F01_B01_S01_R01_N", "kind": "other",
-                    "file": "F01_B01_S01_R01_N.mat"}]}))
-    e = dst / "mo1"
-    e.mkdir()
-    for f in (ema / "emu_ssff").glob("dfgspp_mo1_prosody_0020.*"):
-        if f.suffix != ".wav":
-            shutil.copy(f, e)
-    (e / "session.yaml").write_text(yaml.safe_dump({
-        "speaker": "mo1", "format": "ssff", "channels": {}, "phones": "de_sampa",
-        "sweeps": [{"id": "0020", "kind": "other", "file": "dfgspp_mo1_prosody_0020"}]}))
-    return dst
-
-
-@pytest.fixture(scope="module")
-def run(tmp_path_factory, request):
-    from conftest import REAL
-    from test_hardening import copy_project, snakemake
-
-    if not REAL.is_dir():
-        pytest.skip(f"real recordings not found at {REAL}")
-    base = tmp_path_factory.mktemp("tokens_real")
-    raw = _raw(REAL, base / "raw")
-    proj = copy_project(base / "proj")
-    cfg = proj / "real.yaml"
-    cfg.write_text(yaml.safe_dump({"raw": str(raw), "demo": {"enabled": False},
-                                   "lipwidth": {"enabled": False},
-                                   "fit": {"random_search_seconds": 1,
-                                           "random_search_iterations": 50, "starts": 1}}))
-    snakemake(proj, f"--configfile={cfg}", "all", timeout=1200)
-    return proj
 
 
 def _tokens(proj, spk):
@@ -72,8 +20,15 @@ def _tokens(proj, spk):
         return list(csv.DictReader(fh))
 
 
-def test_mocha_tokens(run):
-    rows = _tokens(run, "fsew0")
+def _ok(path):
+    from pipeline.sweep import read_status
+
+    st = read_status(path)
+    assert st["status"] == "ok", (path, st.get("reason"))
+
+
+def test_mocha_tokens(real_run):
+    rows = _tokens(real_run, "mocha_fsew0")
     assert [r["phone"] for r in rows][:4] == ["dh", "i", "s", "w"]
     assert len(rows) == 14  # every labelled phone but sil, breath
     assert {r["viseme"] for r in rows} >= {"th", "ih", "w", "schwa", "i", "r", "ah"}
@@ -83,38 +38,12 @@ def test_mocha_tokens(run):
     assert "pause th ih s w" in first["chain"]
 
 
-def _haskins_rows(run, tmp_path):
-    """The Haskins tokens from the workflow; when its head correction rejects the sweep (the
-    file has no nose or incisor coil: the corpus is distributed head-corrected), from the
-    same steps run on the ingested sweep, and the workflow must have recorded the reason."""
-    from pipeline.cli import main
-
-    rows = _tokens(run, "F01")
-    if rows:
-        return rows
-    db = json.loads((run / "derived" / "F01" / "token_db.json").read_text())
-    assert db["sweeps"][0]["status"] == "rejected"
-    assert "upper_incisor" in db["sweeps"][0]["reason"]
-    d = run / "derived" / "F01"
-    sess = str(run.parent / "raw" / "F01" / "session.yaml")
-    ing = str(d / "ingest" / "F01_B01_S01_R01_N.h5")
-    out = tmp_path / "F01"
+def test_haskins_tokens_from_the_workflow(real_run):
+    d = real_run / "derived" / "haskins_f01"
     sw = "F01_B01_S01_R01_N"
-    assert main(["segment", "--session", sess, "--sweep", sw, "--sweep-file", ing,
-                 "--ingested", ing, "--out", str(out / "seg.h5"), "--then", "parameters",
-                 "--session", sess, "--sweep", sw, "--sweep-file", ing, "--lipwidth",
-                 str(d / "lipwidth" / f"{sw}.h5"), "--out", str(out / "par.h5"),
-                 "--then", "targets", "--parameters", str(out / "par.h5"), "--segments",
-                 str(out / "seg.h5"), "--out", str(out / "tgt.h5")]) == 0
-    assert main(["tokens", "--speaker", "F01", "--session", sess, "--targets",
-                 str(out / "tgt.h5"), "--normalisation", str(d / "normalisation.json"),
-                 "--csv", str(out / "tokens.csv"), "--out", str(out / "token_db.json")]) == 0
-    with open(out / "tokens.csv", newline="") as fh:
-        return list(csv.DictReader(fh))
-
-
-def test_haskins_tokens(run, tmp_path):
-    rows = _haskins_rows(run, tmp_path)
+    for stage in ("headcorrect", "segments", "parameters", "targets"):
+        _ok(d / stage / f"{sw}.h5")
+    rows = _tokens(real_run, "haskins_f01")
     phones = [r["phone"] for r in rows]
     assert phones[:4] == ["DH", "AH0", "B", "ER1"]
     vis = [r["viseme"] for r in rows]
@@ -123,30 +52,51 @@ def test_haskins_tokens(run, tmp_path):
     i = phones.index("CH")
     assert vis[i:i + 2] == ["t", "sh"] and phones[i + 1] == "CH"
     assert len(rows) == 28  # 27 phones between the two pauses, CH split in two
+    assert all(r["utterance"] == sw for r in rows)
+    # the lip-corner coil gives LipW: its targets are measured, not missing
+    assert sum(r["LipW"] not in ("", "nan") for r in rows) >= 20
+    db = json.loads((d / "token_db.json").read_text())
+    assert db["n_tokens"] == 28 and db["sweeps"][0]["status"] == "ok"
+    assert db["phones"] == "en_arpabet"
 
 
-def test_emu_without_labels_gives_an_empty_table_with_the_reason(run, tmp_path):
-    from pipeline.cli import main
-    from pipeline.sweep import read_status
-
-    assert _tokens(run, "mo1") == []
-    db = json.loads((run / "derived" / "mo1" / "token_db.json").read_text())
+def test_emu_without_labels(real_run):
+    """The shared EMU copy has the coil tracks and DBconfig but no bundle annotation (no
+    _annot.json): no phone labels, so no tokens; everything that needs no labels is made."""
+    d = real_run / "derived" / "emu_0020"
+    _ok(d / "headcorrect" / "prosody_0020.h5")
+    _ok(d / "parameters" / "prosody_0020.h5")
+    assert _tokens(real_run, "emu_0020") == []
+    db = json.loads((d / "token_db.json").read_text())
     assert db["n_tokens"] == 0 and db["sweeps"][0]["status"] == "rejected"
-    assert db["sweeps"][0]["reason"]
-    # the shared copy has no phone labels (no _annot.json): segmenting says so
-    ing = str(run / "derived" / "mo1" / "ingest" / "0020.h5")
-    sess = str(run.parent / "raw" / "mo1" / "session.yaml")
-    out = tmp_path / "seg.h5"
-    assert main(["segment", "--session", sess, "--sweep", "0020", "--sweep-file", ing,
-                 "--ingested", ing, "--out", str(out)]) == 0
-    assert "no labels" in read_status(out)["reason"]
+    assert "no labels" in db["sweeps"][0]["reason"]
+    html = (real_run / "reports" / "index.html").read_text()
+    sec = html[html.index('id="spk-emu_0020"'):html.index('id="spk-haskins_f01"')]
+    assert "No tokens. 1 of 1 labelled-utterance sweeps have no phone labels" in sec
 
 
-@pytest.mark.parametrize("spk", ["fsew0"])
-def test_one_utterance_is_underdetermined(run, spk):
-    fit = json.loads((run / "derived" / spk / "models" / "token_dominance.json").read_text())
+@pytest.mark.parametrize("spk", ["mocha_fsew0", "haskins_f01"])
+def test_one_utterance_is_underdetermined(real_run, spk):
+    fit = json.loads((real_run / "derived" / spk / "models" / "token_dominance.json")
+                     .read_text())
     assert fit["determined"] is False and "1 utterance" in fit["reason"]
-    ev = json.loads((run / "derived" / spk / "utterance_eval.json").read_text())
+    ev = json.loads((real_run / "derived" / spk / "utterance_eval.json").read_text())
     assert "at least 2" in ev["reason"]
-    html = (run / "reports" / "index.html").read_text()
+    html = (real_run / "reports" / "index.html").read_text()
     assert "Underdetermined" in html and "Labelled utterances" in html
+
+
+def test_an_edited_phone_set_resegments(real_run):
+    """The session's phone-set file is an input of the segmenting job: editing it re-runs
+    that speaker's sweeps (and what follows), no other speaker's."""
+    from test_hardening import snakemake
+
+    f = real_run / "realraw" / "emu_0020" / "phones.yaml"
+    st = f.stat()
+    try:
+        os.utime(f, (st.st_atime, st.st_mtime + 3600))
+        out = snakemake(real_run, "-n", "--configfile=real.yaml", "all").stdout
+    finally:
+        os.utime(f, (st.st_atime, st.st_mtime))
+    assert "speaker=emu_0020, sweep=prosody_0020" in out
+    assert "speaker=mocha_fsew0" not in out and "speaker=haskins_f01" not in out

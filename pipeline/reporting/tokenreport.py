@@ -56,8 +56,21 @@ def token_section_html(derived, reports, speaker: str) -> str:
              f"<p>{db.get('n_tokens', 0)} tokens in {db.get('n_utterances', 0)} utterances, "
              f"phone set <code>{esc(db.get('phones', ''))}</code>. Token table: "
              f"<code>{esc(str(d / 'tokens.csv'))}</code>.</p>"]
+    sweeps = db.get("sweeps", [])
+    if not db.get("n_tokens"):
+        # the segment step's reason for a sweep without labels says "no labels"
+        unlabelled = sum("no labels" in (s.get("reason") or "") for s in sweeps)
+        text = "No tokens."
+        if unlabelled:
+            text += (f" {unlabelled} of {len(sweeps)} labelled-utterance sweeps have no phone "
+                     "labels (no labels file, no phone annotations in the recording): there "
+                     "is nothing to cut into tokens. Their head correction and parameters do "
+                     "not need labels and are made as for any sweep.")
+        if unlabelled < len(sweeps):
+            text += " The reasons of the other sweeps are in the table."
+        parts.append(f'<p class="missing">{esc(text)}</p>')
     rows = []
-    for s in db.get("sweeps", []):
+    for s in sweeps:
         rows.append([esc(s["sweep"]), esc(s["status"]), s.get("n_tokens", 0),
                      esc(" ".join(s.get("unmapped", [])) or "-"), esc(s.get("reason", ""))])
     if rows:

@@ -28,8 +28,10 @@ def run(args) -> int:
     rows = sweep_sheet(session)
     for r in rows:  # the prompted phones: the sweep's utterance in the picker
         r["phones"] = session.sweep_entry(r["sweep"]).get("phones", "")
+    video = session.doc.get("video")  # a mapping, or "none" for a set-up without camera
     summary = write_viewer(args.out, session.speaker, Path(args.derived) / session.speaker, rows,
-                           dict(session.doc.get("video", {})), threads=max(1, args.threads),
+                           dict(video) if isinstance(video, dict) else {},
+                           threads=max(1, args.threads),
                            code_version=code_version())
     log.info("viewer %s: %d sweeps (%d rejected, %d with video; %d data files rebuilt); page "
              "%d bytes, data %.1f MB (largest sweep %.0f kB)", summary["speaker"],
