@@ -132,7 +132,8 @@ def pick_targets(params: dict, table: dict, rows: list[int], smoothing_s: float 
     """Targets of the segments ``rows`` of ``table``.
 
     params: ``t_s``, one raw track per EMA parameter, and optionally ``lipw_frame_t_s``,
-    ``lipw_frame_px`` (frame-rate lip width, NaN where invalid); the LipW extreme is searched
+    ``lipw_frame_px`` (frame-rate lip width from video, NaN where invalid) or else ``LipW``
+    at the EMA rate (from lip-corner coils, mm); the LipW extreme is searched
     in the central ``lipw_core_fraction`` of the segment (the whole segment when no frame
     falls there); minimum motion in the central ``core_fraction``. Returns the targets table:
     ``role``, ``viseme``, ``phone``, ``seg_start_s``, ``seg_end_s``, ``syllable``, ``flags``
@@ -144,7 +145,12 @@ def pick_targets(params: dict, table: dict, rows: list[int], smoothing_s: float 
            "syllable": [], "flags": []}
     for p in EMA_PARAMETERS + ("LipW",):
         out[f"value_{p}"], out[f"time_{p}"] = [], []
-    have_lipw = "lipw_frame_px" in params and np.isfinite(params["lipw_frame_px"]).any()
+    if "lipw_frame_px" in params:  # video: the frames themselves
+        lw_t = np.asarray(params["lipw_frame_t_s"], float)
+        lw_v = np.asarray(params["lipw_frame_px"], float)
+    else:  # lip-corner coils (mm) or nothing: the track at the EMA rate
+        lw_t, lw_v = t, np.asarray(params.get("LipW", np.full(len(t), np.nan)), float)
+    have_lipw = bool(np.isfinite(lw_v).any())
     extreme = lipw_extreme if have_lipw else None
     for i in rows:
         s, e = float(table["start_s"][i]), float(table["end_s"][i])
@@ -166,8 +172,7 @@ def pick_targets(params: dict, table: dict, rows: list[int], smoothing_s: float 
             raise DataError(f"{source}: segment {i + 1} ({table['phone'][i]!r}, {s:.3f}-{e:.3f} "
                             f"s): expected valid samples of at least one parameter, found none")
         if have_lipw:
-            fw = np.asarray(params["lipw_frame_px"], float)
-            ft = np.asarray(params["lipw_frame_t_s"], float)
+            fw, ft = lw_v, lw_t
             ok = np.isfinite(fw)
             half = 0.5 * lipw_core_fraction * (e - s)
             c0, c1 = 0.5 * (s + e) - half, 0.5 * (s + e) + half

@@ -81,5 +81,6 @@ def test_report_states_each_speaker(real_run):
     for spk in SESSIONS:
         assert f'id="setup-{spk}"' in html
     assert "rigid_3d" in html and "LipW source: coils" in html
-    assert "3D reference residual (p99, worst sweep): ear_right" in html
+    line = html[html.index("3D reference residual (p99, worst sweep):"):][:200]
+    assert "ear_right" in line and "ear_left" in line and "nose" in line
     assert html.count("Calibration of equations 3b") >= 4
