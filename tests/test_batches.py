@@ -23,7 +23,7 @@ def _snapshot(dst: Path) -> Path:
         if (ROOT / rel).is_file():
             (dst / rel).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(ROOT / rel, dst / rel)
-    shutil.copy2(ROOT / "scripts" / "fixture_tiny.yaml", dst / "fixture.yaml")
+    shutil.copy2(ROOT / ".test" / "config_tiny" / "config.yaml", dst / "fixture.yaml")
     return dst
 
 
@@ -45,8 +45,10 @@ def test_batches_replace_the_per_sweep_jobs(tmp_path):
     # the fixture's 9 sweeps (2 rest trials, 3 patterns, 4 sentences) in batches of 4, 4, 1
     assert sorted(jobs4) == ["process_sweeps_1", "process_sweeps_2", "process_sweeps_3"]
     # each batch runs process_sweep's own command for each of its sweeps
-    sweeps = re.findall(r"--sweep (\S+) --out derived/demo/ingest/\1\.h5", one)
+    sweeps = re.findall(r"process-sweep .*?--sweep (\S+) .*?--ingest derived/demo/ingest/\1\.h5",
+                        one)
     assert len(sweeps) == 9
     for sw in sweeps:
-        assert four.count(f"--sweep {sw} --out derived/demo/ingest/{sw}.h5") == 1, sw
+        assert len(re.findall(rf"process-sweep .*?--sweep {re.escape(sw)} .*?--ingest "
+                              rf"derived/demo/ingest/{re.escape(sw)}\.h5", four)) == 1, sw
         assert f"derived/demo/targets/{sw}.h5" in four
