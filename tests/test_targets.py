@@ -135,13 +135,16 @@ def test_real_mocha_targets_for_every_labelled_segment(real_dir):
         assert np.isfinite(ds[p]).mean() > 0.99, p
     t = sweep.t_s
     segs = sg.read_lab(d / "fsew0_001.lab")
-    table, _ = sg.labelled_segments(segs, "fsew0_001.lab", t[0], t[-1] + 1 / sweep.fs_hz, "all")
+    from pipeline.phonesets import load_phoneset
+
+    table, _ = sg.labelled_segments(segs, "fsew0_001.lab", t[0], t[-1] + 1 / sweep.fs_hz, "all",
+                                    None, load_phoneset("en_mocha"))
     rows = tg.target_rows(table, "all")
     out = tg.pick_targets(ds, table, rows, 0.02)
-    assert len(rows) == 15 and len(out["role"]) == 15  # every segment but the 3 silences
+    assert len(rows) == 14 and len(out["role"]) == 14  # every segment but sil and breath
     for p in ("LJawH", "LipH", "LLipR", "TongueTipH", "TongueBackH"):
         v, tt = out[f"value_{p}"], out[f"time_{p}"]
         assert np.isfinite(v).all(), p
         assert np.all((tt >= out["seg_start_s"]) & (tt <= out["seg_end_s"])), p
-    # "breath" is outside the inventory but still a labelled segment with targets
-    assert "?" in out["viseme"] and out["phone"][0] == "breath"
+    # "breath" is a pause of the MOCHA set; every other label maps to a viseme
+    assert "?" not in out["viseme"] and out["phone"][0] == "dh" and out["viseme"][0] == "th"
