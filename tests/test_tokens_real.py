@@ -92,11 +92,14 @@ def test_an_edited_phone_set_resegments(real_run):
     from test_hardening import snakemake
 
     f = real_run / "realraw" / "emu_0020" / "phones.yaml"
-    st = f.stat()
+    text, st = f.read_text(), f.stat()
     try:
-        os.utime(f, (st.st_atime, st.st_mtime + 3600))
+        # an edit, not a touch: Snakemake keeps the checksum of small inputs and re-runs a job
+        # only when a newer input's content changed
+        f.write_text(text + "\n# an edit\n")
         out = snakemake(real_run, "-n", "--configfile=real.yaml", "all").stdout
     finally:
+        f.write_text(text)
         os.utime(f, (st.st_atime, st.st_mtime))
     assert "speaker=emu_0020, sweep=prosody_0020" in out
     assert "speaker=mocha_fsew0" not in out and "speaker=haskins_f01" not in out
