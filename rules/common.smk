@@ -312,3 +312,57 @@ def report_inputs(wildcards):
         inp["demo_check"] = [f"{d}/{s}/demo_check.json" for s in SPEAKERS]
     inp["tokens"] = token_outputs()
     return inp
+
+
+# ---------------------------------------------------------------- labelled utterances
+
+
+def token_speakers():
+    """Speakers with at least one sweep of kind `other` (a labelled utterance)."""
+    return [spk for spk in SPEAKERS if any(r["kind"] == "other" for r in SESSIONS[spk][2])]
+
+
+def token_outputs():
+    out = []
+    for spk in token_speakers():
+        out += [f"{DERIVED}/{spk}/tokens.csv", f"{DERIVED}/{spk}/token_db.json",
+                f"{DERIVED}/{spk}/models/token_dominance.json",
+                f"{DERIVED}/{spk}/utterance_eval.json"]
+    return out
+
+
+# ---------------------------------------------------------------- face module
+
+FACE = config["face"]
+
+
+def face_compare_sweep(speaker):
+    """The pattern sweep shown beside its animation: config face.compare_sweep when the
+    speaker has it, else the first pattern sweep of the sheet ("" when there is none)."""
+    rows = SESSIONS[speaker][2]
+    pattern = [r["sweep"] for r in rows if r["kind"] == "pattern"]
+    if FACE["compare_sweep"] in pattern:
+        return FACE["compare_sweep"]
+    return pattern[0] if pattern else ""
+
+
+@input_function
+def face_model_files(wc):
+    # every sweep's files come from its one job, upstream of the normalisation
+    return {st: per_sweep(f"{DERIVED}/{{speaker}}/{st}/{{sweep}}.h5", wc.speaker)
+            for st in ("parameters", "lipwidth", "headcorrect")}
+
+
+@input_function
+def face_demo_files(wc):
+    sw = face_compare_sweep(wc.speaker)
+    d = f"{DERIVED}/{wc.speaker}"
+    return {"sweep": sw, "segments": f"{d}/segments/{sw}.h5" if sw else "",
+            "parameters": f"{d}/parameters/{sw}.h5" if sw else ""}
+
+
+def face_outputs():
+    """The face rules' files per speaker (for rule all and the report), none when disabled."""
+    if not FACE["enabled"]:
+        return []
+    return [f"{REPORTS}/face/{s}/face_demo.json" for s in SPEAKERS]

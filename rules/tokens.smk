@@ -1,19 +1,6 @@
 # Labelled utterances (sweeps of kind `other`): the token table and token pattern database,
-# the dominance model fitted to the utterance chains, the evaluation by utterance.
-
-
-def token_speakers():
-    """Speakers with at least one sweep of kind `other` (a labelled utterance)."""
-    return [spk for spk in SPEAKERS if any(r["kind"] == "other" for r in SESSIONS[spk][2])]
-
-
-def token_outputs():
-    out = []
-    for spk in token_speakers():
-        out += [f"{DERIVED}/{spk}/tokens.csv", f"{DERIVED}/{spk}/token_db.json",
-                f"{DERIVED}/{spk}/models/token_dominance.json",
-                f"{DERIVED}/{spk}/utterance_eval.json"]
-    return out
+# the dominance model fitted to the utterance chains, the evaluation by utterance. Their
+# helper functions are in rules/common.smk (section "labelled utterances").
 
 
 rule tokens:
