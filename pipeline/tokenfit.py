@@ -32,7 +32,7 @@ from pipeline.fit import D_MIN, ideal_bounds
 #: override them): tolerances of scipy's least_squares, its evaluation budget, the noise
 #: floor of the standard errors and the standard errors that make D and I identifiable
 SOLVER = {"d_min": D_MIN, "ftol": 1e-8, "xtol": 1e-8, "gtol": 1e-8, "max_nfev": 100,
-          "tr_solver": "lsmr", "sigma_floor": 0.01, "d_tolerance": 0.1, "i_tolerance": 0.05}
+          "solver": "box_lm", "sigma_floor": 0.01, "d_tolerance": 0.1, "i_tolerance": 0.05}
 from pipeline.inventory import PARAM_RANGE, PARAMETERS
 
 PAUSE = "pause"
@@ -60,9 +60,67 @@ class ChainProblem:
         self.observed = np.zeros(V, bool)
         tv = self.vis[self.rows]
         self.observed[np.unique(tv[tv < V])] = True
-        # each token's reach: the distance to the pause (or chain end) on each side, which
-        # bounds the positions that can weigh on its target; tokens are grouped by their two
-        # reaches rounded up to powers of two, each group with its own window
+        self._stretch_layout()
+        self.buckets = self._windows() if self.abort is not None else []
+
+    def _stretch_layout(self):
+        """The pause-free stretches of the flat chain as rows of a ragged layout by level:
+        level j holds the j-th position from the end of every stretch at least j + 1 long,
+        stretches longest first, so each level is a contiguous block whose rows continue
+        the first rows of the level below (a position's right neighbour) and of the level
+        above (its left neighbour). The tokens are put in the order of their rows."""
+        V = self.V
+        vis = self.vis
+        inner = np.nonzero(vis < V)[0]
+        self.lay = np.full(vis.size, -1)
+        if not inner.size:
+            self.level_start = np.zeros(1, int)
+            self.pos_right = self.before = self.after = self.tok = np.zeros(0, int)
+            self.end_right = self.end_left = np.zeros(0, int)
+            self.beyond_right = self.beyond_left = np.zeros(0, int)
+            self.cols3 = np.zeros((0, 3), int)
+            self.all_tokens = True
+            return
+        new = np.ones(inner.size, bool)
+        new[1:] = inner[1:] != inner[:-1] + 1
+        first = np.nonzero(new)[0]
+        length = np.diff(np.append(first, inner.size))
+        sid = np.cumsum(new) - 1
+        from_end = first[sid] + length[sid] - 1 - np.arange(inner.size)
+        order = np.argsort(-length, kind="stable")
+        rank = np.empty_like(order)
+        rank[order] = np.arange(order.size)
+        count = np.bincount(length, minlength=length.max() + 1)[::-1].cumsum()[::-1][1:]
+        self.level_start = np.concatenate([[0], np.cumsum(count)])
+        self.lay[inner] = self.level_start[from_end] + rank[sid]
+        self.pos_right = np.empty(inner.size, int)
+        self.pos_right[self.lay[inner]] = inner
+        # the barrier beyond each stretch, by rank (= row within a level)
+        self.after = (inner[first] + length)[order]
+        self.before = (inner[first] - 1)[order]
+        ls = self.level_start
+        # stretch ends: level 0 on the right; on the left the rows k >= count[j + 1] of
+        # level j (their stretch has no level j + 1); and the barrier beyond each
+        self.end_right = np.arange(ls[1])
+        self.beyond_right = self.after
+        above = np.append(count[1:], 0)
+        self.end_left = np.concatenate([np.arange(ls[j] + above[j], ls[j + 1])
+                                        for j in range(count.size)])
+        self.beyond_left = self.before[np.concatenate([np.arange(above[j], count[j])
+                                                       for j in range(count.size)])]
+        w = vis[self.pos_right]
+        self.cols3 = w[:, None] + np.array([0, V, 2 * V])[None, :]  # S's rows
+        sort = np.argsort(self.lay[self.rows], kind="stable")
+        self.rows, self.y, self.utterance = self.rows[sort], self.y[sort], self.utterance[sort]
+        self.tok = self.lay[self.rows]
+        self.all_tokens = bool(self.tok.size == inner.size)
+
+    def _windows(self):
+        """Token windows for an abort distance: each token's reach (the distance to the
+        pause or chain end on each side, at most the abort distance) bounds the positions
+        that can weigh on its target; tokens are grouped by their two reaches rounded up to
+        powers of two, each group with its own window."""
+        V = self.V
         barrier = np.nonzero(self.vis >= V)[0]
         j = np.searchsorted(barrier, self.rows)
         if self.rows.size:
@@ -72,19 +130,18 @@ class ChainProblem:
             left = right = np.zeros(0, int)
         sizes = []
         for reach in (left, right):
-            if self.abort is not None:
-                reach = np.minimum(reach, int(self.abort))
-            reach = np.maximum(reach, 1)
+            reach = np.maximum(np.minimum(reach, int(self.abort)), 1)
             sizes.append(np.minimum(2 ** np.ceil(np.log2(reach)).astype(int),
                                     max(int(self.K), 1)))
-        self.buckets = []
+        buckets = []
         for Kl, Kr in sorted(set(zip(sizes[0].tolist(), sizes[1].tolist()))):
             sel = np.nonzero((sizes[0] == Kl) & (sizes[1] == Kr))[0]
             offs = np.arange(-Kl, Kr + 1)
             idx = self.rows[sel][None, :] + offs[:, None]
             w = self.vis[np.clip(idx, 0, self.vis.size - 1)]
             w[(idx < 0) | (idx >= self.vis.size)] = V + 1
-            self.buckets.append(((int(Kl), int(Kr)), sel, np.ascontiguousarray(w)))
+            buckets.append(((int(Kl), int(Kr)), sel, np.ascontiguousarray(w)))
+        return buckets
 
     @property
     def n(self) -> int:
@@ -128,32 +185,103 @@ def _extended(I, D):
 
 
 def predict(prob: ChainProblem, I, D) -> np.ndarray:
-    """Equation 2 targets (R,) of the problem's tokens. Without an abort distance the sums of
-    each side come from the first-order recurrence over the flat chain (R_n = D_{n+1} I_{n+1}
-    + (1 - D_{n+1}) R_{n+1}, as :func:`pipeline.dominance.chain_targets`), far cheaper than the
-    windows the Jacobian needs."""
+    """Equation 2 targets (R,) of the problem's tokens."""
     I, D = np.asarray(I, float), np.asarray(D, float)
     if prob.abort is not None:
         return _evaluate(prob, I, D, False)[0]
-    from pipeline.dominance import _suffix_recurrence
+    return _sweep(prob, I, D, False)[0]
 
-    Ie, De, Qe = _extended(I, D)
-    d, q, iv = De[prob.vis], Qe[prob.vis], Ie[prob.vis]
-    sides = []
-    for flip in (False, True):
-        dd, qq, ii = (d[::-1], q[::-1], iv[::-1]) if flip else (d, q, iv)
-        a = np.zeros((2, 1, dd.size))
-        a[0, 0, :-1] = (dd * ii)[1:]
-        a[1, 0, :-1] = dd[1:]
-        b = np.zeros((1, dd.size))
-        b[0, :-1] = qq[1:]
-        r = _suffix_recurrence(a, b, 0.0)[:, 0]
-        sides.append(r[:, ::-1] if flip else r)
-    n = prob.rows
+
+def _neighbours(prob, right: bool):
+    """(rows, their neighbour's rows) per level of the stretch layout, the far side first:
+    each position's neighbour towards the ``right`` (or left) end of its stretch."""
+    ls = prob.level_start
+    out = []
+    if right:
+        for j in range(1, ls.size - 1):
+            c = ls[j + 1] - ls[j]
+            out.append((slice(ls[j], ls[j] + c), slice(ls[j - 1], ls[j - 1] + c)))
+    else:
+        for j in range(ls.size - 3, -1, -1):
+            c = ls[j + 2] - ls[j + 1]
+            out.append((slice(ls[j], ls[j] + c), slice(ls[j + 1], ls[j + 1] + c)))
+    return out
+
+
+def _sums(prob, d, q, I, right: bool, ext):
+    """Each position's sums over one side beyond it, G_n = D_m I_m + (1 - D_m) G_m and
+    E_n = D_m + (1 - D_m) E_m with m its neighbour on that side; at a stretch's end m is
+    the pause (D 1, I 0) or nothing (chain end, unknown label)."""
+    Ie, De, _ = ext
+    ends = prob.end_right if right else prob.end_left
+    b = prob.vis[prob.beyond_right if right else prob.beyond_left]
+    g = np.zeros(d.size)
+    e = np.zeros(d.size)
+    e[ends] = De[b]
+    g[ends] = De[b] * Ie[b]
+    for n, m in _neighbours(prob, right):
+        g[n] = d[m] * I[m] + q[m] * g[m]
+        e[n] = d[m] + q[m] * e[m]
+    return g, e
+
+
+def _vector_sums(prob, q, x, right: bool, S):
+    """Per viseme v and position n the sums over the positions m beyond n on one side of
+    P_nm = prod_{n<j<m} (1 - D_j) times x_m (3 channels: D_m, I_m - G_m, 1 - E_m),
+    restricted to vis_m = v, into ``S`` (3, V, rows: a position's sums are a column, so
+    each level is a contiguous block of every row of S); B_n = x_m e_{vis_m} +
+    (1 - D_m) B_m."""
+    N = q.size
+    S[:, :, prob.end_right if right else prob.end_left] = 0.0
+    flat = S.reshape(-1)
+    idx = prob.cols3
+    for n, m in _neighbours(prob, right):
+        np.multiply(S[:, :, m], q[m], out=S[:, :, n])
+        flat[idx[m] * N + np.arange(n.start, n.stop)[:, None]] += x[m]
+    return S
+
+
+def _sweep(prob, I, D, jac: bool):
+    """Targets (R,) and, with ``jac``, the exact Jacobian (R, 2V; a transposed view of a
+    (2V, R) array) of the whole problem, from the sums over each side of every position of
+    the stretch layout (no windows, so no abort distance)."""
+    V = prob.V
+    ext = _extended(I, D)
+    Ie, De, Qe = ext
+    n = prob.tok
+    if not n.size:
+        return np.zeros(0), (np.zeros((0, 2 * V)) if jac else None)
+    w = prob.vis[prob.pos_right]
+    d, q, iv = De[w], Qe[w], Ie[w]
+    gr, er = _sums(prob, d, q, iv, True, ext)
+    gl, el = _sums(prob, d, q, iv, False, ext)
+    G, E = (gr + gl)[n], (er + el)[n]
+    d0, I0 = d[n], iv[n]
     s = 0.5 * q[n]
-    num = d[n] * iv[n] + s * (sides[0][0][n] + sides[1][0][n])
-    den = d[n] + s * (sides[0][1][n] + sides[1][1][n])
-    return num / den
+    den = d0 + s * E
+    T = (d0 * I0 + s * G) / den
+    if not jac:
+        return T, None
+    # work arrays kept on the problem: the solver asks for many Jacobians of one size
+    if getattr(prob, "_work", None) is None:
+        prob._work = (np.empty((3, V, q.size)), np.empty((3, V, q.size)))
+    B = _vector_sums(prob, q, np.stack([d, iv - gr, 1.0 - er], axis=1), True, prob._work[0])
+    B += _vector_sums(prob, q, np.stack([d, iv - gl, 1.0 - el], axis=1), False,
+                      prob._work[1])
+    if not prob.all_tokens:
+        B = B[:, :, n]
+    inv = 1.0 / den
+    sinv = s * inv
+    Jt = np.empty((2 * V, n.size))
+    np.multiply(B[0], sinv, out=Jt[:V])
+    np.multiply(B[2], T, out=Jt[V:])
+    np.subtract(B[1], Jt[V:], out=Jt[V:])
+    Jt[V:] *= sinv
+    r = np.arange(n.size)
+    vt = w[n]
+    Jt[vt, r] += d0 * inv
+    Jt[V + vt, r] += (I0 - T - 0.5 * (G - T * E)) * inv
+    return T, Jt.T
 
 
 def _evaluate(prob, I, D, jac: bool):
@@ -221,8 +349,10 @@ def _evaluate_window(ext, w, KK, V: int, jac: bool):
 
 
 def residuals_and_jacobian(prob: ChainProblem, x):
+    """Residuals (R,) and their Jacobian (R, 2V: I then D of every viseme) at ``x``."""
     V = prob.V
-    T, J = _evaluate(prob, x[:V], x[V:], True)
+    ev = _sweep if prob.abort is None else _evaluate
+    T, J = ev(prob, np.asarray(x[:V], float), np.asarray(x[V:], float), True)
     return T - prob.y, J
 
 
@@ -247,6 +377,65 @@ class ChainFit:
     info: dict = field(default_factory=dict)
 
 
+def box_least_squares(fun, fun_jac, x0, lb, ub, ftol=1e-8, xtol=1e-8, gtol=1e-8,
+                      max_nfev=100):
+    """min ||fun(x)||^2 subject to lb <= x <= ub, by Levenberg-Marquardt steps on the normal
+    equations (J^T J: unknowns x unknowns, so a step costs one pass over the tokens however
+    many there are) restricted to the unknowns not held at a bound by the gradient, the step
+    projected onto the box. ``fun_jac(x)`` -> (residuals, Jacobian). Stops when an accepted
+    step lowers the cost by less than ``ftol`` of it, moves x by less than
+    ``xtol`` (1 + |x|), or the projected gradient is below ``gtol``; or after ``max_nfev``
+    residual evaluations. Returns x, the cost (half the SSE), the evaluation counts, the
+    Jacobian at x and the reason it stopped."""
+    x = np.clip(np.asarray(x0, float), lb, ub)
+    r, J = fun_jac(x)
+    nfev = njev = 1
+    sse = float(r @ r)
+    lam = 1e-3
+    status = "max_nfev"
+    while nfev < max_nfev:
+        g = J.T @ r
+        H = J.T @ J
+        # held: at a bound with the gradient pushing outwards
+        held = ((x <= lb) & (g > 0)) | ((x >= ub) & (g < 0))
+        if np.abs(np.where(held, 0.0, g)).max(initial=0.0) <= gtol:
+            status = "gtol"
+            break
+        f = ~held
+        Hf, gf = H[np.ix_(f, f)], g[f]
+        scale = np.maximum(np.diag(Hf), 1e-12 * max(float(np.diag(Hf).max()), 1e-300))
+        while nfev < max_nfev:
+            try:
+                c = np.linalg.cholesky(Hf + lam * np.diag(scale))
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            step = np.zeros_like(x)
+            step[f] = -np.linalg.solve(c.T, np.linalg.solve(c, gf))
+            xn = np.clip(x + step, lb, ub)
+            rn = fun(xn)
+            nfev += 1
+            sn = float(rn @ rn)
+            if sn < sse:
+                break
+            lam *= 4.0
+        else:
+            break
+        if sn >= sse:
+            break
+        dx = float(np.linalg.norm(xn - x))
+        small_f = sse - sn <= ftol * sse
+        small_x = dx <= xtol * (xtol + float(np.linalg.norm(x)))
+        x, sse = xn, sn
+        lam = max(lam / 3.0, 1e-12)
+        r, J = fun_jac(x)
+        njev += 1
+        if small_f or small_x:
+            status = "ftol" if small_f else "xtol"
+            break
+    return x, 0.5 * sse, nfev, njev, J, status
+
+
 def start(prob: ChainProblem, d0: float = 1.0) -> np.ndarray:
     """The seed's start: I = each viseme's mean token target (unobserved: the mean of all),
     D = ``d0``."""
@@ -262,16 +451,16 @@ def start(prob: ChainProblem, d0: float = 1.0) -> np.ndarray:
 
 
 def identifiability(prob: ChainProblem, x, rmse, sigma_floor=0.01, d_tolerance=0.1,
-                    i_tolerance=0.05, rcond=1e-9):
-    """As :func:`pipeline.fit.identifiability`, from this problem's Jacobian."""
-    _, J = residuals_and_jacobian(prob, x)
+                    i_tolerance=0.05, rcond=1e-9, J_free=None):
+    """As :func:`pipeline.fit.identifiability`, from this problem's Jacobian at ``x``
+    (``J_free``: its columns of the observed visemes' I and D, when the solver has it)."""
     V = prob.V
     free = np.concatenate([prob.observed, prob.observed])
     se = np.full(2 * V, np.inf)
     if prob.n and free.any():
         # J^T J (unknowns x unknowns) instead of an SVD of J (tokens x unknowns): the same
         # singular directions, at a cost independent of the corpus size
-        Jf = J[:, free]
+        Jf = J_free if J_free is not None else residuals_and_jacobian(prob, x)[1][:, free]
         lam, Vt = np.linalg.eigh(Jf.T @ Jf)
         s = np.sqrt(np.clip(lam, 0.0, None))
         Vt = Vt.T
@@ -293,8 +482,6 @@ def fit_chains(prob: ChainProblem, starts: int = 1, margin: float = 0.25,
 
     ``determined`` is False (with the reason) when the data cannot fix the unknowns: fewer
     than two utterances, or fewer tokens than free unknowns."""
-    from scipy.optimize import least_squares
-
     opts = {**SOLVER, **(options or {})}
     t0 = time.perf_counter()
     V = prob.V
@@ -310,6 +497,7 @@ def fit_chains(prob: ChainProblem, starts: int = 1, margin: float = 0.25,
     if prob.n < int(free.sum()):
         reasons.append(f"{prob.n} tokens for {int(free.sum())} unknowns")
     best, best_sse, nfev, start_sse = np.clip(start(prob), lb, ub), np.inf, 0, []
+    best_J = None
     if prob.n and free.any():
         for k in range(max(1, int(starts))):
             x0 = np.clip(start(prob, 1.0 / 2 ** k), lb, ub)
@@ -319,31 +507,42 @@ def fit_chains(prob: ChainProblem, starts: int = 1, margin: float = 0.25,
                 x[free] = z
                 return x
 
-            # residuals alone for trial steps; the Jacobian only where the solver asks
+            # residuals alone for trial steps; the Jacobian only at accepted ones
             def f(z):
                 x = full(z)
                 return predict(prob, x[:V], x[V:]) - prob.y
 
-            def jf(z):
-                return residuals_and_jacobian(prob, full(z))[1][:, free]
+            def fj(z):
+                r, J = residuals_and_jacobian(prob, full(z))
+                return r, (J if free.all() else J[:, free])
 
-            r = least_squares(f, x0[free], jac=jf, bounds=(lb[free], ub[free]), method="trf",
-                              ftol=opts["ftol"], xtol=opts["xtol"], gtol=opts["gtol"],
-                              max_nfev=opts["max_nfev"], x_scale=1.0,
-                              tr_solver=opts["tr_solver"])
-            nfev += r.nfev
-            s = 2.0 * r.cost
+            if opts["solver"] == "trf":
+                from scipy.optimize import least_squares
+
+                r = least_squares(f, x0[free], jac=lambda z: fj(z)[1],
+                                  bounds=(lb[free], ub[free]), method="trf", ftol=opts["ftol"],
+                                  xtol=opts["xtol"], gtol=opts["gtol"],
+                                  max_nfev=opts["max_nfev"], x_scale=1.0, tr_solver="lsmr")
+                z, cost, n_f, J = r.x, r.cost, r.nfev, None
+            else:
+                z, cost, n_f, _, J, _ = box_least_squares(
+                    f, fj, x0[free], lb[free], ub[free], opts["ftol"], opts["xtol"],
+                    opts["gtol"], opts["max_nfev"])
+            nfev += n_f
+            s = 2.0 * cost
             start_sse.append(float(s))
             if s < best_sse:
                 best = x0.copy()
-                best[free] = r.x
+                best[free] = z
                 best_sse = s
+                best_J = J
     I, D = best[:V].copy(), best[V:].copy()
     T = predict(prob, I, D) if prob.n else np.zeros(0)
     sse = float(((T - prob.y) ** 2).sum())
     rmse = float(np.sqrt(sse / max(prob.n, 1)))
     ident, iident, D_se, I_se = identifiability(
-        prob, best, rmse, opts["sigma_floor"], opts["d_tolerance"], opts["i_tolerance"])
+        prob, best, rmse, opts["sigma_floor"], opts["d_tolerance"], opts["i_tolerance"],
+        J_free=best_J)
     if not prob.n:
         reasons.append("no tokens with a finite target")
     return ChainFit(prob.param, prob.visemes, I, D, sse, rmse, prob.n, n_utt,
