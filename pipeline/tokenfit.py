@@ -483,7 +483,7 @@ def fit_chains(prob: ChainProblem, starts: int = 1, margin: float = 0.25,
     ``determined`` is False (with the reason) when the data cannot fix the unknowns: fewer
     than two utterances, or fewer tokens than free unknowns."""
     opts = {**SOLVER, **(options or {})}
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     V = prob.V
     ilo, ihi = ideal_bounds(prob.param, margin)
     d_min = float(opts["d_min"])
@@ -549,6 +549,7 @@ def fit_chains(prob: ChainProblem, starts: int = 1, margin: float = 0.25,
                     time.perf_counter() - t0, prob.observed.copy(), ident, iident, D_se, I_se,
                     not reasons, "; ".join(reasons),
                     {"nfev": int(nfev), "window": int(prob.K), "start_sse": start_sse,
+                     "cpu_s": time.process_time() - c0, "solver": opts["solver"],
                      "ideal_bounds": [ilo, ihi], "d_min": d_min})
 
 
