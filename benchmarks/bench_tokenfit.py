@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import sys
 import time
 from pathlib import Path
@@ -42,11 +43,17 @@ from bench_workflow import machine_speed_s  # noqa: E402  (the same loop as ever
 USUAL_LOOP_S = 1.2  # the speed loop's usual time on this machine
 
 
+def cpu_s() -> float:
+    """CPU seconds of this process and its finished children (the fit's workers)."""
+    return sum(r.ru_utime + r.ru_stime for r in (resource.getrusage(resource.RUSAGE_SELF),
+                                                 resource.getrusage(resource.RUSAGE_CHILDREN)))
+
+
 def timed_fit(utts, visemes, jobs, options=None):
-    """(fits, wall s, CPU s of the fits) for all six parameters."""
-    t = time.perf_counter()
+    """(fits, wall s, CPU s) of fitting all six parameters, the problems' set-up included."""
+    t, c = time.perf_counter(), cpu_s()
     fits = fit_all(utts, visemes, PARAMETERS, starts=1, processes=jobs, options=options)
-    return fits, time.perf_counter() - t, sum(f.info["cpu_s"] for f in fits.values())
+    return fits, time.perf_counter() - t, cpu_s() - c
 
 
 def main(argv=None) -> int:
@@ -77,8 +84,8 @@ def main(argv=None) -> int:
                   for p, f in fits.items())
         rmse = np.mean([f.rmse for f in fits.values()])
         print(f"{n:5d} utterances, {n_tok:6d} tokens, window {fits['LJawH'].info['window']}: "
-              f"six parameters in {wall:.2f} s wall on {a.jobs} processes, {cpu:.2f} s CPU of "
-              f"fits, {per_token[n] * 1e6:.1f} us wall per token, "
+              f"six parameters in {wall:.2f} s wall on {a.jobs} processes, {cpu:.2f} s CPU, "
+              f"{per_token[n] * 1e6:.1f} us wall and {cpu / n_tok * 1e6:.1f} us CPU per token, "
               f"{sum(f.info['nfev'] for f in fits.values())} evaluations; mean RMSE "
               f"{rmse:.4f} (noise 0.01); identifiable D within {err:.3f} of the truth",
               flush=True)

@@ -151,20 +151,25 @@ class ChainProblem:
 def chain_problem(utts: list[dict], visemes, param: str, abort: int | None = None) -> ChainProblem:
     """The problem of ``param`` from utterances (:func:`pipeline.tokens.utterances_from_targets`
     or any dicts with ``chain`` and ``tokens`` holding ``pos``, ``value_<param>``)."""
+    return chain_problems(utts, visemes, (param,), abort)[param]
+
+
+def chain_problems(utts: list[dict], visemes, params, abort: int | None = None) -> dict:
+    """param -> :func:`chain_problem`, the utterances' chains read once for all."""
     vid = {v: i for i, v in enumerate(visemes)}
     V = len(visemes)
-    parts, rows, ys, uts = [np.array([V + 1])], [], [], []
+    parts, rows, uts = [np.array([V + 1])], [], []
+    ys = {p: [] for p in params}
     off = 1
     longest = 1
     for k, u in enumerate(utts):
         ch = np.array([V if v == PAUSE else vid.get(v, V + 1) for v in u["chain"]], int)
         t = u["tokens"]
-        y = np.asarray(t[f"value_{param}"], float)
         pos = np.asarray(t["pos"], int)
-        ok = np.isfinite(y) & (ch[pos] < V) if pos.size else np.zeros(0, bool)
-        rows.append(off + pos[ok])
-        ys.append(y[ok])
-        uts.append(np.full(int(ok.sum()), k))
+        rows.append(off + pos)
+        uts.append(np.full(pos.size, k))
+        for p in params:
+            ys[p].append(np.asarray(t[f"value_{p}"], float))
         # the longest stretch without a pause (or chain end) bounds the useful window
         brk = np.nonzero(ch >= V)[0]
         edges = np.concatenate([[-1], brk, [ch.size]])
@@ -173,8 +178,14 @@ def chain_problem(utts: list[dict], visemes, param: str, abort: int | None = Non
         off += ch.size + 1
     K = longest if abort is None else max(1, min(longest, int(abort)))
     cat = (lambda a, dt: np.concatenate(a).astype(dt) if a else np.zeros(0, dt))  # noqa: E731
-    return ChainProblem(param, tuple(visemes), np.concatenate(parts), cat(rows, int),
-                        cat(ys, float), cat(uts, int), K, abort)
+    vis, rows, uts = np.concatenate(parts), cat(rows, int), cat(uts, int)
+    inside = vis[rows] < V
+    out = {}
+    for p in params:
+        y = cat(ys[p], float)
+        ok = np.isfinite(y) & inside
+        out[p] = ChainProblem(p, tuple(visemes), vis, rows[ok], y[ok], uts[ok], K, abort)
+    return out
 
 
 def _extended(I, D):
@@ -553,22 +564,30 @@ def fit_chains(prob: ChainProblem, starts: int = 1, margin: float = 0.25,
                      "ideal_bounds": [ilo, ihi], "d_min": d_min})
 
 
+_PROBLEMS: dict = {}  # the problems fit_all's forked workers inherit (not pickled to them)
+
+
 def _fit_one(args):
-    utts, visemes, param, starts, abort, options = args
-    return fit_chains(chain_problem(utts, visemes, param, abort), starts, options=options)
+    param, starts, options = args
+    return fit_chains(_PROBLEMS[param], starts, options=options)
 
 
 def fit_all(utts: list[dict], visemes, params=PARAMETERS, starts: int = 1,
             abort: int | None = None, processes: int = 1, options: dict | None = None) -> dict:
     """param -> :class:`ChainFit`, the parameters fitted in ``processes`` worker processes."""
-    jobs = [(utts, tuple(visemes), p, starts, abort, options) for p in params]
-    if processes > 1 and len(jobs) > 1:
-        import multiprocessing as mp
+    global _PROBLEMS
+    _PROBLEMS = chain_problems(utts, tuple(visemes), tuple(params), abort)
+    jobs = [(p, starts, options) for p in params]
+    try:
+        if processes > 1 and len(jobs) > 1:
+            import multiprocessing as mp
 
-        with mp.get_context("fork").Pool(min(processes, len(jobs))) as pool:
-            fits = pool.map(_fit_one, jobs)
-    else:
-        fits = [_fit_one(j) for j in jobs]
+            with mp.get_context("fork").Pool(min(processes, len(jobs))) as pool:
+                fits = pool.map(_fit_one, jobs, chunksize=1)
+        else:
+            fits = [_fit_one(j) for j in jobs]
+    finally:
+        _PROBLEMS = {}
     return {f.param: f for f in fits}
 
 
