@@ -4,19 +4,25 @@ Per parameter the unknowns are I and D of every viseme of the phone set that has
 data are the tokens' measured targets, each predicted by equation 2 in its own utterance's
 chain. Pauses are a neutral pseudo-viseme (ideal 0, dominance 1, not fitted): a dominance of 1
 keeps its own ideal and shields everything beyond it, so a token's target depends only on the
-visemes up to the nearest pause on each side. The fit is bounded least squares (scipy's
-trust-region reflective) as for the pattern database (:mod:`pipeline.fit`), with the same
-bounds and identifiability criterion.
+visemes up to the nearest pause on each side. The fit is bounded least squares with the same
+bounds and identifiability criterion as the pattern database's (:mod:`pipeline.fit`):
+Levenberg-Marquardt steps on the normal equations (:func:`box_least_squares`); scipy's
+trust-region reflective is kept as the reference solver (``options={"solver": "trf"}``),
+which reaches the same minimum at several times the cost.
 
-Cost. Every token gets a window of K positions each side, K = the longest pause-free stretch
-(or the abort distance when smaller); equation 2 and its exact derivatives with respect to
-every position's I and D are computed on the (tokens x 2K+1) window arrays in O(K) vector
-steps, then summed onto the visemes. So an evaluation costs O(tokens x K): flat per token as
-the corpus grows. The derivative with respect to the dominance at offset k to the right,
-with s = (1 - D_0)/2, P_k = prod_{0<j<k} (1 - D_j), u_m = I_m - T and
-H_k = sum_{k'>k} prod_{k<j<k'} (1 - D_j) D_k' u_k' (so H_k = D_{k+1} u_{k+1} + (1 - D_{k+1})
-H_{k+1}):  dT/dD_k = s P_k (u_k - H_k) / Den;  dT/dD_0 = (u_0 - sum_k P_k D_k u_k / 2) / Den;
-dT/dI_m = w_m / Den.
+Cost. The positions of all pause-free stretches are laid out by level (the j-th position from
+each stretch's end), so every side sum of equation 2 is a first-order recurrence done level by
+level in O(longest stretch) vector steps over all stretches at once. With s = (1 - D_0)/2,
+P_m = prod_{0<j<m} (1 - D_j) between the token and position m, G_m and E_m the sums of
+P D I and P D beyond m on its side (the same recurrences), Num = D_0 I_0 + s (G + G'),
+Den = D_0 + s (E + E') (both sides) and T = Num / Den, the exact derivatives are
+dT/dI_m = s P_m D_m / Den (self: D_0 / Den), dT/dD_m = s P_m ((I_m - G_m) - T (1 - E_m)) / Den
+(self: (I_0 - T - (G + G' - T (E + E')) / 2) / Den); summed per viseme they are again
+recurrences, with three per-viseme channels (D, I - G, 1 - E) each side, so the Jacobian
+(tokens x 2V) costs O(positions x V) with no per-token window. A solver step costs one
+Jacobian, J^T J (2V x 2V) and a few residual evaluations: flat per token as the corpus grows.
+With an abort distance each token's target is summed over a window of at most that many
+positions each side (tokens grouped by window size) instead.
 """
 
 from __future__ import annotations
@@ -29,8 +35,9 @@ import numpy as np
 from pipeline.fit import D_MIN, ideal_bounds
 
 #: the solver's settings and the identifiability test's (``fit_chains(options=...)`` may
-#: override them): tolerances of scipy's least_squares, its evaluation budget, the noise
-#: floor of the standard errors and the standard errors that make D and I identifiable
+#: override them): the solver's tolerances and evaluation budget, the solver ("box_lm" or
+#: scipy's "trf", the reference), the noise floor of the standard errors and the standard
+#: errors that make D and I identifiable
 SOLVER = {"d_min": D_MIN, "ftol": 1e-8, "xtol": 1e-8, "gtol": 1e-8, "max_nfev": 100,
           "solver": "box_lm", "sigma_floor": 0.01, "d_tolerance": 0.1, "i_tolerance": 0.05}
 from pipeline.inventory import PARAM_RANGE, PARAMETERS
@@ -312,7 +319,9 @@ def _evaluate(prob, I, D, jac: bool):
 def _evaluate_window(ext, w, KK, V: int, jac: bool):
     """One bucket's targets and Jacobian. Window arrays are offset-major (Kl+Kr+1, R): row Kl
     is the token itself, Kl+k the k-th position to its right, Kl-k to its left (contiguous
-    rows make the per-offset recurrences fast)."""
+    rows make the per-offset recurrences fast). With u_k = I_k - T and H_k the sum of
+    P D u beyond offset k (H_k = D_{k+1} u_{k+1} + (1 - D_{k+1}) H_{k+1}):
+    dT/dD_k = s P_k (u_k - H_k) / Den."""
     Ie, De, Qe = ext
     K, Kr = KK
     d, q, Iw = De[w], Qe[w], Ie[w]
