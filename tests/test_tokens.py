@@ -144,6 +144,32 @@ def test_chain_jacobian_and_recurrence_are_exact():
             assert np.abs(num - J[:, j]).max() < 1e-7
 
 
+def test_chain_jacobian_with_missing_targets_and_the_reference_solver():
+    ps = load_phoneset("en_arpabet")
+    rng = np.random.default_rng(7)
+    V = len(ps.visemes)
+    I, D = {"LJawH": rng.uniform(0.1, 0.9, V)}, {"LJawH": rng.uniform(0.1, 1, V)}
+    utts = tf.synthetic_utterances(30, ps.consonants, ps.vowels, I, D, noise=0.005, seed=8,
+                                   params=("LJawH",))
+    for u in utts[::3]:  # tokens without a target still weigh on their neighbours
+        u["tokens"]["value_LJawH"][::4] = np.nan
+    prob = tf.chain_problem(utts, ps.visemes, "LJawH")
+    assert not prob.all_tokens
+    x = np.concatenate([I["LJawH"], D["LJawH"]])
+    r, J = tf.residuals_and_jacobian(prob, x)
+    h = 1e-6
+    for j in rng.choice(2 * V, 8, replace=False):
+        xp, xm = x.copy(), x.copy()
+        xp[j] += h
+        xm[j] -= h
+        num = (tf.predict(prob, xp[:V], xp[V:]) - tf.predict(prob, xm[:V], xm[V:])) / (2 * h)
+        assert np.abs(num - J[:, j]).max() < 1e-7
+    ours, ref = tf.fit_chains(prob), tf.fit_chains(prob, options={"solver": "trf"})
+    assert ours.sse <= ref.sse * (1 + 1e-6)
+    assert np.abs(ours.D - ref.D)[ours.identifiable].max() < 1e-3
+    assert np.abs(ours.I - ref.I)[ours.I_identifiable].max() < 1e-3
+
+
 def test_chain_fit_recovers_a_known_model_and_says_when_underdetermined():
     ps = load_phoneset("en_arpabet")
     rng = np.random.default_rng(5)
