@@ -49,7 +49,9 @@ PAUSE = "pause"
 class ChainProblem:
     """Tokens of one parameter in their chains. ``vis``: flat viseme index per position of
     all chains (0..V-1 visemes, V the pause, V+1 padding between chains); ``rows``: flat
-    position of each token; ``y``: its measured target."""
+    position of each token; ``y``: its measured target (the tokens are reordered to follow
+    the stretch layout, which lets the Jacobian skip a gather when every position is a
+    token)."""
 
     param: str
     visemes: tuple
