@@ -565,6 +565,7 @@ def fit_chains(prob: ChainProblem, starts: int = 1, margin: float = 0.25,
     ident, iident, D_se, I_se = identifiability(
         prob, best, rmse, opts["sigma_floor"], opts["d_tolerance"], opts["i_tolerance"],
         J_free=best_J)
+    prob._work = None  # the Jacobian's work arrays (tokens x 3V each side) are not kept
     if not prob.n:
         reasons.append("no tokens with a finite target")
     return ChainFit(prob.param, prob.visemes, I, D, sse, rmse, prob.n, n_utt,
