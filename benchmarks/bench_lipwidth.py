@@ -13,8 +13,12 @@ Measures, single-threaded, frames per second of
 and prints each with its ratio to the baseline. Goal: tracker >= 200 frames/s/core.
 The previous tracker (``pipeline/facemesh.py`` at ``--baseline-ref``, read from git: each
 frame's refinement started from the last frame's answer, no lip-colour bound) is timed in the
-same run on the same frames, and the new tracker's ratio to it printed.
-Decoding is outside the timed loops of the tracker (the same for every method).
+same run on the same frames, the two taking turns in each round, and the new tracker's ratio
+to it printed. The fixed pure-Python loop of ``bench_workflow.py`` is timed (CPU) before and
+after: on a loaded or slow VM each figure is also printed scaled to the loop's usual pace.
+The fork server is used only once it has run a probe job. ``--tracker-only``: the forward
+pass and the trackers only. Decoding is outside the timed loops of the tracker (the same for
+every method).
 """
 
 from __future__ import annotations
@@ -41,10 +45,15 @@ from pipeline import facemesh  # noqa: E402
 from pipeline.demo import videosynth  # noqa: E402
 from pipeline.steps.fetch_model import ensure_model  # noqa: E402
 
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from bench_workflow import machine_speed_s  # noqa: E402
+
 GRID = ROOT.parent / "shared" / "data" / "real" / "video" / "grid"
 #: the last commit with the history-dependent tracker
 BASELINE_REF = "9c4b0bc"
 SERVER_WAIT_S = 180.0
+#: the pace loop's time at this machine's usual pace (docs: benchmarks/README.md)
+USUAL_LOOP_S = 1.2
 
 
 def load_previous_tracker(ref: str):
@@ -66,11 +75,17 @@ def load_previous_tracker(ref: str):
 
 
 def wait_for_server(sock: Path, server: subprocess.Popen, timeout_s: float = SERVER_WAIT_S):
-    """Wait until the fork server's socket exists and is a Unix socket (the server binds and
-    listens before it writes nothing else); RuntimeError with the reason when the server
-    exits first or the socket is not there within ``timeout_s`` (a busy machine took 34 s to
-    start it). Returns the seconds waited."""
+    """Wait until the fork server at ``sock`` runs jobs; returns the seconds waited.
+
+    The check is a job: ``python -m pipeline --help`` sent through the socket must come back
+    with exit code 0 (the server accepted, forked and ran it). Until the socket is bound and
+    listening the client gets no answer (``run_via_server`` returns None: nothing was
+    started, so asking again is safe). RuntimeError with the reason when the server exits
+    first, the probe job fails, or no answer comes within ``timeout_s`` (a busy machine took
+    34 s to start the server)."""
     import stat
+
+    from pipeline.jobserver.server import run_via_server
 
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout_s:
@@ -78,18 +93,64 @@ def wait_for_server(sock: Path, server: subprocess.Popen, timeout_s: float = SER
             raise RuntimeError(f"fork server exited with code {server.returncode} before "
                                f"listening on {sock}")
         try:
-            if stat.S_ISSOCK(os.stat(sock).st_mode):
-                time.sleep(0.2)  # bound, then listening a moment later
-                if server.poll() is None:
-                    return time.monotonic() - t0
+            is_sock = stat.S_ISSOCK(os.stat(sock).st_mode)
         except FileNotFoundError:
-            pass
-        time.sleep(0.1)
-    raise RuntimeError(f"fork server not listening on {sock} after {timeout_s:.0f} s")
+            is_sock = False
+        if is_sock:
+            with _quiet():
+                code = run_via_server(str(sock), ["--help"])
+            if code == 0:
+                return time.monotonic() - t0
+            if code is not None:
+                raise RuntimeError(f"fork server on {sock}: the probe job exited {code}")
+        time.sleep(0.2)
+    raise RuntimeError(f"fork server not answering on {sock} after {timeout_s:.0f} s")
+
+
+class _quiet:
+    """stdout and stderr (file descriptors 1 and 2, which a server job takes over) to
+    /dev/null for the duration."""
+
+    def __enter__(self):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        self.saved = {fd: os.dup(fd) for fd in (1, 2)}
+        null = os.open(os.devnull, os.O_WRONLY)
+        for fd in (1, 2):
+            os.dup2(null, fd)
+        os.close(null)
+        return self
+
+    def __exit__(self, *exc):
+        for fd, dup in self.saved.items():
+            os.dup2(dup, fd)
+            os.close(dup)
+        return False
 
 
 def frames_of(path):
     return decode_frames(path)[0]
+
+
+def loop_cpu_s() -> float:
+    """CPU seconds of bench_workflow's fixed pure-Python loop: how slow this core is now
+    (USUAL_LOOP_S at the machine's usual pace); CPU time like the figures it scales."""
+    t0 = time.process_time()
+    machine_speed_s()
+    return time.process_time() - t0
+
+
+def best_rates(fns: dict, n_frames: dict, repeats: int) -> dict:
+    """Frames per CPU second of this process (one thread: per core) of each function, best
+    of ``repeats`` rounds; the functions take turns in each round, so that a machine whose
+    load changes slows them alike. CPU time, not wall time: other jobs do not count."""
+    best = dict.fromkeys(fns, 0.0)
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            t0 = time.process_time()
+            fn()
+            best[k] = max(best[k], n_frames[k] / max(time.process_time() - t0, 1e-9))
+    return best
 
 
 def best_rate(fn, n_frames, repeats):
@@ -157,25 +218,22 @@ def step_cpu_per_sweep(session, files, model, out_dir: Path, threads: int | None
             f"serve({str(sock)!r}, PipelineApp(), {os.getpid()}, 600.0)")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     server = subprocess.Popen([sys.executable, "-c", code], cwd=str(ROOT), env=env)
-    saved = {fd: os.dup(fd) for fd in (1, 2)}
     try:
         wait_for_server(sock, server)
         os.environ["MASSY_JOB_TIMES"] = str(times)
-        null = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(null, 1)  # the jobs' logs
-        os.dup2(null, 2)
-        os.close(null)
-        for _ in range(repeats):
-            for k, f in enumerate(files):
-                code = run_via_server(str(sock), [
-                    "lipwidth", "--session", str(session), "--sweep", f"s{k}", "--sweep-file",
-                    str(f), "--model", str(model), "--out", str(out_dir / f"lw{k}.h5")])
-                if code != 0:
-                    raise RuntimeError(f"lipwidth job s{k} exited {code}")
+        with _quiet():  # the jobs' logs
+            for _ in range(repeats):
+                for k, f in enumerate(files):
+                    code = run_via_server(str(sock), [
+                        "lipwidth", "--session", str(session), "--sweep", f"s{k}",
+                        "--sweep-file", str(f), "--model", str(model), "--out",
+                        str(out_dir / f"lw{k}.h5")])
+                    if code is None:
+                        raise RuntimeError(f"no answer from the fork server on {sock} for "
+                                           f"job s{k}")
+                    if code != 0:
+                        raise RuntimeError(f"lipwidth job s{k} exited {code}")
     finally:
-        for fd, dup in saved.items():
-            os.dup2(dup, fd)
-            os.close(dup)
         os.environ.pop("MASSY_JOB_TIMES", None)
         server.terminate()
         server.wait()
@@ -189,6 +247,8 @@ def main(argv=None):
     ap.add_argument("--sweeps", type=int, default=5, help="demo sweeps for the step figure")
     ap.add_argument("--baseline-ref", default=BASELINE_REF,
                     help="git commit of the previous tracker to time in the same run")
+    ap.add_argument("--tracker-only", action="store_true",
+                    help="time the forward pass and the two trackers only")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     model = ensure_model(args.model)
@@ -226,25 +286,15 @@ def main(argv=None):
             net.setInput(b)
             net.forward(["conv2d_21", "conv2d_31"])
 
-    def tracker():
-        for f in clips_frames:
-            facemesh.track_frames(f, net)
-
-    def tracker_first_frames():
-        for f in clips_frames:
-            facemesh.track_frames(f[:1], net)
-
     previous, why = load_previous_tracker(args.baseline_ref)
-
-    def per_frame_rate(mod):
-        """Frames/s/core of a tracker module per frame: whole clips minus their first frame
-        (face detection, crop settling)."""
-        whole = best_rate(lambda: [mod.track_frames(f, net) for f in clips_frames], n,
-                          args.repeats)
-        first = len(clips_frames) / best_rate(
-            lambda: [mod.track_frames(f[:1], net) for f in clips_frames], len(clips_frames),
-            args.repeats)
-        return 1.0 / ((n / whole - first) / (n - len(clips_frames)))
+    mods = {"new": facemesh, **({"previous": previous} if previous is not None else {})}
+    n_clips = len(clips_frames)
+    fns, counts = {}, {}
+    for name, mod in mods.items():
+        fns[name] = lambda mod=mod: [mod.track_frames(f, net) for f in clips_frames]
+        fns[name + " first"] = lambda mod=mod: [mod.track_frames(f[:1], net)
+                                                for f in clips_frames]
+        counts[name], counts[name + " first"] = n, n_clips
 
     def colour():
         for f, tr in zip(clips_frames, tracked):
@@ -254,13 +304,40 @@ def main(argv=None):
             for fr in f:
                 facemesh.colour_corners(fr, box)
 
+    loops = [loop_cpu_s()]
     base = best_rate(forward_only, n, args.repeats)
-    trk = best_rate(tracker, n, args.repeats)
-    # per-frame cost: a whole clip minus its first frame (face detection, crop settling)
-    first = len(clips_frames) / best_rate(tracker_first_frames, len(clips_frames), args.repeats)
-    per_frame = (n / trk - first) / (n - len(clips_frames))
-    trk_pf = 1.0 / per_frame
-    prev_pf = per_frame_rate(previous) if previous is not None else float("nan")
+    rates = best_rates(fns, counts, args.repeats)
+    loops.append(loop_cpu_s())
+
+    def per_frame(name):
+        """Frames/s/core per frame: whole clips minus their first frames (face detection,
+        crop settling)."""
+        return 1.0 / ((n / rates[name] - n_clips / rates[name + " first"]) / (n - n_clips))
+
+    trk, trk_pf = rates["new"], per_frame("new")
+    prev_pf = per_frame("previous") if previous is not None else float("nan")
+    runs = sum(int(r["mesh_run"].sum()) for r in tracked)
+    scale = float(np.mean(loops)) / USUAL_LOOP_S
+    print(f"pace loop {loops[0]:.2f} s CPU before the tracker timings, {loops[1]:.2f} s after "
+          f"({USUAL_LOOP_S} s at the usual pace): this core runs {scale:.1f}x slower; the "
+          f"'usual pace' column is the figure x {scale:.1f}")
+    print(f"the net ran on {runs} of {n} frames (mesh_every {facemesh.MESH_EVERY})")
+    print(f"{'what':38s} {'frames/s/core':>14s} {'usual pace':>10s} {'x baseline':>10s}  goal")
+    print(f"{'model forward pass only (baseline)':38s} {base:14.0f} {base * scale:10.0f}"
+          f" {1.0:10.2f}")
+    print(f"{'tracker per frame (crop+mesh+refine)':38s} {trk_pf:14.0f} {trk_pf * scale:10.0f}"
+          f" {trk_pf / base:10.2f}  >= 200: {'met' if trk_pf >= 200 else 'NOT met'} as "
+          f"measured, {'met' if trk_pf * scale >= 200 else 'NOT met'} at the usual pace")
+    print(f"{'tracker, whole clips (with detection)':38s} {trk:14.0f} {trk * scale:10.0f}"
+          f" {trk / base:10.2f}")
+    if previous is not None:
+        print(f"{'previous tracker per frame (' + args.baseline_ref + ')':38s} {prev_pf:14.0f}"
+              f" {prev_pf * scale:10.0f} {prev_pf / base:10.2f}")
+        print(f"{'tracker / previous tracker':38s} {trk_pf / prev_pf:14.2f}")
+    else:
+        print(f"previous tracker not timed: {why}")
+    if args.tracker_only:
+        return 0
     col = best_rate(colour, n, args.repeats)
     nd = 250
     t = np.arange(nd) / 25.0
@@ -276,17 +353,6 @@ def main(argv=None):
                                                  args.repeats))
                 for th in (1, None)}
 
-    print(f"{'what':38s} {'frames/s/core':>14s} {'x baseline':>10s}  goal")
-    print(f"{'model forward pass only (baseline)':38s} {base:14.0f} {1.0:10.2f}")
-    print(f"{'tracker per frame (crop+mesh+refine)':38s} {trk_pf:14.0f} {trk_pf / base:10.2f}"
-          f"  >= 200  {'met' if trk_pf >= 200 else 'NOT met'}")
-    print(f"{'tracker, whole clips (with detection)':38s} {trk:14.0f} {trk / base:10.2f}")
-    if previous is not None:
-        print(f"{'previous tracker per frame (' + args.baseline_ref + ')':38s} {prev_pf:14.0f}"
-              f" {prev_pf / base:10.2f}")
-        print(f"{'tracker / previous tracker':38s} {trk_pf / prev_pf:14.2f}")
-    else:
-        print(f"previous tracker not timed: {why}")
     print(f"{'colour fallback':38s} {col:14.0f} {col / base:10.2f}")
     print(f"{'demo video writing (videosynth)':38s} {syn:14.0f} {syn / base:10.2f}  >= 300"
           f"  {'met' if syn >= 300 else 'NOT met'}")
