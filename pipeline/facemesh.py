@@ -161,8 +161,8 @@ def _band_profile(gray_f32: np.ndarray, origin, axis, normal, u_px: np.ndarray,
     py = origin[1] + u_px[None, :] * axis[1] + v[:, None] * normal[1]
     samp = cv2.remap(gray_f32, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE)
-    part = np.partition(samp, 1, axis=0)[:2]
-    return part.mean(axis=0)
+    samp.partition(1, axis=0)  # the two darkest first (in place: samp is ours)
+    return (samp[0] + samp[1]) / 2
 
 
 def refine_corners(image: np.ndarray, left_px, right_px, iterations: int = 3,
@@ -296,7 +296,7 @@ def _lip_colour_end(red, rough, info, levels=(LIP_LEVEL,)) -> np.ndarray:
     for k, sign in ((0, -1.0), (1, 1.0)):
         prof = _row_quantile(_sample(red, centre, sign * axis, normal, u, v).T, 0.9)
         wide = _row_quantile(_sample(red, centre, sign * axis, normal, u[inner], v_wide).T, 0.9)
-        lip, skin = float(np.median(wide)), float(np.median(prof[outer]))
+        lip, skin = _median(wide), _median(prof[outer])
         info["colour_contrast"][k] = lip - skin
         if lip - skin < MIN_LIP_CONTRAST:
             continue
@@ -372,6 +372,16 @@ def _row_quantile(x: np.ndarray, q: float) -> np.ndarray:
     i = int(pos)
     j = min(i + 1, xs.shape[1] - 1)
     return xs[:, i] + (pos - i) * (xs[:, j] - xs[:, i])
+
+
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a 1-d array without NaN, the same value (the two middle ones averaged
+    in the array's dtype) at a fraction of its cost on a few dozen values."""
+    k = x.size // 2
+    if x.size % 2:
+        return float(np.partition(x, k)[k])
+    part = np.partition(x, (k - 1, k))
+    return float((part[k - 1] + part[k]) / 2)
 
 
 def _refine_once(patch: np.ndarray, left_px, right_px,
