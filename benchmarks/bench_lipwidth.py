@@ -338,6 +338,7 @@ def main(argv=None):
         print(f"previous tracker not timed: {why}")
     if args.tracker_only:
         return 0
+    loops = [loop_cpu_s()]
     col = best_rate(colour, n, args.repeats)
     nd = 250
     t = np.arange(nd) / 25.0
@@ -352,21 +353,27 @@ def main(argv=None):
         step = {th: np.median(step_cpu_per_sweep(session, files, model, Path(tmp), th,
                                                  args.repeats))
                 for th in (1, None)}
+    loops.append(loop_cpu_s())
+    scale = float(np.mean(loops)) / USUAL_LOOP_S
 
-    print(f"{'colour fallback':38s} {col:14.0f} {col / base:10.2f}")
-    print(f"{'demo video writing (videosynth)':38s} {syn:14.0f} {syn / base:10.2f}  >= 300"
-          f"  {'met' if syn >= 300 else 'NOT met'}")
+    print(f"\npace loop {loops[0]:.2f} s CPU before the figures below, {loops[1]:.2f} s after:"
+          f" x {scale:.1f} to the usual pace")
+    print(f"{'colour fallback':38s} {col:14.0f} {col * scale:10.0f} {col / base:10.2f}")
+    print(f"{'demo video writing (videosynth)':38s} {syn:14.0f} {syn * scale:10.0f}"
+          f" {syn / base:10.2f}  >= 300: {'met' if syn >= 300 else 'NOT met'} as measured, "
+          f"{'met' if syn * scale >= 300 else 'NOT met'} at the usual pace")
     print(f"\nlipwidth step per sweep ({args.sweeps} demo sweeps of {SWEEP_S} s, {n_step} frames,"
           f" fork-server jobs, median of {args.sweeps * args.repeats})")
-    print(f"{'cv2 threads':38s} {'CPU s/sweep':>11s} {'ms/frame':>9s} {'x real time':>11s}"
-          f" {'x baseline':>10s}  goal")
+    print(f"{'cv2 threads':38s} {'CPU s/sweep':>11s} {'usual pace':>10s} {'ms/frame':>9s}"
+          f" {'x real time':>11s} {'x baseline':>10s}  goal")
     for th, cpu in step.items():
         label = "1 (goal)" if th else "OpenCV default pool"
         rate = n_step / cpu
-        goal = (f"  <= {STEP_GOAL_S}  {'met' if cpu <= STEP_GOAL_S else 'NOT met'}"
+        goal = (f"  <= {STEP_GOAL_S}: {'met' if cpu <= STEP_GOAL_S else 'NOT met'} as measured,"
+                f" {'met' if cpu / scale <= STEP_GOAL_S else 'NOT met'} at the usual pace"
                 if th else "")
-        print(f"{label:38s} {cpu:11.3f} {cpu / n_step * 1e3:9.2f} {SWEEP_S / cpu:11.1f}"
-              f" {rate / base:10.2f}{goal}")
+        print(f"{label:38s} {cpu:11.3f} {cpu / scale:10.3f} {cpu / n_step * 1e3:9.2f}"
+              f" {SWEEP_S / cpu:11.1f} {rate / base:10.2f}{goal}")
     return 0
 
 
