@@ -410,8 +410,10 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
     # the corner is where the lip line's darkness rises part of the way to the skin beyond
     # it: the first such crossing outwards from the last dark sample of the mouth, sub-pixel
     level = dark + EDGE_LEVEL * contrast
-    below = (prof < level[:, None]) & in_start
-    first_dark = np.where(below.any(axis=1), np.argmax(below, axis=1), 0)
+    # start from the darkest sample of that zone: a brighter stretch further in (teeth, a
+    # highlight on the lip line) must not end the search before the corner
+    zone_prof = np.where(in_inner & in_start, prof, np.inf)
+    first_dark = np.argmin(zone_prof, axis=1)
     idx = np.arange(u.size)
     above = (prof >= level[:, None]) & (idx >= first_dark[:, None])
     out = rough.copy()
