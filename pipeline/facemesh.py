@@ -45,6 +45,7 @@ LINE_INSIDE = 0.04                           # of the width: where a corner's he
 SETTLE_PASSES = 4                            # mesh passes on a fresh face box, at most
 SETTLE_PX = 0.5                              # settled: the crop moves less than this
 ROI_SCALE = 1.5                              # crop side / landmark extent, as MediaPipe does
+OFFSET_HALF_WINDOW = 1                       # frames each side: the corner offsets' median
 MESH_EVERY = 2                               # the net runs on every 2nd frame ...
 MAX_STEP_PX = 1.5                            # ... unless a mouth point moves faster (px/frame)
 
@@ -436,6 +437,46 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
     return out, float(min(confs))
 
 
+def regularise_corners(corners_px: np.ndarray, mesh_px: np.ndarray, usable: np.ndarray,
+                       half_window: int = OFFSET_HALF_WINDOW) -> np.ndarray:
+    """Each refined corner's offset from its mesh corner along the mouth axis, replaced by
+    its median over the frame and ``half_window`` usable frames on each side (a run of
+    usable frames is not crossed: the window is cut at a gap; frames are not reordered).
+
+    ``corners_px``, ``mesh_px``: (n, 2, 2) per frame refined and mesh corners (x, y) px;
+    ``usable``: (n,) bool, the frames whose refinement counts (found, not rejected). Returns
+    the corners (n, 2, 2); unusable frames unchanged. The height across the axis stays each
+    frame's own. Why: where two image cues end a few px apart (the dark line and the lip
+    colour on MPEG chroma blocks) a corner can switch between them from one frame to the next;
+    a 3-frame median removes such single-frame switches and keeps any monotone movement (a
+    width change over two or more frames) exactly, and the mesh's own movement is not touched.
+    Non-causal and bounded: a frame's corners depend on its own and its neighbours' images.
+    """
+    c = np.array(corners_px, dtype=float)
+    n = c.shape[0]
+    k = int(half_window)
+    if k <= 0 or n < 2:
+        return c
+    m = np.asarray(mesh_px, dtype=float)
+    ok = np.asarray(usable, bool) & np.isfinite(c).all(axis=(1, 2)) & \
+        np.isfinite(m).all(axis=(1, 2))
+    d = m[:, 1] - m[:, 0]
+    norm = np.hypot(d[:, 0], d[:, 1])
+    ok &= norm > 0
+    axis = d / np.where(norm > 0, norm, 1.0)[:, None]
+    # run id per frame: a window never reaches across an unusable frame
+    run = np.cumsum(~ok)
+    out = c.copy()
+    for j, sign in ((0, -1.0), (1, 1.0)):
+        u = sign * np.einsum("ij,ij->i", c[:, j] - m[:, j], axis)
+        for i in np.flatnonzero(ok):
+            a, b = max(0, i - k), min(n, i + k + 1)
+            sel = ok[a:b] & (run[a:b] == run[i])
+            med = float(np.median(u[a:b][sel]))
+            out[i, j] = c[i, j] + sign * (med - u[i]) * axis[i]
+    return out
+
+
 # ---------------------------------------------------------------------------------------------
 # colour fallback
 
@@ -622,10 +663,15 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto",
     ``max_step_px``: how often the net runs (see :func:`_mesh_all`; 1: on every frame); the
     corners are refined from the image on every frame.
 
-    Each frame's corners come from that frame's mesh and image alone (:func:`refine_corners`);
-    only the crop the net looks at follows the previous mesh.
+    Each frame's corners are refined from that frame's mesh and image alone
+    (:func:`refine_corners`, ``corners_frame_px``); then each corner's offset from its mesh
+    corner is the median over the frame and its neighbours (:func:`regularise_corners`, one
+    frame each side): a frame's corners depend on its own and its two neighbours' images and
+    meshes, not on the rest of the sweep; only the crop the net looks at follows the previous
+    mesh.
 
-    Returns arrays per frame: ``corners_px`` (n,2,2, NaN where not found), ``corners_mesh_px``,
+    Returns arrays per frame: ``corners_px`` (n,2,2, NaN where not found), ``corners_frame_px``
+    (the per-frame refinement before the median), ``corners_mesh_px``,
     ``confidence``, ``aperture_px`` (mesh inner-lip distance), ``presence``, ``mesh_run``
     (bool: the net ran on the frame), ``frame_method`` (list of "mesh"/"colour"/""),
     ``landmarks_px`` (n, 468, 2: the mesh points, NaN where the mesh found no face), and
@@ -651,6 +697,7 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto",
     fmeth = [""] * n
     rejected = np.zeros((n, 2), dtype=bool)
     colour_bound = np.zeros((n, 2), dtype=bool)
+    refine_q = np.zeros(n)
     colour_box = box
     for i, frame in enumerate(frames):
         pts = mesh_pts[i]
@@ -662,6 +709,7 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto",
             c, q, info = refine_corners(frame, cm[0], cm[1], detail=True)
             corners[i], mesh_c[i] = c, cm
             rejected[i], colour_bound[i] = info["rejected"], info["colour_bound"]
+            refine_q[i] = q
             conf[i] = pres[i] * (q if info["rejected"].any() else 0.5 + 0.5 * q)
             aper[i] = float(np.hypot(*(pts[INNER_LOWER] - pts[INNER_UPPER])))
             fmeth[i] = "mesh"
@@ -677,6 +725,9 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto",
                 corners[i], conf[i] = c, cf
                 if np.isfinite(c).all():
                     fmeth[i] = "colour"
+    refined = corners.copy()
+    usable = np.array([m == "mesh" for m in fmeth]) & ~rejected.any(axis=1) & (refine_q > 0)
+    corners = regularise_corners(refined, mesh_c, usable)
     used = [m for m in fmeth if m]
     main = max(set(used), key=used.count) if used else ""
     landmarks = np.full((n, 468, 2), np.nan)
@@ -686,6 +737,7 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto",
     return {
         "landmarks_px": landmarks,
         "corners_px": corners,
+        "corners_frame_px": refined,
         "corners_mesh_px": mesh_c,
         "confidence": conf,
         "aperture_px": aper,

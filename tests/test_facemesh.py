@@ -258,22 +258,55 @@ def test_hand_marked_goal(tracked, clip):
 
 @pytest.mark.real
 def test_corners_do_not_depend_on_the_sweeps_history(net, tracked):
-    """Each frame's corners are the refinement of that frame's own mesh corners: tracking
-    gives exactly what a fresh refinement of the frame gives."""
+    """Each frame's refinement is that of its own mesh corners (tracking gives exactly what a
+    fresh refinement of the frame gives); the corners written are the median of those
+    offsets over the frame and its two neighbours, so a frame depends on frames i-1..i+1 only:
+    cutting the sweep, or shuffling it, changes nothing but the mesh's crop."""
     for clip in _clips()[:2]:
         frames = _frames(clip)
         res = tracked[clip.name][0]
         for i in (0, 20, 40, 74):
             cm = res["corners_mesh_px"][i]
             c, _ = facemesh.refine_corners(frames[i], cm[0], cm[1])
-            np.testing.assert_allclose(res["corners_px"][i], c, atol=1e-9)
-        # and a shuffled order changes nothing but the mesh's crop
+            np.testing.assert_allclose(res["corners_frame_px"][i], c, atol=1e-9)
+        # the median from the frame's own and its neighbours' refinements and meshes alone
+        for i in (1, 20, 40, 73):
+            sl = slice(i - 1, i + 2)
+            c = facemesh.regularise_corners(res["corners_frame_px"][sl],
+                                            res["corners_mesh_px"][sl], np.ones(3, bool))
+            np.testing.assert_allclose(res["corners_px"][i], c[1], atol=1e-9)
+        # a shuffled order: each frame's refinement is still its own mesh's
         order = [40, 0, 74, 20]
         res2 = facemesh.track_frames([frames[i] for i in order], net, mesh_every=1)
         for j, i in enumerate(order):
             cm = res2["corners_mesh_px"][j]
             c, _ = facemesh.refine_corners(frames[i], cm[0], cm[1])
-            np.testing.assert_allclose(res2["corners_px"][j], c, atol=1e-9)
+            np.testing.assert_allclose(res2["corners_frame_px"][j], c, atol=1e-9)
+
+
+def test_offset_median_removes_a_switch_and_keeps_a_ramp():
+    """The median of the corner offsets: a single frame whose corner jumps 4 px is put back,
+    a width change over two frames and a still stretch are kept exactly; the mesh corners'
+    own movement passes through; a rejected frame is neither changed nor used."""
+    n = 9
+    mesh = np.zeros((n, 2, 2))
+    mesh[:, 0, 0] = 100.0 - np.arange(n) * 0.5      # the mesh widening by 1 px a frame
+    mesh[:, 1, 0] = 140.0 + np.arange(n) * 0.5
+    mesh[:, :, 1] = 200.0
+    off = np.array([2.0, 2.0, 2.0, 6.0, 2.0, 2.0, 3.0, 4.0, 4.0])   # outward offset, px
+    c = mesh.copy()
+    c[:, 0, 0] -= off
+    c[:, 1, 0] += off
+    c[:, :, 1] += 0.3 * np.arange(n)[:, None]       # heights: each frame's own
+    usable = np.ones(n, bool)
+    out = facemesh.regularise_corners(c, mesh, usable)
+    got = mesh[:, 0, 0] - out[:, 0, 0]
+    np.testing.assert_allclose(got, [2, 2, 2, 2, 2, 2, 3, 4, 4])
+    np.testing.assert_allclose(out[:, :, 1], c[:, :, 1])
+    usable[3] = False
+    out = facemesh.regularise_corners(c, mesh, usable)
+    np.testing.assert_allclose(out[3], c[3])
+    np.testing.assert_allclose(mesh[[0, 1, 2, 4, 5], 1, 0] + 2.0, out[[0, 1, 2, 4, 5], 1, 0])
 
 
 def test_refinement_far_from_the_rough_corners_is_rejected(monkeypatch):
