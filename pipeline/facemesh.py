@@ -45,7 +45,8 @@ LINE_INSIDE = 0.04                           # of the width: where a corner's he
 SETTLE_PASSES = 4                            # mesh passes on a fresh face box, at most
 SETTLE_PX = 0.5                              # settled: the crop moves less than this
 ROI_SCALE = 1.5                              # crop side / landmark extent, as MediaPipe does
-OFFSET_HALF_WINDOW = 1                       # frames each side: the corner offsets' median
+OFFSET_HALF_WINDOW = 1                       # frames each side: the corner offsets' median ...
+SWITCH_PX, SWITCH_WIDTH = 1.5, 0.04          # ... replaces an offset farther from it (px, of width)
 MESH_EVERY = 2                               # the net runs on every 2nd frame ...
 MAX_STEP_PX = 1.5                            # ... unless a mouth point moves faster (px/frame)
 
@@ -473,7 +474,8 @@ def regularise_corners(corners_px: np.ndarray, mesh_px: np.ndarray, usable: np.n
             a, b = max(0, i - k), min(n, i + k + 1)
             sel = ok[a:b] & (run[a:b] == run[i])
             med = float(np.median(u[a:b][sel]))
-            out[i, j] = c[i, j] + sign * (med - u[i]) * axis[i]
+            if abs(med - u[i]) > max(SWITCH_PX, SWITCH_WIDTH * norm[i]):
+                out[i, j] = c[i, j] + sign * (med - u[i]) * axis[i]
     return out
 
 

@@ -59,7 +59,7 @@ def test_face_and_corners_found_in_98_percent(tracked):
 CLIPS = ["bbaf2n", "brbk7n", "lbax4n", "lbbc2a", "lrwp9a", "lwbsza"]
 #: clips where the lip-colour bound moves between frames (MPEG chroma blocks) and the jitter
 #: and stretch goals below are not met; figures in docs/LIPWIDTH.md
-JITTER_NOT_MET = {"bbaf2n", "lbbc2a"}
+JITTER_NOT_MET = set()
 STRETCH_NOT_MET = {"bbaf2n", "lbbc2a", "lwbsza"}
 
 
@@ -286,14 +286,15 @@ def test_corners_do_not_depend_on_the_sweeps_history(net, tracked):
 
 def test_offset_median_removes_a_switch_and_keeps_a_ramp():
     """The median of the corner offsets: a single frame whose corner jumps 4 px is put back,
-    a width change over two frames and a still stretch are kept exactly; the mesh corners'
-    own movement passes through; a rejected frame is neither changed nor used."""
+    a small one-frame peak, a width change over two frames and a still stretch are kept
+    exactly; the mesh corners' own movement passes through; a rejected frame is neither
+    changed nor used."""
     n = 9
     mesh = np.zeros((n, 2, 2))
     mesh[:, 0, 0] = 100.0 - np.arange(n) * 0.5      # the mesh widening by 1 px a frame
     mesh[:, 1, 0] = 140.0 + np.arange(n) * 0.5
     mesh[:, :, 1] = 200.0
-    off = np.array([2.0, 2.0, 2.0, 6.0, 2.0, 2.0, 3.0, 4.0, 4.0])   # outward offset, px
+    off = np.array([2.0, 2.0, 2.8, 6.0, 2.0, 2.0, 3.0, 4.0, 4.0])   # outward offset, px
     c = mesh.copy()
     c[:, 0, 0] -= off
     c[:, 1, 0] += off
@@ -301,12 +302,14 @@ def test_offset_median_removes_a_switch_and_keeps_a_ramp():
     usable = np.ones(n, bool)
     out = facemesh.regularise_corners(c, mesh, usable)
     got = mesh[:, 0, 0] - out[:, 0, 0]
-    np.testing.assert_allclose(got, [2, 2, 2, 2, 2, 2, 3, 4, 4])
+    # the 4 px jump is put back; the 0.8 px peak of frame 2 (below the switch threshold, the
+    # size a one-frame gesture has on the offset) and the ramp are kept
+    np.testing.assert_allclose(got, [2, 2, 2.8, 2.8, 2, 2, 3, 4, 4])
     np.testing.assert_allclose(out[:, :, 1], c[:, :, 1])
     usable[3] = False
     out = facemesh.regularise_corners(c, mesh, usable)
     np.testing.assert_allclose(out[3], c[3])
-    np.testing.assert_allclose(mesh[[0, 1, 2, 4, 5], 1, 0] + 2.0, out[[0, 1, 2, 4, 5], 1, 0])
+    np.testing.assert_allclose(mesh[:, 1, 0] + off, out[:, 1, 0])
 
 
 def test_refinement_far_from_the_rough_corners_is_rejected(monkeypatch):
