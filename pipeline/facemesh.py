@@ -33,6 +33,7 @@ INNER_UPPER, INNER_LOWER = 13, 14            # mid inner upper lip, mid inner lo
 PRESENCE_MIN = 0.5
 DARK_QUANTILE = 0.1                           # of the profile from the middle to the corner
 EDGE_LEVEL = 0.4                             # of the dark-to-skin contrast
+DEEP_LEVEL = 0.2                             # of the contrast: clearly on the dark line
 CORNER_ZONE = 0.18                           # of the width: where the dark level is taken
 MAX_MESH_DISAGREE = 0.3                      # of the mesh width: a refinement farther is rejected
 REJECTED_CONFIDENCE = 0.1                    # a rejected corner's confidence (below min_confidence)
@@ -47,6 +48,7 @@ SETTLE_PX = 0.5                              # settled: the crop moves less than
 ROI_SCALE = 1.5                              # crop side / landmark extent, as MediaPipe does
 OFFSET_HALF_WINDOW = 1                       # frames each side: the corner offsets' median ...
 SWITCH_PX, SWITCH_WIDTH = 1.5, 0.04          # ... replaces an offset farther from it (px, of width)
+SECOND_SEARCH = 1
 MESH_EVERY = 2                               # the net runs on every 2nd frame ...
 MAX_STEP_PX = 1.5                            # ... unless a mouth point moves faster (px/frame)
 
@@ -223,7 +225,7 @@ def refine_corners(image: np.ndarray, left_px, right_px, iterations: int = 3,
                 if np.isfinite(u_start[k]):
                     s[k] = centre + sign * axis * u_start[k]
             starts.append(s)
-    results = [_refine_passes(patch, st, iterations) for st in starts]
+    results = [_refine_passes(patch, st, iterations) for st in starts[:SECOND_SEARCH + 1]]
     c, conf = results[0]
     if len(results) > 1 and results[1][1] > 0.0:
         if conf <= 0.0:
@@ -412,10 +414,13 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
     # the corner is where the lip line's darkness rises part of the way to the skin beyond
     # it: the first such crossing outwards from the last dark sample of the mouth, sub-pixel
     level = dark + EDGE_LEVEL * contrast
-    # start from the darkest sample of that zone: a brighter stretch further in (teeth, a
-    # highlight on the lip line) must not end the search before the corner
-    zone_prof = np.where(in_inner & in_start, prof, np.inf)
-    first_dark = np.argmin(zone_prof, axis=1)
+    # start at the first clearly dark sample (DEEP_LEVEL of the way from dark to skin): a
+    # sample only just below the level, followed by a brighter stretch (teeth, a highlight
+    # on the lip line), must not end the search before the corner
+    deep = (prof < (dark + DEEP_LEVEL * contrast)[:, None]) & in_start
+    below = (prof < level[:, None]) & in_start
+    first_dark = np.where(deep.any(axis=1), np.argmax(deep, axis=1),
+                          np.where(below.any(axis=1), np.argmax(below, axis=1), 0))
     idx = np.arange(u.size)
     above = (prof >= level[:, None]) & (idx >= first_dark[:, None])
     out = rough.copy()
