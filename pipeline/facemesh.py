@@ -446,17 +446,21 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
 def regularise_corners(corners_px: np.ndarray, mesh_px: np.ndarray, usable: np.ndarray,
                        half_window: int = OFFSET_HALF_WINDOW) -> np.ndarray:
     """Each refined corner's offset from its mesh corner along the mouth axis, replaced by
-    its median over the frame and ``half_window`` usable frames on each side (a run of
-    usable frames is not crossed: the window is cut at a gap; frames are not reordered).
+    its median over the frame and ``half_window`` usable frames on each side where it lies
+    more than ``SWITCH_PX`` or ``SWITCH_WIDTH`` x the mesh width from that median (a switch).
+    A run of usable frames is not crossed (the window is cut at a gap); a frame with fewer
+    than two usable neighbours in its window is kept.
 
     ``corners_px``, ``mesh_px``: (n, 2, 2) per frame refined and mesh corners (x, y) px;
     ``usable``: (n,) bool, the frames whose refinement counts (found, not rejected). Returns
     the corners (n, 2, 2); unusable frames unchanged. The height across the axis stays each
     frame's own. Why: where two image cues end a few px apart (the dark line and the lip
-    colour on MPEG chroma blocks) a corner can switch between them from one frame to the next;
-    a 3-frame median removes such single-frame switches and keeps any monotone movement (a
-    width change over two or more frames) exactly, and the mesh's own movement is not touched.
-    Non-causal and bounded: a frame's corners depend on its own and its neighbours' images.
+    colour on MPEG chroma blocks) a corner can switch between them from one frame to the next,
+    by 3-7 px on the GRID clips; a one-frame width change of a real gesture moves the offset
+    by well under the threshold (the mesh follows half of it: 10 % of a 40 px mouth is 1 px a
+    corner on the offset), and any monotone movement is a median's fixed point, so gestures
+    pass. Non-causal and bounded: a frame's corners depend on its own and its two
+    neighbours' images and meshes.
     """
     c = np.array(corners_px, dtype=float)
     n = c.shape[0]
@@ -478,6 +482,8 @@ def regularise_corners(corners_px: np.ndarray, mesh_px: np.ndarray, usable: np.n
         for i in np.flatnonzero(ok):
             a, b = max(0, i - k), min(n, i + k + 1)
             sel = ok[a:b] & (run[a:b] == run[i])
+            if sel.sum() < 3:
+                continue  # at a sweep's or a run's end: two frames have no median
             med = float(np.median(u[a:b][sel]))
             if abs(med - u[i]) > max(SWITCH_PX, SWITCH_WIDTH * norm[i]):
                 out[i, j] = c[i, j] + sign * (med - u[i]) * axis[i]
