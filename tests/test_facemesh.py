@@ -57,16 +57,17 @@ def test_face_and_corners_found_in_98_percent(tracked):
 
 
 CLIPS = ["bbaf2n", "brbk7n", "lbax4n", "lbbc2a", "lrwp9a", "lwbsza"]
-#: clips where the lip-colour bound moves between frames (MPEG chroma blocks) and the jitter
-#: and stretch goals below are not met; figures in docs/LIPWIDTH.md
+#: clips where the jitter and stretch goals below are not met (the stretch: the lip colour's
+#: end does not follow the stretch where the red fades slowly into the skin); figures in
+#: docs/LIPWIDTH.md
 JITTER_NOT_MET = set()
 STRETCH_NOT_MET = {"bbaf2n", "lbbc2a", "lwbsza"}
 
 
 def _known(clips, not_met):
     return [pytest.param(c, marks=pytest.mark.xfail(c in not_met, strict=True,
-                                                    reason="colour bound moves between "
-                                                           "frames: docs/LIPWIDTH.md"))
+                                                    reason="colour end does not follow "
+                                                           "the stretch: docs/LIPWIDTH.md"))
             for c in clips]
 
 
