@@ -14,7 +14,9 @@ mouth opening, or the shadow at the corner of a smile) is followed outwards unti
 skin beyond it; that crossing, interpolated to sub-pixel, is the corner, unless it lies beyond
 where the lip colour ends (then a crease, moustache or shadow continues the line: the colour
 end is the corner). Each frame is refined from its own mesh corners only; a refinement too far
-from the mesh is rejected (docs/LIPWIDTH.md has the steps and the measurements).
+from the mesh is rejected; over the sweep, a corner that switches between cues for a single
+frame is put back to the median of its offset from the mesh over it and its two neighbours
+(docs/LIPWIDTH.md has the steps and the measurements).
 
 Without the model, or when no face is found by it, :func:`colour_corners` segments the lips by
 pseudo-hue (R/(R+G)) in the mouth region of the face box: less accurate (2-7 px median on the
@@ -48,7 +50,6 @@ SETTLE_PX = 0.5                              # settled: the crop moves less than
 ROI_SCALE = 1.5                              # crop side / landmark extent, as MediaPipe does
 OFFSET_HALF_WINDOW = 1                       # frames each side: the corner offsets' median ...
 SWITCH_PX, SWITCH_WIDTH = 1.5, 0.04          # ... replaces an offset farther from it (px, of width)
-SECOND_SEARCH = 1
 MESH_EVERY = 2                               # the net runs on every 2nd frame ...
 MAX_STEP_PX = 1.5                            # ... unless a mouth point moves faster (px/frame)
 
@@ -225,7 +226,7 @@ def refine_corners(image: np.ndarray, left_px, right_px, iterations: int = 3,
                 if np.isfinite(u_start[k]):
                     s[k] = centre + sign * axis * u_start[k]
             starts.append(s)
-    results = [_refine_passes(patch, st, iterations) for st in starts[:SECOND_SEARCH + 1]]
+    results = [_refine_passes(patch, st, iterations) for st in starts]
     c, conf = results[0]
     if len(results) > 1 and results[1][1] > 0.0:
         if conf <= 0.0:
@@ -677,9 +678,9 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto",
     corners are refined from the image on every frame.
 
     Each frame's corners are refined from that frame's mesh and image alone
-    (:func:`refine_corners`, ``corners_frame_px``); then each corner's offset from its mesh
-    corner is the median over the frame and its neighbours (:func:`regularise_corners`, one
-    frame each side): a frame's corners depend on its own and its two neighbours' images and
+    (:func:`refine_corners`, ``corners_frame_px``); then a corner whose offset from its mesh
+    corner switches for one frame (1.5 px or more from the median over the frame and its two
+    neighbours) gets that median (:func:`regularise_corners`): a frame's corners depend on its own and its two neighbours' images and
     meshes, not on the rest of the sweep; only the crop the net looks at follows the previous
     mesh.
 
