@@ -14,7 +14,9 @@ mouth opening, or the shadow at the corner of a smile) is followed outwards unti
 skin beyond it; that crossing, interpolated to sub-pixel, is the corner, unless it lies beyond
 where the lip colour ends (then a crease, moustache or shadow continues the line: the colour
 end is the corner). Each frame is refined from its own mesh corners only; a refinement too far
-from the mesh is rejected (docs/LIPWIDTH.md has the steps and the measurements).
+from the mesh is rejected; over the sweep, a corner that switches between cues for a single
+frame is put back to the median of its offset from the mesh over it and its two neighbours
+(docs/LIPWIDTH.md has the steps and the measurements).
 
 Without the model, or when no face is found by it, :func:`colour_corners` segments the lips by
 pseudo-hue (R/(R+G)) in the mouth region of the face box: less accurate (2-7 px median on the
@@ -33,6 +35,7 @@ INNER_UPPER, INNER_LOWER = 13, 14            # mid inner upper lip, mid inner lo
 PRESENCE_MIN = 0.5
 DARK_QUANTILE = 0.1                           # of the profile from the middle to the corner
 EDGE_LEVEL = 0.4                             # of the dark-to-skin contrast
+DEEP_LEVEL = 0.2                             # of the contrast: clearly on the dark line
 CORNER_ZONE = 0.18                           # of the width: where the dark level is taken
 MAX_MESH_DISAGREE = 0.3                      # of the mesh width: a refinement farther is rejected
 REJECTED_CONFIDENCE = 0.1                    # a rejected corner's confidence (below min_confidence)
@@ -45,6 +48,8 @@ LINE_INSIDE = 0.04                           # of the width: where a corner's he
 SETTLE_PASSES = 4                            # mesh passes on a fresh face box, at most
 SETTLE_PX = 0.5                              # settled: the crop moves less than this
 ROI_SCALE = 1.5                              # crop side / landmark extent, as MediaPipe does
+OFFSET_HALF_WINDOW = 1                       # frames each side: the corner offsets' median ...
+SWITCH_PX, SWITCH_WIDTH = 1.5, 0.04          # ... replaces an offset farther from it (px, of width)
 MESH_EVERY = 2                               # the net runs on every 2nd frame ...
 MAX_STEP_PX = 1.5                            # ... unless a mouth point moves faster (px/frame)
 
@@ -420,8 +425,13 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
     # the corner is where the lip line's darkness rises part of the way to the skin beyond
     # it: the first such crossing outwards from the last dark sample of the mouth, sub-pixel
     level = dark + EDGE_LEVEL * contrast
+    # start at the first clearly dark sample (DEEP_LEVEL of the way from dark to skin): a
+    # sample only just below the level, followed by a brighter stretch (teeth, a highlight
+    # on the lip line), must not end the search before the corner
+    deep = (prof < (dark + DEEP_LEVEL * contrast)[:, None]) & in_start
     below = (prof < level[:, None]) & in_start
-    first_dark = np.where(below.any(axis=1), np.argmax(below, axis=1), 0)
+    first_dark = np.where(deep.any(axis=1), np.argmax(deep, axis=1),
+                          np.where(below.any(axis=1), np.argmax(below, axis=1), 0))
     idx = np.arange(u.size)
     above = (prof >= level[:, None]) & (idx >= first_dark[:, None])
     out = rough.copy()
@@ -442,6 +452,53 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
         out[k] = centre + sign * axis * uc
         confs[k] = min(max(contrast[k] / 40.0, 0.0), 1.0)
     return out, float(min(confs))
+
+
+def regularise_corners(corners_px: np.ndarray, mesh_px: np.ndarray, usable: np.ndarray,
+                       half_window: int = OFFSET_HALF_WINDOW) -> np.ndarray:
+    """Each refined corner's offset from its mesh corner along the mouth axis, replaced by
+    its median over the frame and ``half_window`` usable frames on each side where it lies
+    more than ``SWITCH_PX`` or ``SWITCH_WIDTH`` x the mesh width from that median (a switch).
+    A run of usable frames is not crossed (the window is cut at a gap); a frame with fewer
+    than two usable neighbours in its window is kept.
+
+    ``corners_px``, ``mesh_px``: (n, 2, 2) per frame refined and mesh corners (x, y) px;
+    ``usable``: (n,) bool, the frames whose refinement counts (found, not rejected). Returns
+    the corners (n, 2, 2); unusable frames unchanged. The height across the axis stays each
+    frame's own. Why: where two image cues end a few px apart (the dark line and the lip
+    colour on MPEG chroma blocks) a corner can switch between them from one frame to the next,
+    by 3-7 px on the GRID clips; a one-frame width change of a real gesture moves the offset
+    by well under the threshold (the mesh follows half of it: 10 % of a 40 px mouth is 1 px a
+    corner on the offset), and any monotone movement is a median's fixed point, so gestures
+    pass. Non-causal and bounded: a frame's corners depend on its own and its two
+    neighbours' images and meshes.
+    """
+    c = np.array(corners_px, dtype=float)
+    n = c.shape[0]
+    k = int(half_window)
+    if k <= 0 or n < 2:
+        return c
+    m = np.asarray(mesh_px, dtype=float)
+    ok = np.asarray(usable, bool) & np.isfinite(c).all(axis=(1, 2)) & \
+        np.isfinite(m).all(axis=(1, 2))
+    d = m[:, 1] - m[:, 0]
+    norm = np.hypot(d[:, 0], d[:, 1])
+    ok &= norm > 0
+    axis = d / np.where(norm > 0, norm, 1.0)[:, None]
+    # run id per frame: a window never reaches across an unusable frame
+    run = np.cumsum(~ok)
+    out = c.copy()
+    for j, sign in ((0, -1.0), (1, 1.0)):
+        u = sign * np.einsum("ij,ij->i", c[:, j] - m[:, j], axis)
+        for i in np.flatnonzero(ok):
+            a, b = max(0, i - k), min(n, i + k + 1)
+            sel = ok[a:b] & (run[a:b] == run[i])
+            if sel.sum() < 3:
+                continue  # at a sweep's or a run's end: two frames have no median
+            med = float(np.median(u[a:b][sel]))
+            if abs(med - u[i]) > max(SWITCH_PX, SWITCH_WIDTH * norm[i]):
+                out[i, j] = c[i, j] + sign * (med - u[i]) * axis[i]
+    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -630,10 +687,15 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto",
     ``max_step_px``: how often the net runs (see :func:`_mesh_all`; 1: on every frame); the
     corners are refined from the image on every frame.
 
-    Each frame's corners come from that frame's mesh and image alone (:func:`refine_corners`);
-    only the crop the net looks at follows the previous mesh.
+    Each frame's corners are refined from that frame's mesh and image alone
+    (:func:`refine_corners`, ``corners_frame_px``); then a corner whose offset from its mesh
+    corner switches for one frame (1.5 px or more from the median over the frame and its two
+    neighbours) gets that median (:func:`regularise_corners`): a frame's corners depend on its own and its two neighbours' images and
+    meshes, not on the rest of the sweep; only the crop the net looks at follows the previous
+    mesh.
 
-    Returns arrays per frame: ``corners_px`` (n,2,2, NaN where not found), ``corners_mesh_px``,
+    Returns arrays per frame: ``corners_px`` (n,2,2, NaN where not found), ``corners_frame_px``
+    (the per-frame refinement before the median), ``corners_mesh_px``,
     ``confidence``, ``aperture_px`` (mesh inner-lip distance), ``presence``, ``mesh_run``
     (bool: the net ran on the frame), ``frame_method`` (list of "mesh"/"colour"/""),
     ``landmarks_px`` (n, 468, 2: the mesh points, NaN where the mesh found no face), and
@@ -659,6 +721,7 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto",
     fmeth = [""] * n
     rejected = np.zeros((n, 2), dtype=bool)
     colour_bound = np.zeros((n, 2), dtype=bool)
+    refine_q = np.zeros(n)
     colour_box = box
     for i, frame in enumerate(frames):
         pts = mesh_pts[i]
@@ -670,6 +733,7 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto",
             c, q, info = refine_corners(frame, cm[0], cm[1], detail=True)
             corners[i], mesh_c[i] = c, cm
             rejected[i], colour_bound[i] = info["rejected"], info["colour_bound"]
+            refine_q[i] = q
             conf[i] = pres[i] * (q if info["rejected"].any() else 0.5 + 0.5 * q)
             aper[i] = float(np.hypot(*(pts[INNER_LOWER] - pts[INNER_UPPER])))
             fmeth[i] = "mesh"
@@ -685,6 +749,9 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto",
                 corners[i], conf[i] = c, cf
                 if np.isfinite(c).all():
                     fmeth[i] = "colour"
+    refined = corners.copy()
+    usable = np.array([m == "mesh" for m in fmeth]) & ~rejected.any(axis=1) & (refine_q > 0)
+    corners = regularise_corners(refined, mesh_c, usable)
     used = [m for m in fmeth if m]
     main = max(set(used), key=used.count) if used else ""
     landmarks = np.full((n, 468, 2), np.nan)
@@ -694,6 +761,7 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto",
     return {
         "landmarks_px": landmarks,
         "corners_px": corners,
+        "corners_frame_px": refined,
         "corners_mesh_px": mesh_c,
         "confidence": conf,
         "aperture_px": aper,
