@@ -1,14 +1,16 @@
 """Scale: N speakers x M read sentences of the virtual speaker (default 10 x 500 = 5000 sweeps).
 
     python benchmarks/bench_scale.py [--speakers 10] [--utterances 500] [--small 100]
-                                     [--keep DIR] [--run-jobs] [--batch 10]
+                                     [--keep DIR [--reuse]] [--run-jobs] [--batch 10]
 
-Copies the tracked project into a temporary folder and, for two corpus sizes (``--speakers``
-x ``--small`` and ``--speakers`` x ``--utterances`` read sentences, each speaker with its two
-rest trials; by default 1 020 and 5 020 sweeps), measures:
+Copies the tracked project into a folder per corpus size (``--speakers`` x ``--small`` and
+``--speakers`` x ``--utterances`` read sentences, each speaker with its two rest trials; by
+default 1 020 and 5 020 sweeps) and for each size measures:
 
 1. generating the raw corpus (``snakemake --until simulate_demo``: AG100 files, TextGrids,
-   session.yaml, ground_truth.h5; not part of any goal, printed per sweep);
+   session.yaml, ground_truth.h5; not part of any goal, printed per sweep). With ``--keep DIR
+   --reuse`` a corpus that an earlier run wrote into DIR for the same configuration is used
+   as it is (the slow part on a shared machine: about 40 min for 5 020 sweeps under load);
 2. the DAG build of the whole workflow with the raw files present (``snakemake --rulegraph``,
    which builds every job; start-up and parse alone with ``--list-rules``; a dry run), and
    Snakemake's own floor measured in the same run: a trivial workflow with one job per sweep
@@ -24,12 +26,16 @@ rest trials; by default 1 020 and 5 020 sweeps), measures:
    job. Slow on a shared machine (about 60 ms of CPU per job): off by default.
 
 Then per step the cost per sweep at both sizes and their ratio (1.0 = linear; a step that
-grows faster than linearly shows a ratio well above 1).
+grows faster than linearly shows a ratio well above 1). The machine is a shared VM whose pace
+drifts: the speed loop (``bench_workflow.machine_speed_s``, 1.2 s at the usual pace) is run
+before each size's DAG and EMA figures and printed beside them, with the figure scaled to the
+usual pace; the ratios to Snakemake's floor measured in the same minutes are the robust ones.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import os
 import resource
 import shutil
@@ -61,6 +67,23 @@ def scale_config(work: Path, speakers: int, utterances: int) -> str:
         f"  utterances: {utterances}\n"
         "  video: false\n")
     return f"--configfile config/config.yaml {name}"
+
+
+USUAL_PACE_S = 1.2  # the speed loop on the quiet machine
+
+
+def at_usual_pace(seconds: float, speed_s: float) -> float:
+    """A time measured while the speed loop took ``speed_s``, scaled to the usual pace."""
+    return seconds * USUAL_PACE_S / speed_s
+
+
+def corpus_key(work: Path, cfg: str) -> str:
+    """What the raw corpus depends on: the demo's config and the simulator's code."""
+    h = hashlib.sha256()
+    for f in [work / f for f in cfg.split() if f.endswith(".yaml")] + sorted(
+            (work / "pipeline" / "demo").glob("*.py")):
+        h.update(f.read_bytes())
+    return h.hexdigest()
 
 
 def generate(work: Path, cfg: str) -> tuple[float, float]:
@@ -195,35 +218,53 @@ def main() -> int:
     ap.add_argument("--utterances", type=int, default=500)
     ap.add_argument("--small", type=int, default=100, help="utterances a speaker, small size")
     ap.add_argument("--keep", type=Path, help="work in this folder and keep it")
+    ap.add_argument("--reuse", action="store_true",
+                    help="with --keep: use a raw corpus written there by an earlier run")
     ap.add_argument("--run-jobs", action="store_true",
                     help="also run the stand-in workflow for Snakemake's cost per job")
     ap.add_argument("--batch", type=int, default=10, help="sweeps per job, stand-in batched")
     args = ap.parse_args()
-    work = args.keep or Path(tempfile.mkdtemp(prefix="massy-scale-"))
-    work.mkdir(parents=True, exist_ok=True)
-    copy_project(work)
+    if args.reuse and not args.keep:
+        ap.error("--reuse needs --keep DIR")
+    top = args.keep or Path(tempfile.mkdtemp(prefix="massy-scale-"))
     speed0 = machine_speed_s()
     print(f"machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}; speed loop "
-          f"{speed0:.2f} s (1.2 s at its usual pace); work folder {work}", flush=True)
+          f"{speed0:.2f} s ({USUAL_PACE_S} s at its usual pace); work folder {top}", flush=True)
 
     res = {}
     for m in (args.small, args.utterances):
         n = args.speakers * (m + 2)
+        work = top / f"{args.speakers}x{m}"
+        work.mkdir(parents=True, exist_ok=True)
+        copy_project(work)
         cfg = scale_config(work, args.speakers, m)
         r = res[m] = {"sweeps": n}
-        r["gen_wall"], r["gen_cpu"] = generate(work, cfg)
-        print(f"[{n} sweeps] raw corpus written: {r['gen_wall']:.1f} s wall, "
-              f"{r['gen_cpu']:.1f} s CPU", flush=True)
+        stamp = work / "corpus.sha256"  # the corpus's key, written once it is complete
+        if args.reuse and stamp.is_file() and stamp.read_text() == corpus_key(work, cfg):
+            r["gen_wall"] = r["gen_cpu"] = None
+            print(f"[{n} sweeps] raw corpus reused from {work / 'raw'}", flush=True)
+        else:
+            stamp.unlink(missing_ok=True)
+            r["gen_wall"], r["gen_cpu"] = generate(work, cfg)
+            stamp.write_text(corpus_key(work, cfg))
+            print(f"[{n} sweeps] raw corpus written: {r['gen_wall']:.1f} s wall, "
+                  f"{r['gen_cpu']:.1f} s CPU", flush=True)
+        r["speed_dag"] = sp = machine_speed_s()
         r.update(dag(work, cfg))
         r["floor"] = baseline_dag_s(args.speakers, m + 2, chain=1)
-        print(f"[{n} sweeps] DAG (--rulegraph) {r['rulegraph']:.1f} s (parse "
+        print(f"[{n} sweeps] speed loop {sp:.2f} s; DAG (--rulegraph) {r['rulegraph']:.1f} s "
+              f"({at_usual_pace(r['rulegraph'], sp):.1f} s at the usual pace; parse "
               f"{r['parse']:.1f} s, dry run {r['dry']:.1f} s); trivial workflow of the same "
-              f"job count {r['floor']:.1f} s", flush=True)
+              f"job count {r['floor']:.1f} s: ratio {r['rulegraph'] / r['floor']:.2f}",
+              flush=True)
+        r["speed_ema"] = sp = machine_speed_s()
         r["ema"] = ema_stages(work, args.speakers)
         e = r["ema"]
-        print(f"[{n} sweeps] ingest + head correction: {e['cpu_s']:.1f} s CPU for "
-              f"{e['rec_s']:.0f} s of recording: {e['rec_s'] / e['cpu_s']:.0f}x real time per "
-              f"core; with the HDF5 files ({e['io_n']} sweeps of one speaker) "
+        xrt = e["rec_s"] / e["cpu_s"]
+        print(f"[{n} sweeps] speed loop {sp:.2f} s; ingest + head correction: "
+              f"{e['cpu_s']:.1f} s CPU for {e['rec_s']:.0f} s of recording: {xrt:.0f}x real "
+              f"time per core ({xrt / at_usual_pace(1.0, sp):.0f}x at the usual pace); with "
+              f"the HDF5 files ({e['io_n']} sweeps of one speaker) "
               f"{e['io_rec_s'] / e['io_cpu_s']:.0f}x", flush=True)
         if args.run_jobs:
             for b in (1, args.batch):
@@ -237,7 +278,9 @@ def main() -> int:
     a, b = res[args.small], res[args.utterances]
     na, nb = a["sweeps"], b["sweeps"]
     print(f"\nper sweep: {na} sweeps ({args.speakers} x {args.small}) and {nb} sweeps "
-          f"({args.speakers} x {args.utterances}); ratio 1.00 = linear")
+          f"({args.speakers} x {args.utterances}); ratio 1.00 = linear; speed loop before "
+          f"the DAG {a['speed_dag']:.2f} s / {b['speed_dag']:.2f} s, before the EMA stages "
+          f"{a['speed_ema']:.2f} s / {b['speed_ema']:.2f} s")
     rows = [("raw corpus (CPU)", a["gen_cpu"], b["gen_cpu"], "ms"),
             ("parse (wall)", a["parse"], b["parse"], "ms"),
             ("DAG, --rulegraph (wall)", a["rulegraph"], b["rulegraph"], "ms"),
@@ -248,6 +291,9 @@ def main() -> int:
             ("ingest + head correction (CPU)", a["ema"]["cpu_s"], b["ema"]["cpu_s"], "ms")]
     print(f"  {'step':<34}{'per sweep':>12}{'per sweep':>12}{'ratio':>8}")
     for name, x, y, _ in rows:
+        if x is None or y is None:
+            print(f"  {name:<34}{'(reused)':>12}")
+            continue
         print(f"  {name:<34}{1000 * x / na:>10.2f}ms{1000 * y / nb:>10.2f}ms"
               f"{(y / nb) / (x / na):>8.2f}")
     ia = a["ema"]["io_cpu_s"] / a["ema"]["io_n"]
@@ -261,16 +307,21 @@ def main() -> int:
                   f"{1000 * jb['cpu_s'] / nb:>10.2f}ms"
                   f"{(jb['cpu_s'] / nb) / (ja['cpu_s'] / na):>8.2f}")
     print("\ngoals:")
-    print(f"  DAG built at {nb} sweeps: {b['rulegraph']:.1f} s, goal 15 s, ratio "
-          f"{b['rulegraph'] / 15:.2f}; against Snakemake's floor of the same job count "
-          f"({b['floor']:.1f} s) {b['rulegraph'] / b['floor']:.2f}x")
+    dag_usual = at_usual_pace(b["rulegraph"], b["speed_dag"])
+    print(f"  DAG built at {nb} sweeps: {b['rulegraph']:.1f} s with the speed loop at "
+          f"{b['speed_dag']:.2f} s, {dag_usual:.1f} s at the usual pace, goal 15 s, ratio "
+          f"{dag_usual / 15:.2f}; against Snakemake's floor of the same job count "
+          f"({b['floor']:.1f} s) {b['rulegraph'] / b['floor']:.2f}x (at {na} sweeps "
+          f"{a['rulegraph'] / a['floor']:.2f}x)")
     xrt = b["ema"]["rec_s"] / b["ema"]["cpu_s"]
-    print(f"  EMA stages at {nb} sweeps: {xrt:.0f}x real time per core, goal 1000x, ratio "
-          f"{xrt / 1000:.2f}")
+    xrt_usual = xrt / at_usual_pace(1.0, b["speed_ema"])
+    print(f"  EMA stages at {nb} sweeps: {xrt:.0f}x real time per core with the speed loop at "
+          f"{b['speed_ema']:.2f} s, {xrt_usual:.0f}x at the usual pace, goal 1000x, ratio "
+          f"{xrt_usual / 1000:.2f}")
     print(f"speed loop at the start / end: {speed0:.2f} s / {machine_speed_s():.2f} s; load "
           f"{os.getloadavg()[0]:.1f}")
     if not args.keep:
-        shutil.rmtree(work, ignore_errors=True)
+        shutil.rmtree(top, ignore_errors=True)
     return 0
 
 

@@ -58,7 +58,22 @@ for (_spk, _sw), _r in ROWS.items():
 
 
 def _alternation(values):
-    return "|".join(sorted({v.replace(".", r"\.") for v in values})) or "^$"
+    """A regex matching exactly these strings, as a trie: the regex engine tries the branches
+    of an alternation one by one, and Snakemake matches every file of every job against
+    these, so a flat list of N sweep ids would make the DAG build quadratic in the sweeps."""
+
+    def trie(words):
+        heads = {}
+        for w in words:
+            if w:
+                heads.setdefault(w[0], set()).add(w[1:])
+        branches = [re.escape(c) + trie(rest) for c, rest in sorted(heads.items())]
+        if not branches:
+            return ""
+        body = branches[0] if len(branches) == 1 else "(?:" + "|".join(branches) + ")"
+        return f"(?:{body})?" if "" in words else body
+
+    return trie(set(values)) or "^$"
 
 
 SWEEPS_PER_JOB = int(config["sweeps_per_job"])
@@ -241,10 +256,13 @@ def reference_inputs(wc):
 def face_model(wc):
     """The face-landmark model, for speakers whose sessions film video (``video: none`` and
     sessions without any video need no model fetch)."""
-    path, sess, rows = SESSIONS[wc.speaker]
-    if sess.doc.get("video") == "none" or not any(r["video"] for r in rows):
-        return []
-    return [MODEL_FILE]
+    return [MODEL_FILE] if FILMED[wc.speaker] else []
+
+
+#: speaker -> whether its session films video (asked once per sweep: a scan of the sheet at
+#: each would be quadratic in the sweeps)
+FILMED = {spk: sess.doc.get("video") != "none" and any(r["video"] for r in rows)
+          for spk, (_, sess, rows) in SESSIONS.items()}
 
 
 @input_function

@@ -81,8 +81,10 @@ rule process_sweep:
     input:
         # raw files, video, labels and phone set; the session file is the reference's input
         sweep_inputs,
+        # the consistency verdicts come through the reference, whose job reads them: an
+        # input made by the consistency job would cost each sweep's DAG step a scan of that
+        # job's inputs (every sweep's raw files), quadratic in the sweeps (docs/WORKFLOW.md)
         reference=f"{DERIVED}/{{speaker}}/reference.json",
-        consistency=f"{DERIVED}/{{speaker}}/consistency.json",
         calibration=f"{DERIVED}/{{speaker}}/calibration.json",
         model=face_model,
     wildcard_constraints:
@@ -102,6 +104,7 @@ rule process_sweep:
         ),
     params:
         session=session_file,
+        consistency=f"{DERIVED}/{{speaker}}/consistency.json",
         model=MODEL_FILE,
         options=opts("headmotion", "lipwidth", "segments", "targets"),
     conda:
@@ -114,7 +117,7 @@ rule process_sweep:
         runtime=10,
     shell:
         "python -m pipeline process-sweep --session {params.session:q} --sweep {wildcards.sweep:q}"
-        " --consistency {input.consistency:q} --reference {input.reference:q} --model {params.model:q} --ingest {output.ingest:q}"
+        " --consistency {params.consistency:q} --reference {input.reference:q} --model {params.model:q} --ingest {output.ingest:q}"
         " --headcorrect {output.headcorrect:q} --lipwidth {output.lipwidth:q}"
         " --segments {output.segments:q} --parameters {output.parameters:q}"
         " --calibration {input.calibration:q} --targets {output.targets:q} --lipwidth-qa {output.lipwidth_qa:q}"
