@@ -141,14 +141,24 @@ def section_options(section: str, doc: dict | None = None, source: str = "--opti
     ``schemas/<name>.schema.yaml``, with the schema's defaults filled in (a new dict). The
     schema is the one source of the defaults: a step run by hand with a partial section gets
     the same values as the workflow, and a misspelt key is an error, not ignored."""
-    doc = json.loads(json.dumps(doc or {}))
-    errors = sorted(_section_validator(name, section).iter_errors(doc),
-                    key=lambda e: list(e.absolute_path))
-    if errors:
-        msgs = [f"{'/'.join(map(str, [section, *e.absolute_path]))}: {e.message}" for e in errors]
+    filled, msgs = _checked_section(name, section, json.dumps(doc or {}, sort_keys=True))
+    if msgs:
         raise ConfigError(f"{source}: invalid {name} section {section!r}:\n  "
                           + "\n  ".join(msgs))
-    return doc
+    return json.loads(filled)
+
+
+@functools.lru_cache(maxsize=256)
+def _checked_section(name: str, section: str, text: str) -> tuple[str, tuple]:
+    """The section as JSON with its defaults, and the validation errors, of a section given
+    as JSON: cached, since a step validates the same options for every sweep (twice per
+    sweep in the head correction, 15 % of its time)."""
+    doc = json.loads(text)
+    errors = sorted(_section_validator(name, section).iter_errors(doc),
+                    key=lambda e: list(e.absolute_path))
+    msgs = tuple(f"{'/'.join(map(str, [section, *e.absolute_path]))}: {e.message}"
+                 for e in errors)
+    return json.dumps(doc), msgs
 
 
 @functools.lru_cache(maxsize=None)
