@@ -28,8 +28,9 @@ default 1 020 and 5 020 sweeps) and for each size measures:
 Then per step the cost per sweep at both sizes and their ratio (1.0 = linear; a step that
 grows faster than linearly shows a ratio well above 1). The machine is a shared VM whose pace
 drifts: the speed loop (``bench_workflow.machine_speed_s``, 1.2 s at the usual pace) is run
-before each size's DAG and EMA figures and printed beside them, with the figure scaled to the
-usual pace; the ratios to Snakemake's floor measured in the same minutes are the robust ones.
+before each size's DAG figures (its wall time, for wall figures) and EMA figures (its CPU
+time, for CPU figures) and printed beside them, with the figure scaled to the usual pace; the
+ratios to Snakemake's floor measured in the same minutes are the robust ones.
 """
 
 from __future__ import annotations
@@ -257,11 +258,11 @@ def main() -> int:
               f"{r['parse']:.1f} s, dry run {r['dry']:.1f} s); trivial workflow of the same "
               f"job count {r['floor']:.1f} s: ratio {r['rulegraph'] / r['floor']:.2f}",
               flush=True)
-        r["speed_ema"] = sp = machine_speed_s()
+        r["speed_ema"] = sp = machine_speed_s(time.process_time)
         r["ema"] = ema_stages(work, args.speakers)
         e = r["ema"]
         xrt = e["rec_s"] / e["cpu_s"]
-        print(f"[{n} sweeps] speed loop {sp:.2f} s; ingest + head correction: "
+        print(f"[{n} sweeps] speed loop {sp:.2f} s CPU; ingest + head correction: "
               f"{e['cpu_s']:.1f} s CPU for {e['rec_s']:.0f} s of recording: {xrt:.0f}x real "
               f"time per core ({xrt / at_usual_pace(1.0, sp):.0f}x at the usual pace); with "
               f"the HDF5 files ({e['io_n']} sweeps of one speaker) "
@@ -280,7 +281,7 @@ def main() -> int:
     print(f"\nper sweep: {na} sweeps ({args.speakers} x {args.small}) and {nb} sweeps "
           f"({args.speakers} x {args.utterances}); ratio 1.00 = linear; speed loop before "
           f"the DAG {a['speed_dag']:.2f} s / {b['speed_dag']:.2f} s, before the EMA stages "
-          f"{a['speed_ema']:.2f} s / {b['speed_ema']:.2f} s")
+          f"{a['speed_ema']:.2f} s / {b['speed_ema']:.2f} s of CPU")
     rows = [("raw corpus (CPU)", a["gen_cpu"], b["gen_cpu"], "ms"),
             ("parse (wall)", a["parse"], b["parse"], "ms"),
             ("DAG, --rulegraph (wall)", a["rulegraph"], b["rulegraph"], "ms"),
@@ -316,7 +317,7 @@ def main() -> int:
     xrt = b["ema"]["rec_s"] / b["ema"]["cpu_s"]
     xrt_usual = xrt / at_usual_pace(1.0, b["speed_ema"])
     print(f"  EMA stages at {nb} sweeps: {xrt:.0f}x real time per core with the speed loop at "
-          f"{b['speed_ema']:.2f} s, {xrt_usual:.0f}x at the usual pace, goal 1000x, ratio "
+          f"{b['speed_ema']:.2f} s of CPU, {xrt_usual:.0f}x at the usual pace, goal 1000x, ratio "
           f"{xrt_usual / 1000:.2f}")
     print(f"speed loop at the start / end: {speed0:.2f} s / {machine_speed_s():.2f} s; load "
           f"{os.getloadavg()[0]:.1f}")

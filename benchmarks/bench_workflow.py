@@ -86,15 +86,16 @@ def baseline_dag_s(speakers: int, sweeps: int = 137, chain: int = PER_SWEEP_JOBS
     return dt
 
 
-def machine_speed_s() -> float:
+def machine_speed_s(clock=time.perf_counter) -> float:
     """Seconds for a fixed pure-Python loop: this machine is a shared VM whose speed drifts
     (the same loop took 1.2 s and 2.2 s an hour apart), so every run prints it beside its
-    figures."""
-    t = time.perf_counter()
+    figures. Wall seconds by default; ``clock=time.process_time`` gives its CPU seconds, the
+    reference for CPU figures (a loaded machine stretches wall time far more than CPU time)."""
+    t = clock()
     s = 0
     for i in range(20_000_000):
         s += i * i
-    return time.perf_counter() - t
+    return clock() - t
 
 
 def print_job_times(path: Path) -> None:
