@@ -10,7 +10,7 @@ default 1 020 and 5 020 sweeps) and for each size measures:
 1. generating the raw corpus (``snakemake --until simulate_demo``: AG100 files, TextGrids,
    session.yaml, ground_truth.h5; not part of any goal, printed per sweep). With ``--keep DIR
    --reuse`` a corpus that an earlier run wrote into DIR for the same configuration is used
-   as it is (the slow part on a shared machine: about 40 min for 5 020 sweeps under load);
+   as it is (the slow part on a shared machine: 28 min for 5 020 sweeps under load);
 2. the DAG build of the whole workflow with the raw files present (``snakemake --rulegraph``,
    which builds every job; start-up and parse alone with ``--list-rules``; a dry run), and
    Snakemake's own floor measured in the same run: a trivial workflow with one job per sweep
