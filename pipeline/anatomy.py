@@ -31,13 +31,23 @@ MARGIN_MM = 0.5
 
 
 def _median_positions(pos_mm, valid, roles) -> dict:
+    """Per role the median position (mm) of the coil's valid samples (at least 3), the first
+    coil of a role that has them; every coil's median from one sort, not a call per coil."""
+    pos = np.asarray(pos_mm, float)
+    ok = np.asarray(valid, bool) & np.isfinite(pos).all(axis=2)
+    count = ok.sum(axis=0)  # (coils,)
+    # invalid samples sort to the end as NaN; the median is then the middle of the first count
+    s = np.sort(np.where(ok[..., None], pos, np.nan), axis=0)
+    lo = np.clip((count - 1) // 2, 0, None)[None, :, None]
+    hi = np.clip(count // 2, 0, max(len(pos) - 1, 0))[None, :, None]
+    med = 0.5 * (np.take_along_axis(s, lo, 0)[0] + np.take_along_axis(s, hi, 0)[0]) \
+        if len(pos) else np.full(pos.shape[1:], np.nan)
     out = {}
     for j, r in enumerate(roles):
         if r in out or r == "other":
             continue
-        ok = valid[:, j] & np.isfinite(pos_mm[:, j]).all(axis=1)
-        if ok.sum() >= 3:
-            out[r] = np.median(pos_mm[ok, j], axis=0)
+        if count[j] >= 3:
+            out[r] = med[j]
     return out
 
 
