@@ -52,8 +52,8 @@ def net():
 
 @pytest.fixture(scope="module")
 def virtual(net):
-    """The virtual speaker's face drawn for 64 random parameter sets, tracked like the
-    lip-width step does, and the face model fitted to it."""
+    """The virtual speaker's face drawn for 64 random parameter sets, tracked as the
+    lip-width step does (net on every frame), and the face model fitted to it."""
     from pipeline.facemesh import track_frames
 
     V = random_values(64, seed=3)
@@ -65,7 +65,9 @@ def virtual(net):
         noise = rng.normal(0.0, 2.0, (videosynth.FRAME_H_PX, videosynth.FRAME_W_PX, 3))
         frames.append(videosynth.render_frame(w, o, j, noise.astype(np.float32)))
     res = track_frames(frames, net=net, mesh_every=1)
-    sets = [{"landmarks_px": res["landmarks_px"], "corners_px": res["corners_px"],
+    # independent poses, not a movement: each frame's own refinement, without the smoother
+    # across neighbouring frames that a sweep's corners get
+    sets = [{"landmarks_px": res["landmarks_px"], "corners_px": res["corners_frame_px"],
              "valid": res["confidence"] >= 0.2, "values": V}]
     model = {"frontal": facemodel.build_frontal(sets),
              "midsagittal": facemodel.build_midsagittal([midsagittal_set()]),
@@ -128,7 +130,7 @@ def test_displacers_on_the_virtual_speakers_video_within_half_a_pixel(virtual):
     track, V = virtual["track"], virtual["values"]
     ok = track["confidence"] >= 0.2
     X = np.column_stack([np.ones(int(ok.sum())), V[ok]])
-    measured = np.stack([np.linalg.lstsq(X, track["corners_px"][ok, c], rcond=None)[0][0]
+    measured = np.stack([np.linalg.lstsq(X, track["corners_frame_px"][ok, c], rcond=None)[0][0]
                          for c in (0, 1)])
     assert np.abs(got[:, 0] - measured[:, 0]).max() <= 0.5, (got, measured)
     assert np.abs(got[:, 0] - truth[:, 0]).max() <= 1.0, got
