@@ -35,6 +35,7 @@ INNER_UPPER, INNER_LOWER = 13, 14            # mid inner upper lip, mid inner lo
 PRESENCE_MIN = 0.5
 DARK_QUANTILE = 0.1                           # of the profile from the middle to the corner
 EDGE_LEVEL = 0.4                             # of the dark-to-skin contrast
+HAIR_QUANTILE = 0.1                          # of a half band beyond the corner: hair if that dark
 DEEP_LEVEL = 0.2                             # of the contrast: clearly on the dark line
 CORNER_ZONE = 0.18                           # of the width: where the dark level is taken
 MAX_MESH_DISAGREE = 0.3                      # of the mesh width: a refinement farther is rejected
@@ -156,9 +157,11 @@ def _cascade():
 
 
 def _band_profile(gray_f32: np.ndarray, origin, axis, normal, u_px: np.ndarray,
-                  half_band_px: float) -> np.ndarray:
+                  half_band_px: float, columns=None):
     """Darkness along the mouth axis: per position u (px from ``origin``), the mean of the two
-    darkest samples across a band of +-half_band_px perpendicular to the axis."""
+    darkest samples across a band of +-half_band_px perpendicular to the axis; with
+    ``columns`` (a bool mask over ``u_px``) a tuple of that and the same over each half of
+    the band (v < 0, v > 0) at those positions."""
     import cv2
 
     v = np.arange(-half_band_px, half_band_px + 1e-9, 0.5)
@@ -166,8 +169,14 @@ def _band_profile(gray_f32: np.ndarray, origin, axis, normal, u_px: np.ndarray,
     py = origin[1] + u_px[None, :] * axis[1] + v[:, None] * normal[1]
     samp = cv2.remap(gray_f32, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE)
+    halves = []
+    if columns is not None:
+        for part in (samp[v < 0.0][:, columns], samp[v > 0.0][:, columns]):
+            part.partition(1, axis=0)
+            halves.append((part[0] + part[1]) / 2)
     samp.partition(1, axis=0)  # the two darkest first (in place: samp is ours)
-    return (samp[0] + samp[1]) / 2
+    prof = (samp[0] + samp[1]) / 2
+    return prof if columns is None else (prof, *halves)
 
 
 def refine_corners(image: np.ndarray, left_px, right_px, iterations: int = 3,
@@ -407,9 +416,6 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
     u_rough = width / 2.0
     # outward coordinate: 0 at the centre, positive towards the corner; the same for both
     u = np.arange(u_rough - 0.35 * width, u_rough + 0.3 * width, step)
-    # both corners' profiles in one remap, one row each (left, right)
-    prof = _band_profile(patch, centre, axis, normal, np.concatenate([-u, u]),
-                         half_band).reshape(2, u.size)
     # dark: the darkest part of the mouth near the corner (the line between closed lips,
     # or the shadow at the corner of an open smile whose middle is bright teeth); not the
     # middle of an open mouth, whose depth would make the corner move with the jaw
@@ -419,8 +425,21 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
     rough = np.stack([left, right])
     if in_inner.sum() < 3 or in_outer.sum() < 3:
         return rough, 0.0
+    # both corners' profiles in one remap, one row each (left, right); beyond the corner
+    # also each half of the band on its own
+    prof, up, low = _band_profile(patch, centre, axis, normal, np.concatenate([-u, u]),
+                                  half_band, columns=np.concatenate([in_outer, in_outer]))
+    prof, up, low = prof.reshape(2, u.size), up.reshape(2, -1), low.reshape(2, -1)
     dark = _row_quantile(prof[:, in_inner], DARK_QUANTILE)
     skin = _row_quantile(prof[:, in_outer], 0.9)
+    # hair beside the corner (a moustache hanging down above it, a beard's edge below) is
+    # as dark as the line between the lips: where one half of the band beyond the corner
+    # holds such dark samples and the other does not, the skin level is the other half's
+    hair = dark + DEEP_LEVEL * (skin - dark)
+    hair_up = _row_quantile(up, HAIR_QUANTILE) < hair
+    hair_low = _row_quantile(low, HAIR_QUANTILE) < hair
+    skin = np.where(hair_up & ~hair_low, _row_quantile(low, 0.9),
+                    np.where(hair_low & ~hair_up, _row_quantile(up, 0.9), skin))
     contrast = skin - dark
     # the corner is where the lip line's darkness rises part of the way to the skin beyond
     # it: the first such crossing outwards from the last dark sample of the mouth, sub-pixel

@@ -416,10 +416,7 @@ def test_stretch_through_the_tracker_on_grid(net, clip):
     assert np.abs(err).max() <= 0.02, (clip, np.round(err, 3))
 
 
-@pytest.mark.parametrize("case", [
-    pytest.param(c, marks=pytest.mark.xfail(c in {"moustache"}, strict=True,
-                                            reason="goal not met yet: docs/LIPWIDTH.md"))
-    for c in videosynth.HARD_CASES])
+@pytest.mark.parametrize("case", videosynth.HARD_CASES)
 def test_stretch_through_the_tracker_on_hard_cases(net, case):
     frame = videosynth.render_frame(60.0, 0.5, 0.0, hard=(case,))
     err = _stretch_errors(net, frame)
