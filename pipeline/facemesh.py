@@ -171,7 +171,8 @@ def _band_profile(gray_f32: np.ndarray, origin, axis, normal, u_px: np.ndarray,
                      borderMode=cv2.BORDER_REPLICATE)
     halves = []
     if columns is not None:
-        for part in (samp[v < 0.0][:, columns], samp[v > 0.0][:, columns]):
+        cols = samp[:, columns]
+        for part in (cols[:np.searchsorted(v, 0.0)], cols[np.searchsorted(v, 0.0, "right"):]):
             part.partition(1, axis=0)
             halves.append((part[0] + part[1]) / 2)
     samp.partition(1, axis=0)  # the two darkest first (in place: samp is ours)
@@ -381,7 +382,11 @@ def _sample(img, origin, axis, normal, u_px, v_px):
 def _row_quantile(x: np.ndarray, q: float) -> np.ndarray:
     """Linear-interpolated quantile of each row of a small 2-d array (np.quantile costs more
     than the work)."""
-    xs = np.sort(x, axis=1)
+    return _sorted_quantile(np.sort(x, axis=1), q)
+
+
+def _sorted_quantile(xs: np.ndarray, q: float) -> np.ndarray:
+    """:func:`_row_quantile` of rows already sorted."""
     pos = q * (xs.shape[1] - 1)
     i = int(pos)
     j = min(i + 1, xs.shape[1] - 1)
@@ -436,10 +441,13 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
     # as dark as the line between the lips: where one half of the band beyond the corner
     # holds such dark samples and the other does not, the skin level is the other half's
     hair = dark + DEEP_LEVEL * (skin - dark)
-    hair_up = _row_quantile(up, HAIR_QUANTILE) < hair
-    hair_low = _row_quantile(low, HAIR_QUANTILE) < hair
-    skin = np.where(hair_up & ~hair_low, _row_quantile(low, 0.9),
-                    np.where(hair_low & ~hair_up, _row_quantile(up, 0.9), skin))
+    up.sort(axis=1)
+    low.sort(axis=1)
+    hair_up = _sorted_quantile(up, HAIR_QUANTILE) < hair
+    hair_low = _sorted_quantile(low, HAIR_QUANTILE) < hair
+    if (hair_up != hair_low).any():
+        skin = np.where(hair_up & ~hair_low, _sorted_quantile(low, 0.9),
+                        np.where(hair_low & ~hair_up, _sorted_quantile(up, 0.9), skin))
     contrast = skin - dark
     # the corner is where the lip line's darkness rises part of the way to the skin beyond
     # it: the first such crossing outwards from the last dark sample of the mouth, sub-pixel
