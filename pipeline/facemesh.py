@@ -406,7 +406,8 @@ def _median(x: np.ndarray) -> float:
 def _refine_once(patch: np.ndarray, left_px, right_px,
                  zone: float = CORNER_ZONE) -> tuple[np.ndarray, float]:
     """One refinement pass of both corners on a smoothed float32 patch (patch px); the dark
-    level is taken over ``zone`` x the width inside each corner."""
+    level is taken over ``zone`` x the width inside each corner, the skin level beyond it
+    (from the half of the band without hair where only one half holds hair)."""
     left = np.asarray(left_px, dtype=float)
     right = np.asarray(right_px, dtype=float)
     d = right - left
