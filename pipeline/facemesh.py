@@ -160,8 +160,8 @@ def _band_profile(gray_f32: np.ndarray, origin, axis, normal, u_px: np.ndarray,
                   half_band_px: float, columns=None):
     """Darkness along the mouth axis: per position u (px from ``origin``), the mean of the two
     darkest samples across a band of +-half_band_px perpendicular to the axis; with
-    ``columns`` (a bool mask over ``u_px``) a tuple of that and the same over each half of
-    the band (v < 0, v > 0) at those positions."""
+    ``columns`` (a bool mask over ``u_px``) a tuple of that, the samples (v, u) at those
+    positions and their offsets v across the band (for :func:`_band_halves`)."""
     import cv2
 
     v = np.arange(-half_band_px, half_band_px + 1e-9, 0.5)
@@ -169,15 +169,20 @@ def _band_profile(gray_f32: np.ndarray, origin, axis, normal, u_px: np.ndarray,
     py = origin[1] + u_px[None, :] * axis[1] + v[:, None] * normal[1]
     samp = cv2.remap(gray_f32, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE)
-    halves = []
-    if columns is not None:
-        cols = samp[:, columns]
-        for part in (cols[:np.searchsorted(v, 0.0)], cols[np.searchsorted(v, 0.0, "right"):]):
-            part.partition(1, axis=0)
-            halves.append((part[0] + part[1]) / 2)
+    cols = None if columns is None else samp[:, columns]  # a copy, in the band's order
     samp.partition(1, axis=0)  # the two darkest first (in place: samp is ours)
     prof = (samp[0] + samp[1]) / 2
-    return prof if columns is None else (prof, *halves)
+    return prof if columns is None else (prof, cols, v)
+
+
+def _band_halves(cols: np.ndarray, v: np.ndarray):
+    """The band profile over each half of the band (v < 0, v > 0) from its samples ``cols``
+    (v, u) at offsets ``v``."""
+    out = []
+    for part in (cols[:np.searchsorted(v, 0.0)], cols[np.searchsorted(v, 0.0, "right"):]):
+        part.partition(1, axis=0)
+        out.append((part[0] + part[1]) / 2)
+    return out
 
 
 def refine_corners(image: np.ndarray, left_px, right_px, iterations: int = 3,
@@ -433,20 +438,22 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
         return rough, 0.0
     # both corners' profiles in one remap, one row each (left, right); beyond the corner
     # also each half of the band on its own
-    prof, up, low = _band_profile(patch, centre, axis, normal, np.concatenate([-u, u]),
+    prof, cols, v = _band_profile(patch, centre, axis, normal, np.concatenate([-u, u]),
                                   half_band, columns=np.concatenate([in_outer, in_outer]))
-    prof, up, low = prof.reshape(2, u.size), up.reshape(2, -1), low.reshape(2, -1)
+    prof = prof.reshape(2, u.size)
     dark = _row_quantile(prof[:, in_inner], DARK_QUANTILE)
-    skin = _row_quantile(prof[:, in_outer], 0.9)
+    outer = np.sort(prof[:, in_outer], axis=1)
+    skin = _sorted_quantile(outer, 0.9)
     # hair beside the corner (a moustache hanging down above it, a beard's edge below) is
     # as dark as the line between the lips: where one half of the band beyond the corner
     # holds such dark samples and the other does not, the skin level is the other half's
+    # (the whole band is at most as bright as either half: no dark samples in it, none in
+    # the halves)
     hair = dark + DEEP_LEVEL * (skin - dark)
-    up.sort(axis=1)
-    low.sort(axis=1)
-    hair_up = _sorted_quantile(up, HAIR_QUANTILE) < hair
-    hair_low = _sorted_quantile(low, HAIR_QUANTILE) < hair
-    if (hair_up != hair_low).any():
+    if (_sorted_quantile(outer, HAIR_QUANTILE) < hair).any():
+        up, low = (np.sort(h.reshape(2, -1), axis=1) for h in _band_halves(cols, v))
+        hair_up = _sorted_quantile(up, HAIR_QUANTILE) < hair
+        hair_low = _sorted_quantile(low, HAIR_QUANTILE) < hair
         skin = np.where(hair_up & ~hair_low, _sorted_quantile(low, 0.9),
                         np.where(hair_low & ~hair_up, _sorted_quantile(up, 0.9), skin))
     contrast = skin - dark
