@@ -67,6 +67,8 @@ def _ascii_body(path: Path, text: str, n_cols: int, start_line: int) -> np.ndarr
     """Parse whitespace-separated numeric rows; every row must have ``n_cols`` fields."""
     import io
 
+    if not text.strip():
+        return np.zeros((0, n_cols))  # no rows (loadtxt would warn); the caller checks the count
     try:
         # numpy's C parser checks that every row has the same number of fields
         a = np.loadtxt(io.StringIO(text), dtype=np.float64, comments=None, ndmin=2)
