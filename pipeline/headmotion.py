@@ -122,7 +122,10 @@ def filtfilt_sos(sos, zi, x: np.ndarray, padlen: int, pivot_n: int = 1) -> np.nd
     """Forward-backward filtering along axis 0 with odd extension, as scipy's sosfiltfilt but
     with the initial state precomputed and the extension pivoting on a line fitted to the
     first/last ``pivot_n`` samples (edge values less noisy). x: (n, k) finite."""
-    from scipy.signal import sosfilt
+    # scipy.signal.sosfilt's own kernel on the (k, samples) C-ordered copy that sosfilt would
+    # make: the same arithmetic without its argument handling (moveaxis, shape checks), which
+    # costs more than filtering a sweep of a few hundred samples
+    from scipy.signal._sosfilt import _sosfilt
 
     n = x.shape[0]
     padlen = min(padlen, n - 1)
@@ -132,11 +135,11 @@ def filtfilt_sos(sos, zi, x: np.ndarray, padlen: int, pivot_n: int = 1) -> np.nd
         ext = np.concatenate([2 * a - x[padlen:0:-1], x, 2 * b - x[-2:-padlen - 2:-1]])
     else:
         ext = x
-    z = zi[:, :, None]  # (sections, 2, 1) broadcast over columns
-    y, _ = sosfilt(sos, ext, axis=0, zi=z * ext[0][None, None, :])
-    y = y[::-1]
-    y, _ = sosfilt(sos, y, axis=0, zi=z * y[0][None, None, :])
-    y = y[::-1]
+    y = np.array(ext.T, dtype=np.float64, order="C")  # (k, samples)
+    _sosfilt(sos, y, zi[None, :, :] * y[:, :1, None])
+    y = np.array(y[:, ::-1], order="C")
+    _sosfilt(sos, y, zi[None, :, :] * y[:, :1, None])
+    y = y[:, ::-1].T  # (samples, k), the strides sosfilt's result had
     return y[padlen:padlen + n] if padlen > 0 else y
 
 
@@ -198,9 +201,17 @@ def find_spikes(pos_mm: np.ndarray, threshold_mm: float, width: int = 5) -> np.n
     h = width // 2
     pad = np.concatenate([np.repeat(x[:1], h, 0), x, np.repeat(x[-1:], h, 0)])
     win = np.stack([pad[ks + j, cs] for j in range(width)], axis=-1)  # (m, 2, width)
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows: no spike
-        med = np.nanmedian(win, axis=-1)
+    # a window without NaN has its median in the middle of its sorted values (NaN sorts last);
+    # only windows with a NaN need nanmedian, whose masked-array path costs per call
+    srt = np.sort(win, axis=-1)
+    med = srt[..., width // 2] if width % 2 else 0.5 * (srt[..., width // 2 - 1]
+                                                          + srt[..., width // 2])
+    holed = np.isnan(srt[..., -1])
+    if holed.any():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows: no spike
+            med[holed] = np.nanmedian(win[holed], axis=-1)
+    with np.errstate(invalid="ignore"):
         e = x[ks, cs] - med
         dev = np.hypot(e[:, 0], e[:, 1])
     out[ks[dev > threshold_mm], cs[dev > threshold_mm]] = True
