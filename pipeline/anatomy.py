@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.errors import DataError
+from pipeline.sweep import finite_xy
 
 #: (front role, back role): front must have the larger x
 ANTERIOR = (("upper_lip", "tongue_tip"), ("lower_lip", "tongue_tip"),
@@ -34,14 +35,14 @@ def _median_positions(pos_mm, valid, roles) -> dict:
     """Per role the median position (mm) of the coil's valid samples (at least 3), the first
     coil of a role that has them; every coil's median from one sort, not a call per coil."""
     pos = np.asarray(pos_mm, float)
-    ok = np.asarray(valid, bool) & np.isfinite(pos).all(axis=2)
+    ok = np.asarray(valid, bool) & finite_xy(pos)
     count = ok.sum(axis=0)  # (coils,)
     # invalid samples sort to the end as NaN; the median is then the middle of the first count
     s = np.sort(np.where(ok[..., None], pos, np.nan), axis=0)
-    lo = np.clip((count - 1) // 2, 0, None)[None, :, None]
-    hi = np.clip(count // 2, 0, max(len(pos) - 1, 0))[None, :, None]
-    med = 0.5 * (np.take_along_axis(s, lo, 0)[0] + np.take_along_axis(s, hi, 0)[0]) \
-        if len(pos) else np.full(pos.shape[1:], np.nan)
+    lo = np.clip((count - 1) // 2, 0, None)
+    hi = np.clip(count // 2, 0, max(len(pos) - 1, 0))
+    cols = np.arange(pos.shape[1])
+    med = 0.5 * (s[lo, cols] + s[hi, cols]) if len(pos) else np.full(pos.shape[1:], np.nan)
     out = {}
     for j, r in enumerate(roles):
         if r in out or r == "other":
@@ -58,12 +59,14 @@ def _rest_lips(pos_mm, valid, roles, fs_hz: float):
         return None
     iu, il = roles.index("upper_lip"), roles.index("lower_lip")
     lips = pos_mm[:, [iu, il]]
-    ok = valid[:, iu] & valid[:, il] & np.isfinite(lips).all(axis=(1, 2))
+    ok = valid[:, iu] & valid[:, il] & finite_xy(lips[:, 0]) & finite_xy(lips[:, 1])
     n_min = max(3, int(0.1 * fs_hz))
     if ok.sum() < 2 * n_min:
         return None
     d = np.full(len(lips), np.inf)
-    speed = np.linalg.norm(np.diff(lips, axis=0), axis=2).sum(axis=1)
+    step = np.diff(lips, axis=0)  # (n - 1, lip, axis)
+    dist = np.sqrt(step[..., 0] * step[..., 0] + step[..., 1] * step[..., 1])  # as linalg.norm
+    speed = dist[:, 0] + dist[:, 1]
     d[1:] = np.where(ok[1:] & ok[:-1], speed, np.inf)
     k = max(n_min, int(ok.sum() // 10))
     quiet = np.argsort(d)[:k]

@@ -200,7 +200,7 @@ def find_spikes(pos_mm: np.ndarray, threshold_mm: float, width: int = 5) -> np.n
         return out
     h = width // 2
     pad = np.concatenate([np.repeat(x[:1], h, 0), x, np.repeat(x[-1:], h, 0)])
-    win = np.stack([pad[ks + j, cs] for j in range(width)], axis=-1)  # (m, 2, width)
+    win = pad[ks[:, None] + np.arange(width), cs[:, None]].transpose(0, 2, 1)  # (m, 2, width)
     # a window without NaN has its median in the middle of its sorted values (NaN sorts last);
     # only windows with a NaN need nanmedian, whose masked-array path costs per call
     srt = np.sort(win, axis=-1)
@@ -476,12 +476,16 @@ def rigid_transform(pos_mm: np.ndarray, nose_mm: np.ndarray, incisor_mm: np.ndar
     """
     v = reference_vector_mm(nose_mm, incisor_mm)
     phi = reference_angle_rad - np.arctan2(v[:, 1], v[:, 0])
-    c, s = np.cos(phi)[:, None], np.sin(phi)[:, None]
+    return _rotate(pos_mm, incisor_mm, np.cos(phi)[:, None], np.sin(phi)[:, None]), phi
+
+
+def _rotate(pos_mm, incisor_mm, c, s):
+    """R(phi) (p - incisor) with c, s (n, 1) the cosine and sine of phi."""
     d = pos_mm - incisor_mm[:, None, :]
     out = np.empty_like(d)
     out[..., 0] = c * d[..., 0] - s * d[..., 1]
     out[..., 1] = s * d[..., 0] + c * d[..., 1]
-    return out, phi
+    return out
 
 
 def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_deg=None,
@@ -545,7 +549,7 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
     # the references define the frame: they come out as their own filtered positions (incisor
     # at the origin, nose on the reference direction); only the other coils get the
     # articulator filter
-    head[:, [i_n, i_i]] = rigid_transform(refs, nose, inc, np.radians(angle_deg))[0]
+    head[:, [i_n, i_i]] = _rotate(refs, inc, np.cos(phi)[:, None], np.sin(phi)[:, None])
     others = [j for j in range(pos.shape[1]) if j not in (i_n, i_i)]
     if others:
         head[:, others] = lowpass(head[:, others], fs_hz, o["articulator_lowpass_hz"], order)
