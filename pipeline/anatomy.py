@@ -70,7 +70,11 @@ def _rest_lips(pos_mm, valid, roles, fs_hz: float):
     d[1:] = np.where(ok[1:] & ok[:-1], speed, np.inf)
     k = max(n_min, int(ok.sum() // 10))
     quiet = np.argsort(d)[:k]
-    return np.median(lips[quiet], axis=0)
+    # np.median's result (middle value, or the mean of the middle two; NaN where a NaN is)
+    # from one sort, without its per-call set-up
+    srt = np.sort(lips[quiet], axis=0)
+    mid = srt[k // 2] if k % 2 else (srt[k // 2 - 1] + srt[k // 2]) / 2
+    return np.where(np.isnan(srt[-1]), srt[-1], mid)
 
 
 def check_anatomy(pos_mm, valid, roles, fs_hz: float = 100.0) -> dict:

@@ -199,8 +199,9 @@ def find_spikes(pos_mm: np.ndarray, threshold_mm: float, width: int = 5) -> np.n
     if ks.size == 0:
         return out
     h = width // 2
-    pad = np.concatenate([np.repeat(x[:1], h, 0), x, np.repeat(x[-1:], h, 0)])
-    win = pad[ks[:, None] + np.arange(width), cs[:, None]].transpose(0, 2, 1)  # (m, 2, width)
+    # the window around each candidate, the end samples repeated beyond the sweep's ends
+    rows = np.clip(ks[:, None] + np.arange(-h, width - h), 0, n - 1)
+    win = x[rows, cs[:, None]].transpose(0, 2, 1)  # (m, 2, width)
     # a window without NaN has its median in the middle of its sorted values (NaN sorts last);
     # only windows with a NaN need nanmedian, whose masked-array path costs per call
     srt = np.sort(win, axis=-1)
@@ -304,7 +305,8 @@ def rigidity(nose_mm, incisor_mm, tolerance_mm: float):
     ``tolerance_mm`` (NaN samples are not masked here: they are missing already)."""
     v = reference_vector_mm(nose_mm, incisor_mm)
     dist = np.hypot(v[:, 0], v[:, 1])
-    med = np.nanmedian(dist) if np.isfinite(dist).any() else np.nan
+    # nanmedian's own 1-D path: the median of the non-NaN values
+    med = np.median(dist[~np.isnan(dist)]) if np.isfinite(dist).any() else np.nan
     dev = dist - med
     with np.errstate(invalid="ignore"):
         bad = np.abs(dev) > tolerance_mm

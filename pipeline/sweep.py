@@ -369,6 +369,11 @@ def source_record(path, root=None) -> dict:
     """Provenance entry for one source file: path (relative to ``root`` when given) and SHA-256."""
     from pipeline.atomic import sha256_file
 
-    p = Path(path)
-    shown = str(p.relative_to(root)) if root is not None and p.is_relative_to(root) else str(p)
+    p = path if isinstance(path, Path) else Path(path)
+    shown = str(p)
+    if root is not None:
+        try:  # what is_relative_to tests, done once
+            shown = str(p.relative_to(root))
+        except ValueError:
+            pass
     return {"path": shown, "sha256": sha256_file(p), "bytes": p.stat().st_size}
