@@ -27,16 +27,22 @@ ANTERIOR = (("upper_lip", "tongue_tip"), ("lower_lip", "tongue_tip"),
             ("upper_lip", "ear_right"), ("nose", "ear_left"), ("nose", "ear_right"))
 #: (upper role, lower role): upper must have the larger y
 SUPERIOR = (("nose", "upper_incisor"), ("upper_lip", "lower_lip"))
+#: the roles the relations compare
+RELATION_ROLES = frozenset(r for pair in ANTERIOR + SUPERIOR for r in pair)
 #: margin (mm) below which a relation is too close to call (not a failure)
 MARGIN_MM = 0.5
 
 
-def _median_positions(pos_mm, valid, roles) -> dict:
-    """Per role the median position (mm) of the coil's valid samples (at least 3), the first
-    coil of a role that has them; every coil's median from one sort, not a call per coil."""
+def _median_positions(pos_mm, valid, roles, wanted=None) -> dict:
+    """Per role (those in ``wanted``, default all) the median position (mm) of the coil's
+    valid samples (at least 3), the first coil of a role that has them; every coil's median
+    from one sort, not a call per coil."""
     pos = np.asarray(pos_mm, float)
     ok = np.asarray(valid, bool) & finite_xy(pos)
     count = ok.sum(axis=0)  # (coils,)
+    if wanted is not None:  # only the coils asked for are sorted
+        keep = [j for j, r in enumerate(roles) if r in wanted]
+        pos, ok, count, roles = pos[:, keep], ok[:, keep], count[keep], [roles[j] for j in keep]
     # invalid samples sort to the end as NaN; the median is then the middle of the first count
     s = np.sort(np.where(ok[..., None], pos, np.nan), axis=0)
     lo = np.clip((count - 1) // 2, 0, None)
@@ -87,7 +93,7 @@ def check_anatomy(pos_mm, valid, roles, fs_hz: float = 100.0) -> dict:
     pos = np.asarray(pos_mm, float)
     valid = np.asarray(valid, bool)
     roles = list(roles)
-    med = _median_positions(pos, valid, roles)
+    med = _median_positions(pos, valid, roles, RELATION_ROLES)
     rest = _rest_lips(pos, valid, roles, fs_hz)
     checked, failed = [], []
     n_ant = n_ant_bad = n_sup = n_sup_bad = 0

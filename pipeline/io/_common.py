@@ -112,8 +112,13 @@ def agree_rate(given_hz: float, file_hz: float, where, field: str,
     return given_hz
 
 
+def as_path(p) -> Path:
+    """``p`` as a Path: itself when it is one (building a Path again parses it again)."""
+    return p if isinstance(p, Path) else Path(p)
+
+
 def sources(paths, root=None) -> list[dict]:
-    return [source_record(p, root) for p in paths if Path(p).is_file()]
+    return [source_record(p, root) for p in map(as_path, paths) if p.is_file()]
 
 
 def provenance(reader: str, paths, options: dict, root=None, **more) -> dict:
@@ -123,7 +128,7 @@ def provenance(reader: str, paths, options: dict, root=None, **more) -> dict:
 
 
 def require_file(path, what: str) -> Path:
-    p = Path(path)
+    p = as_path(path)
     if not p.is_file():
         raise InputError(p, "file", f"the {what} file", not_a_file(p))
     return p

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import InputError, not_a_file
-from pipeline.io._common import (agree_rate, opt_choice, opt_float, provenance, require_file,
-                                 roles_for)
+from pipeline.io._common import (agree_rate, as_path, opt_choice, opt_float, provenance,
+                                 require_file, roles_for)
 from pipeline.sweep import Sweep
 
 READER = "ag100"
@@ -163,7 +163,7 @@ def read_ag100_protocol(path) -> dict:
 
 def _protocol_cached(path) -> dict:
     """The parsed protocol, shared between calls: callers must not change it."""
-    path = Path(path)
+    path = as_path(path)
     try:
         text = path.read_text(encoding="utf-8", errors="replace")
     except OSError as e:
@@ -231,10 +231,10 @@ def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None
 
     proto = None
     prt = files.get("protocol")
-    if prt is not None and Path(prt).is_file():
+    if prt is not None and as_path(prt).is_file():
         proto = _protocol_cached(prt)
 
-    c2 = Path(files["coords_6_10"]) if files.get("coords_6_10") is not None else None
+    c2 = as_path(files["coords_6_10"]) if files.get("coords_6_10") is not None else None
     mapped = {str(k).strip() for k in (channel_map or {})}
     need_6_10 = any(str(n) in mapped for n in range(6, 11))
     blocks = [_read_block(c1, 10, lay)]
@@ -256,7 +256,7 @@ def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None
 
     extra = {}
     t1, t2 = files.get("tilt_1_5"), files.get("tilt_6_10")
-    tilt_paths = [p for p in (t1, t2)[:len(blocks)] if p is not None and Path(p).is_file()]
+    tilt_paths = [p for p in (t1, t2)[:len(blocks)] if p is not None and as_path(p).is_file()]
     if tilt_paths and len(tilt_paths) != len(blocks):  # tilt is optional, half of it is odd
         have = {Path(p).name for p in tilt_paths}
         lost = [Path(p).name for p in (t1, t2)[:len(blocks)] if p is not None
@@ -280,7 +280,7 @@ def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None
     attrs = {"warnings": attrs_warn} if attrs_warn else {}
     t0_s = 0.0
     if proto is not None:
-        used.append(Path(prt))
+        used.append(as_path(prt))
         if "sample_rate_hz" in proto["system"]:
             try:
                 prt_hz = float(proto["system"]["sample_rate_hz"])
