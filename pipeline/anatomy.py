@@ -44,7 +44,9 @@ def _median_positions(pos_mm, valid, roles, wanted=None) -> dict:
         keep = [j for j, r in enumerate(roles) if r in wanted]
         pos, ok, count, roles = pos[:, keep], ok[:, keep], count[keep], [roles[j] for j in keep]
     # invalid samples sort to the end as NaN; the median is then the middle of the first count
-    s = np.sort(np.where(ok[..., None], pos, np.nan), axis=0)
+    s = pos.copy()
+    s[~ok] = np.nan  # not np.where over a broadcast last axis of 2: slow per sample
+    s.sort(axis=0)
     lo = np.clip((count - 1) // 2, 0, None)
     hi = np.clip(count // 2, 0, max(len(pos) - 1, 0))
     cols = np.arange(pos.shape[1])

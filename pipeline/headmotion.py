@@ -483,10 +483,12 @@ def rigid_transform(pos_mm: np.ndarray, nose_mm: np.ndarray, incisor_mm: np.ndar
 
 def _rotate(pos_mm, incisor_mm, c, s):
     """R(phi) (p - incisor) with c, s (n, 1) the cosine and sine of phi."""
-    d = pos_mm - incisor_mm[:, None, :]
-    out = np.empty_like(d)
-    out[..., 0] = c * d[..., 0] - s * d[..., 1]
-    out[..., 1] = s * d[..., 0] + c * d[..., 1]
+    # x and y apart: broadcasting over a last axis of 2 pays NumPy's loop set-up per sample
+    dx = pos_mm[..., 0] - incisor_mm[:, None, 0]
+    dy = pos_mm[..., 1] - incisor_mm[:, None, 1]
+    out = np.empty(dx.shape + (2,), dtype=dx.dtype)
+    out[..., 0] = c * dx - s * dy
+    out[..., 1] = s * dx + c * dy
     return out
 
 

@@ -252,7 +252,8 @@ def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None
     n = len(blocks[0])
     n_coils = 5 * len(blocks)
     pos = np.concatenate([b.reshape(n, 5, 2) for b in blocks], axis=1) * lay["unit_mm"]
-    pos *= np.array(lay["signs"], dtype=float)
+    for axis, sign in enumerate(lay["signs"]):  # per axis: broadcasting over 2 is slow
+        pos[..., axis] *= float(sign)
 
     extra = {}
     t1, t2 = files.get("tilt_1_5"), files.get("tilt_6_10")
