@@ -43,14 +43,14 @@ def _median_positions(pos_mm, valid, roles, wanted=None) -> dict:
     if wanted is not None:  # only the coils asked for are sorted
         keep = [j for j, r in enumerate(roles) if r in wanted]
         pos, ok, count, roles = pos[:, keep], ok[:, keep], count[keep], [roles[j] for j in keep]
-    # invalid samples sort to the end as NaN; the median is then the middle of the first count
-    s = pos.copy()
-    s[~ok] = np.nan  # not np.where over a broadcast last axis of 2: slow per sample
-    s.sort(axis=0)
+    # invalid samples sort to the end as NaN; the median is then the middle of the first count.
+    # Sorted as (coil, axis, sample): NumPy is slow over a last axis of 2
+    s = np.where(ok.T[:, None, :], pos.transpose(1, 2, 0), np.nan)
+    s.sort(axis=-1)
     lo = np.clip((count - 1) // 2, 0, None)
     hi = np.clip(count // 2, 0, max(len(pos) - 1, 0))
     cols = np.arange(pos.shape[1])
-    med = 0.5 * (s[lo, cols] + s[hi, cols]) if len(pos) else np.full(pos.shape[1:], np.nan)
+    med = 0.5 * (s[cols, :, lo] + s[cols, :, hi]) if len(pos) else np.full(pos.shape[1:], np.nan)
     out = {}
     for j, r in enumerate(roles):
         if r in out or r == "other":
