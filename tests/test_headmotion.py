@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -196,6 +197,48 @@ def test_lowpass_filters_runs_separately():
     # a straight line passes unchanged, edges included
     line = np.linspace(0, 10, 200)[:, None]
     np.testing.assert_allclose(H.lowpass(line, 200.0, 5.0, 4), line, atol=0.005)
+
+
+def test_filtfilt_kernel_equals_public_sosfilt():
+    """filtfilt_sos calls scipy's sosfilt kernel directly: the same values, bit for bit, as
+    scipy.signal.sosfilt forward and backward (guards against a scipy that changes it)."""
+    from scipy.signal import sosfilt
+
+    rng = np.random.default_rng(3)
+    x = rng.standard_normal((257, 5)).cumsum(axis=0)
+    sos, zi = H.butter_sos(4, 5.0, 200.0)
+    for pad, piv in ((80, 20), (300, 1), (1, 1)):
+        padlen = min(pad, len(x) - 1)
+        a = H._end_value(x, piv)[None, :]
+        b = H._end_value(x[::-1], piv)[None, :]
+        ext = np.concatenate([2 * a - x[padlen:0:-1], x, 2 * b - x[-2:-padlen - 2:-1]])
+        z = zi[:, :, None]
+        y, _ = sosfilt(sos, ext, axis=0, zi=z * ext[0][None, None, :])
+        y = y[::-1]
+        y, _ = sosfilt(sos, y, axis=0, zi=z * y[0][None, None, :])
+        want = y[::-1][padlen:padlen + len(x)]
+        assert np.array_equal(H.filtfilt_sos(sos, zi, x, pad, piv), want)
+
+
+def test_spike_medians_equal_nanmedian():
+    """find_spikes takes NaN-free windows' medians from a sort: the same spikes as nanmedian."""
+    rng = np.random.default_rng(4)
+    x = rng.standard_normal((400, 4, 2)).cumsum(axis=0) * 0.5
+    x[rng.random((400, 4)) < 0.05] = np.nan
+    x[[50, 51, 200, 399], [0, 1, 2, 3]] += 9.0
+    for thr in (0.5, 2.0, 5.0):
+        got = H.find_spikes(x, thr)
+        want = np.zeros(x.shape[:2], bool)
+        pad = np.concatenate([np.repeat(x[:1], 2, 0), x, np.repeat(x[-1:], 2, 0)])
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            med = np.nanmedian(np.stack([pad[k:k + len(x)] for k in range(5)], -1), axis=-1)
+            want = np.hypot(*np.moveaxis(x - med, -1, 0)) > thr
+            step = np.nan_to_num(np.hypot(*np.moveaxis(np.diff(x, axis=0), -1, 0)))
+        near = np.zeros_like(want)  # the candidates: a step of more than half the threshold
+        near[1:] |= step > 0.5 * thr
+        near[:-1] |= step > 0.5 * thr
+        assert np.array_equal(got, want & near) and got.any()
 
 
 def test_rigidity_masking_counts():
