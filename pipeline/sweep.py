@@ -131,14 +131,17 @@ class Sweep:
         return self.pos_mm[:, self.index(role), :]
 
     def copy(self, **changes) -> "Sweep":
-        kw = dict(pos_mm=self.pos_mm.copy(), coil_names=list(self.coil_names),
-                  roles=list(self.roles), fs_hz=self.fs_hz, t0_s=self.t0_s,
-                  valid=self.valid.copy(), name=self.name, speaker=self.speaker,
-                  provenance=json.loads(json.dumps(self.provenance)),
-                  annotations={k: list(v) for k, v in self.annotations.items()},
-                  extra={k: np.array(v) for k, v in self.extra.items()},
-                  attrs=dict(self.attrs))
-        kw.update(changes)
+        """A copy with ``changes`` applied; the fields not changed are copied (only those)."""
+        make = dict(pos_mm=lambda: self.pos_mm.copy(), coil_names=lambda: list(self.coil_names),
+                    roles=lambda: list(self.roles), fs_hz=lambda: self.fs_hz,
+                    t0_s=lambda: self.t0_s, valid=lambda: self.valid.copy(),
+                    name=lambda: self.name, speaker=lambda: self.speaker,
+                    provenance=lambda: json.loads(json.dumps(self.provenance)),
+                    annotations=lambda: {k: list(v) for k, v in self.annotations.items()},
+                    extra=lambda: {k: np.array(v) for k, v in self.extra.items()},
+                    attrs=lambda: dict(self.attrs))
+        kw = {k: changes[k] if k in changes else f() for k, f in make.items()}
+        kw.update(changes)  # an unknown field is Sweep's TypeError, as before
         return Sweep(**kw)
 
 
