@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.errors import DataError
+from pipeline.sweep import finite_xy
 
 #: (front role, back role): front must have the larger x
 ANTERIOR = (("upper_lip", "tongue_tip"), ("lower_lip", "tongue_tip"),
@@ -26,22 +27,30 @@ ANTERIOR = (("upper_lip", "tongue_tip"), ("lower_lip", "tongue_tip"),
             ("upper_lip", "ear_right"), ("nose", "ear_left"), ("nose", "ear_right"))
 #: (upper role, lower role): upper must have the larger y
 SUPERIOR = (("nose", "upper_incisor"), ("upper_lip", "lower_lip"))
+#: the roles the relations compare
+RELATION_ROLES = frozenset(r for pair in ANTERIOR + SUPERIOR for r in pair)
 #: margin (mm) below which a relation is too close to call (not a failure)
 MARGIN_MM = 0.5
 
 
-def _median_positions(pos_mm, valid, roles) -> dict:
-    """Per role the median position (mm) of the coil's valid samples (at least 3), the first
-    coil of a role that has them; every coil's median from one sort, not a call per coil."""
+def _median_positions(pos_mm, valid, roles, wanted=None) -> dict:
+    """Per role (those in ``wanted``, default all) the median position (mm) of the coil's
+    valid samples (at least 3), the first coil of a role that has them; every coil's median
+    from one sort, not a call per coil."""
     pos = np.asarray(pos_mm, float)
-    ok = np.asarray(valid, bool) & np.isfinite(pos).all(axis=2)
+    ok = np.asarray(valid, bool) & finite_xy(pos)
     count = ok.sum(axis=0)  # (coils,)
-    # invalid samples sort to the end as NaN; the median is then the middle of the first count
-    s = np.sort(np.where(ok[..., None], pos, np.nan), axis=0)
-    lo = np.clip((count - 1) // 2, 0, None)[None, :, None]
-    hi = np.clip(count // 2, 0, max(len(pos) - 1, 0))[None, :, None]
-    med = 0.5 * (np.take_along_axis(s, lo, 0)[0] + np.take_along_axis(s, hi, 0)[0]) \
-        if len(pos) else np.full(pos.shape[1:], np.nan)
+    if wanted is not None:  # only the coils asked for are sorted
+        keep = [j for j, r in enumerate(roles) if r in wanted]
+        pos, ok, count, roles = pos[:, keep], ok[:, keep], count[keep], [roles[j] for j in keep]
+    # invalid samples sort to the end as NaN; the median is then the middle of the first count.
+    # Sorted as (coil, axis, sample): NumPy is slow over a last axis of 2
+    s = np.where(ok.T[:, None, :], pos.transpose(1, 2, 0), np.nan)
+    s.sort(axis=-1)
+    lo = np.clip((count - 1) // 2, 0, None)
+    hi = np.clip(count // 2, 0, max(len(pos) - 1, 0))
+    cols = np.arange(pos.shape[1])
+    med = 0.5 * (s[cols, :, lo] + s[cols, :, hi]) if len(pos) else np.full(pos.shape[1:], np.nan)
     out = {}
     for j, r in enumerate(roles):
         if r in out or r == "other":
@@ -58,16 +67,22 @@ def _rest_lips(pos_mm, valid, roles, fs_hz: float):
         return None
     iu, il = roles.index("upper_lip"), roles.index("lower_lip")
     lips = pos_mm[:, [iu, il]]
-    ok = valid[:, iu] & valid[:, il] & np.isfinite(lips).all(axis=(1, 2))
+    ok = valid[:, iu] & valid[:, il] & finite_xy(lips[:, 0]) & finite_xy(lips[:, 1])
     n_min = max(3, int(0.1 * fs_hz))
     if ok.sum() < 2 * n_min:
         return None
     d = np.full(len(lips), np.inf)
-    speed = np.linalg.norm(np.diff(lips, axis=0), axis=2).sum(axis=1)
+    step = np.diff(lips, axis=0)  # (n - 1, lip, axis)
+    dist = np.sqrt(step[..., 0] * step[..., 0] + step[..., 1] * step[..., 1])  # as linalg.norm
+    speed = dist[:, 0] + dist[:, 1]
     d[1:] = np.where(ok[1:] & ok[:-1], speed, np.inf)
     k = max(n_min, int(ok.sum() // 10))
     quiet = np.argsort(d)[:k]
-    return np.median(lips[quiet], axis=0)
+    # np.median's result (middle value, or the mean of the middle two; NaN where a NaN is)
+    # from one sort, without its per-call set-up
+    srt = np.sort(lips[quiet], axis=0)
+    mid = srt[k // 2] if k % 2 else (srt[k // 2 - 1] + srt[k // 2]) / 2
+    return np.where(np.isnan(srt[-1]), srt[-1], mid)
 
 
 def check_anatomy(pos_mm, valid, roles, fs_hz: float = 100.0) -> dict:
@@ -80,7 +95,7 @@ def check_anatomy(pos_mm, valid, roles, fs_hz: float = 100.0) -> dict:
     pos = np.asarray(pos_mm, float)
     valid = np.asarray(valid, bool)
     roles = list(roles)
-    med = _median_positions(pos, valid, roles)
+    med = _median_positions(pos, valid, roles, RELATION_ROLES)
     rest = _rest_lips(pos, valid, roles, fs_hz)
     checked, failed = [], []
     n_ant = n_ant_bad = n_sup = n_sup_bad = 0

@@ -122,7 +122,10 @@ def filtfilt_sos(sos, zi, x: np.ndarray, padlen: int, pivot_n: int = 1) -> np.nd
     """Forward-backward filtering along axis 0 with odd extension, as scipy's sosfiltfilt but
     with the initial state precomputed and the extension pivoting on a line fitted to the
     first/last ``pivot_n`` samples (edge values less noisy). x: (n, k) finite."""
-    from scipy.signal import sosfilt
+    # scipy.signal.sosfilt's own kernel on the (k, samples) C-ordered copy that sosfilt would
+    # make: the same arithmetic without its argument handling (moveaxis, shape checks), which
+    # costs more than filtering a sweep of a few hundred samples
+    from scipy.signal._sosfilt import _sosfilt
 
     n = x.shape[0]
     padlen = min(padlen, n - 1)
@@ -132,11 +135,11 @@ def filtfilt_sos(sos, zi, x: np.ndarray, padlen: int, pivot_n: int = 1) -> np.nd
         ext = np.concatenate([2 * a - x[padlen:0:-1], x, 2 * b - x[-2:-padlen - 2:-1]])
     else:
         ext = x
-    z = zi[:, :, None]  # (sections, 2, 1) broadcast over columns
-    y, _ = sosfilt(sos, ext, axis=0, zi=z * ext[0][None, None, :])
-    y = y[::-1]
-    y, _ = sosfilt(sos, y, axis=0, zi=z * y[0][None, None, :])
-    y = y[::-1]
+    y = np.array(ext.T, dtype=np.float64, order="C")  # (k, samples)
+    _sosfilt(sos, y, zi[None, :, :] * y[:, :1, None])
+    y = np.array(y[:, ::-1], order="C")
+    _sosfilt(sos, y, zi[None, :, :] * y[:, :1, None])
+    y = y[:, ::-1].T  # (samples, k), the strides sosfilt's result had
     return y[padlen:padlen + n] if padlen > 0 else y
 
 
@@ -196,11 +199,20 @@ def find_spikes(pos_mm: np.ndarray, threshold_mm: float, width: int = 5) -> np.n
     if ks.size == 0:
         return out
     h = width // 2
-    pad = np.concatenate([np.repeat(x[:1], h, 0), x, np.repeat(x[-1:], h, 0)])
-    win = np.stack([pad[ks + j, cs] for j in range(width)], axis=-1)  # (m, 2, width)
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows: no spike
-        med = np.nanmedian(win, axis=-1)
+    # the window around each candidate, the end samples repeated beyond the sweep's ends
+    rows = np.clip(ks[:, None] + np.arange(-h, width - h), 0, n - 1)
+    win = x[rows, cs[:, None]].transpose(0, 2, 1)  # (m, 2, width)
+    # a window without NaN has its median in the middle of its sorted values (NaN sorts last);
+    # only windows with a NaN need nanmedian, whose masked-array path costs per call
+    srt = np.sort(win, axis=-1)
+    med = srt[..., width // 2] if width % 2 else 0.5 * (srt[..., width // 2 - 1]
+                                                          + srt[..., width // 2])
+    holed = np.isnan(srt[..., -1])
+    if holed.any():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows: no spike
+            med[holed] = np.nanmedian(win[holed], axis=-1)
+    with np.errstate(invalid="ignore"):
         e = x[ks, cs] - med
         dev = np.hypot(e[:, 0], e[:, 1])
     out[ks[dev > threshold_mm], cs[dev > threshold_mm]] = True
@@ -293,7 +305,8 @@ def rigidity(nose_mm, incisor_mm, tolerance_mm: float):
     ``tolerance_mm`` (NaN samples are not masked here: they are missing already)."""
     v = reference_vector_mm(nose_mm, incisor_mm)
     dist = np.hypot(v[:, 0], v[:, 1])
-    med = np.nanmedian(dist) if np.isfinite(dist).any() else np.nan
+    # nanmedian's own 1-D path: the median of the non-NaN values
+    med = np.median(dist[~np.isnan(dist)]) if np.isfinite(dist).any() else np.nan
     dev = dist - med
     with np.errstate(invalid="ignore"):
         bad = np.abs(dev) > tolerance_mm
@@ -465,12 +478,18 @@ def rigid_transform(pos_mm: np.ndarray, nose_mm: np.ndarray, incisor_mm: np.ndar
     """
     v = reference_vector_mm(nose_mm, incisor_mm)
     phi = reference_angle_rad - np.arctan2(v[:, 1], v[:, 0])
-    c, s = np.cos(phi)[:, None], np.sin(phi)[:, None]
-    d = pos_mm - incisor_mm[:, None, :]
-    out = np.empty_like(d)
-    out[..., 0] = c * d[..., 0] - s * d[..., 1]
-    out[..., 1] = s * d[..., 0] + c * d[..., 1]
-    return out, phi
+    return _rotate(pos_mm, incisor_mm, np.cos(phi)[:, None], np.sin(phi)[:, None]), phi
+
+
+def _rotate(pos_mm, incisor_mm, c, s):
+    """R(phi) (p - incisor) with c, s (n, 1) the cosine and sine of phi."""
+    # x and y apart: broadcasting over a last axis of 2 pays NumPy's loop set-up per sample
+    dx = pos_mm[..., 0] - incisor_mm[:, None, 0]
+    dy = pos_mm[..., 1] - incisor_mm[:, None, 1]
+    out = np.empty(dx.shape + (2,), dtype=dx.dtype)
+    out[..., 0] = c * dx - s * dy
+    out[..., 1] = s * dx + c * dy
+    return out
 
 
 def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_deg=None,
@@ -534,7 +553,7 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
     # the references define the frame: they come out as their own filtered positions (incisor
     # at the origin, nose on the reference direction); only the other coils get the
     # articulator filter
-    head[:, [i_n, i_i]] = rigid_transform(refs, nose, inc, np.radians(angle_deg))[0]
+    head[:, [i_n, i_i]] = _rotate(refs, inc, np.cos(phi)[:, None], np.sin(phi)[:, None])
     others = [j for j in range(pos.shape[1]) if j not in (i_n, i_i)]
     if others:
         head[:, others] = lowpass(head[:, others], fs_hz, o["articulator_lowpass_hz"], order)
