@@ -122,10 +122,7 @@ def filtfilt_sos(sos, zi, x: np.ndarray, padlen: int, pivot_n: int = 1) -> np.nd
     """Forward-backward filtering along axis 0 with odd extension, as scipy's sosfiltfilt but
     with the initial state precomputed and the extension pivoting on a line fitted to the
     first/last ``pivot_n`` samples (edge values less noisy). x: (n, k) finite."""
-    # scipy.signal.sosfilt's own kernel on the (k, samples) C-ordered copy that sosfilt would
-    # make: the same arithmetic without its argument handling (moveaxis, shape checks), which
-    # costs more than filtering a sweep of a few hundred samples
-    from scipy.signal._sosfilt import _sosfilt
+    from scipy.signal import sosfilt
 
     n = x.shape[0]
     padlen = min(padlen, n - 1)
@@ -135,11 +132,14 @@ def filtfilt_sos(sos, zi, x: np.ndarray, padlen: int, pivot_n: int = 1) -> np.nd
         ext = np.concatenate([2 * a - x[padlen:0:-1], x, 2 * b - x[-2:-padlen - 2:-1]])
     else:
         ext = x
-    y = np.array(ext.T, dtype=np.float64, order="C")  # (k, samples)
-    _sosfilt(sos, y, zi[None, :, :] * y[:, :1, None])
-    y = np.array(y[:, ::-1], order="C")
-    _sosfilt(sos, y, zi[None, :, :] * y[:, :1, None])
-    y = y[:, ::-1].T  # (samples, k), the strides sosfilt's result had
+    # along the last axis of a C-ordered (columns, samples) copy: the layout sosfilt filters
+    # in, so it does not move axes and copy again on each of the two passes
+    z = zi[:, None, :]  # (sections, 1, 2) broadcast over columns
+    y = np.array(ext.T, dtype=np.float64, order="C")
+    y, _ = sosfilt(sos, y, axis=-1, zi=z * y[None, :, :1])
+    y = y[:, ::-1]
+    y, _ = sosfilt(sos, y, axis=-1, zi=z * y[None, :, :1])
+    y = y[:, ::-1].T  # (samples, columns)
     return y[padlen:padlen + n] if padlen > 0 else y
 
 

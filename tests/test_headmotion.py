@@ -199,27 +199,6 @@ def test_lowpass_filters_runs_separately():
     np.testing.assert_allclose(H.lowpass(line, 200.0, 5.0, 4), line, atol=0.005)
 
 
-def test_filtfilt_kernel_equals_public_sosfilt():
-    """filtfilt_sos calls scipy's sosfilt kernel directly: the same values, bit for bit, as
-    scipy.signal.sosfilt forward and backward (guards against a scipy that changes it)."""
-    from scipy.signal import sosfilt
-
-    rng = np.random.default_rng(3)
-    x = rng.standard_normal((257, 5)).cumsum(axis=0)
-    sos, zi = H.butter_sos(4, 5.0, 200.0)
-    for pad, piv in ((80, 20), (300, 1), (1, 1)):
-        padlen = min(pad, len(x) - 1)
-        a = H._end_value(x, piv)[None, :]
-        b = H._end_value(x[::-1], piv)[None, :]
-        ext = np.concatenate([2 * a - x[padlen:0:-1], x, 2 * b - x[-2:-padlen - 2:-1]])
-        z = zi[:, :, None]
-        y, _ = sosfilt(sos, ext, axis=0, zi=z * ext[0][None, None, :])
-        y = y[::-1]
-        y, _ = sosfilt(sos, y, axis=0, zi=z * y[0][None, None, :])
-        want = y[::-1][padlen:padlen + len(x)]
-        assert np.array_equal(H.filtfilt_sos(sos, zi, x, pad, piv), want)
-
-
 def test_spike_medians_equal_nanmedian():
     """find_spikes takes NaN-free windows' medians from a sort: the same spikes as nanmedian."""
     rng = np.random.default_rng(4)
