@@ -122,6 +122,17 @@ def test_token_db_weights_contexts_as_equation_1():
     assert pred[2] == pytest.approx((2 * 0.9 + 1 * 0.6) / 3)
 
 
+def _assert_matches_finite_differences(prob, x, J, columns, h=1e-6):
+    """Columns of the Jacobian J against central differences of the prediction."""
+    V = len(x) // 2
+    for j in columns:
+        xp, xm = x.copy(), x.copy()
+        xp[j] += h
+        xm[j] -= h
+        num = (tf.predict(prob, xp[:V], xp[V:]) - tf.predict(prob, xm[:V], xm[V:])) / (2 * h)
+        assert np.abs(num - J[:, j]).max() < 1e-7
+
+
 def test_chain_jacobian_and_recurrence_are_exact():
     ps = load_phoneset("en_arpabet")
     rng = np.random.default_rng(4)
@@ -135,35 +146,30 @@ def test_chain_jacobian_and_recurrence_are_exact():
         r, J = tf.residuals_and_jacobian(prob, x)
         if abort is None:
             assert np.abs(r).max() < 1e-12  # the windows reach the pauses: exact equation 2
-        h = 1e-6
-        for j in rng.choice(2 * V, 12, replace=False):
-            xp, xm = x.copy(), x.copy()
-            xp[j] += h
-            xm[j] -= h
-            num = (tf.predict(prob, xp[:V], xp[V:]) - tf.predict(prob, xm[:V], xm[V:])) / (2 * h)
-            assert np.abs(num - J[:, j]).max() < 1e-7
+        _assert_matches_finite_differences(prob, x, J, rng.choice(2 * V, 12, replace=False))
+
+
+def _known_jaw_model(rng_seed, n_utterances, corpus_seed):
+    """English visemes with a random LJawH model (I in 0.1-0.9, D in 0.1-1) and a corpus of
+    utterances made from it with noise SD 0.005."""
+    ps = load_phoneset("en_arpabet")
+    rng = np.random.default_rng(rng_seed)
+    V = len(ps.visemes)
+    I, D = {"LJawH": rng.uniform(0.1, 0.9, V)}, {"LJawH": rng.uniform(0.1, 1, V)}
+    utts = tf.synthetic_utterances(n_utterances, ps.consonants, ps.vowels, I, D, noise=0.005,
+                                   seed=corpus_seed, params=("LJawH",))
+    return ps, rng, V, I, D, utts
 
 
 def test_chain_jacobian_with_missing_targets_and_the_reference_solver():
-    ps = load_phoneset("en_arpabet")
-    rng = np.random.default_rng(7)
-    V = len(ps.visemes)
-    I, D = {"LJawH": rng.uniform(0.1, 0.9, V)}, {"LJawH": rng.uniform(0.1, 1, V)}
-    utts = tf.synthetic_utterances(30, ps.consonants, ps.vowels, I, D, noise=0.005, seed=8,
-                                   params=("LJawH",))
+    ps, rng, V, I, D, utts = _known_jaw_model(7, 30, 8)
     for u in utts[::3]:  # tokens without a target still weigh on their neighbours
         u["tokens"]["value_LJawH"][::4] = np.nan
     prob = tf.chain_problem(utts, ps.visemes, "LJawH")
     assert not prob.all_tokens
     x = np.concatenate([I["LJawH"], D["LJawH"]])
     r, J = tf.residuals_and_jacobian(prob, x)
-    h = 1e-6
-    for j in rng.choice(2 * V, 8, replace=False):
-        xp, xm = x.copy(), x.copy()
-        xp[j] += h
-        xm[j] -= h
-        num = (tf.predict(prob, xp[:V], xp[V:]) - tf.predict(prob, xm[:V], xm[V:])) / (2 * h)
-        assert np.abs(num - J[:, j]).max() < 1e-7
+    _assert_matches_finite_differences(prob, x, J, rng.choice(2 * V, 8, replace=False))
     ours, ref = tf.fit_chains(prob), tf.fit_chains(prob, options={"solver": "trf"})
     assert ours.sse <= ref.sse * (1 + 1e-6)
     assert np.abs(ours.D - ref.D)[ours.identifiable].max() < 1e-3
@@ -171,12 +177,7 @@ def test_chain_jacobian_with_missing_targets_and_the_reference_solver():
 
 
 def test_chain_fit_recovers_a_known_model_and_says_when_underdetermined():
-    ps = load_phoneset("en_arpabet")
-    rng = np.random.default_rng(5)
-    V = len(ps.visemes)
-    I, D = {"LJawH": rng.uniform(0.1, 0.9, V)}, {"LJawH": rng.uniform(0.1, 1, V)}
-    utts = tf.synthetic_utterances(80, ps.consonants, ps.vowels, I, D, noise=0.005, seed=2,
-                                   params=("LJawH",))
+    ps, rng, V, I, D, utts = _known_jaw_model(5, 80, 2)
     f = tf.fits_from_json(tf.fits_to_json(tf.fit_all(utts, ps.visemes, ("LJawH",))))["LJawH"]
     assert f.determined and f.identifiable.sum() >= 20
     assert np.abs(f.D - D["LJawH"])[f.identifiable].max() < 0.1
