@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 
 #: keys (HDF5 attributes, JSON object keys, at any depth) that hold wall-clock measurements
-VOLATILE = frozenset({"time_s", "elapsed_s", "wall_time_s", "created", "created_utc"})
+VOLATILE = frozenset({"time_s", "cpu_s", "elapsed_s", "wall_time_s", "created", "created_utc"})
 
 #: provenance keys every output must carry (pipeline.steps._common.step_info)
 PROVENANCE_KEYS = ("code_version", "config_hash", "inputs")
