@@ -194,24 +194,54 @@ def test_face_lost_and_found_again(net):
 
 
 # ---------------------------------------------------------------------------------------------
-# hand-marked corners (tests/data/grid_corners.csv: how they were marked is in its header)
+# hand-marked corners: two blind passes (tests/data/grid_corners.csv, grid_corners_pass2.csv; how
+# each was marked is in its header) and the adjudication of the corners where they differ by more
+# than 1.5 px (grid_corners_adjudication.csv)
 
-MARKS = Path(__file__).resolve().parent / "data" / "grid_corners.csv"
+DATA = Path(__file__).resolve().parent / "data"
+MARKS = DATA / "grid_corners.csv"
+MARKS_2 = DATA / "grid_corners_pass2.csv"
+ADJUDICATION = DATA / "grid_corners_adjudication.csv"
 #: clips whose hand-marked accuracy goal is not yet met; the measured figures are in
 #: docs/LIPWIDTH.md ("Measured"); strict: the test says so when a clip starts to pass
 GOAL_NOT_MET = set(CLIPS)
 
 
-def _marks():
+def _csv_rows(path):
     import csv
 
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(line for line in fh if not line.startswith("#")))
+
+
+def _read_marks(path):
+    """One marking pass: {clip: (n, 5) array of frame, left x, y, right x, y (px)}."""
     rows = {}
-    with open(MARKS, newline="") as fh:
-        for r in csv.DictReader(line for line in fh if not line.startswith("#")):
-            rows.setdefault(r["clip"], []).append(
-                (int(r["frame"]), float(r["left_x_px"]), float(r["left_y_px"]),
-                 float(r["right_x_px"]), float(r["right_y_px"])))
+    for r in _csv_rows(path):
+        rows.setdefault(r["clip"], []).append(
+            (int(r["frame"]), float(r["left_x_px"]), float(r["left_y_px"]),
+             float(r["right_x_px"]), float(r["right_y_px"])))
     return {c: np.array(v) for c, v in rows.items()}
+
+
+def _marks():
+    """The ground truth, as _read_marks: per corner the mean of the two marking passes, or the
+    one pass the adjudication keeps where the other is off the mouth."""
+    p1, p2 = _read_marks(MARKS), _read_marks(MARKS_2)
+    keep = {(r["clip"], int(r["frame"]), r["side"]): r["truth"]
+            for r in _csv_rows(ADJUDICATION)}
+    out = {}
+    for clip, a in p1.items():
+        b = p2[clip]
+        assert np.array_equal(a[:, 0], b[:, 0]), clip  # the same frames in both passes
+        m = (a + b) / 2
+        for i, f in enumerate(a[:, 0].astype(int)):
+            for side, cols in (("L", slice(1, 3)), ("R", slice(3, 5))):
+                use = keep.get((clip, f, side), "mean")
+                if use != "mean":
+                    m[i, cols] = {"pass1": a, "pass2": b}[use][i, cols]
+        out[clip] = m
+    return out
 
 
 def corner_errors(res, marks):
@@ -223,6 +253,49 @@ def corner_errors(res, marks):
     w_gt = np.linalg.norm(gt[:, 1] - gt[:, 0], axis=1)
     w = np.linalg.norm(est[:, 1] - est[:, 0], axis=1)
     return err, w / w_gt - 1.0
+
+
+def _pass_differences():
+    """Per clip: corner distances between the passes (n, 2) px, their width difference
+    (pass 2 - pass 1, px) and the ground truth's width (px)."""
+    p1, p2, gt = _read_marks(MARKS), _read_marks(MARKS_2), _marks()
+    out = {}
+    for clip in p1:
+        a, b = p1[clip][:, 1:].reshape(-1, 2, 2), p2[clip][:, 1:].reshape(-1, 2, 2)
+        width = [np.linalg.norm(m[:, 1] - m[:, 0], axis=1)
+                 for m in (a, b, gt[clip][:, 1:].reshape(-1, 2, 2))]
+        out[clip] = (np.linalg.norm(b - a, axis=2), width[1] - width[0], width[2])
+    return out
+
+
+def test_the_two_marking_passes_agree_as_measured():
+    """The marks' own reproducibility (docs/LIPWIDTH.md, "Hand-marked corners"): two blind
+    passes over the same frames differ per clip by a median <= 2.5 px a corner, 95th
+    percentile <= 6 px, and by a median <= 11 % in width; pass 2 puts the corners inside
+    pass 1's on every clip (its widths 1-5 px smaller on average), the ground truth halves that."""
+    p1, p2 = _read_marks(MARKS), _read_marks(MARKS_2)
+    assert sorted(p1) == sorted(p2)
+    for clip, (dist, dwidth, width) in _pass_differences().items():
+        assert np.array_equal(p1[clip][:, 0], p2[clip][:, 0]), clip
+        assert np.median(dist) <= 2.5 and np.percentile(dist, 95) <= 6.0, clip
+        assert np.median(np.abs(dwidth) / width) <= 0.11, clip
+        assert -5.0 <= dwidth.mean() <= -1.0, (clip, dwidth.mean())
+
+
+def test_every_corner_the_passes_disagree_on_is_adjudicated():
+    """Each corner where the passes differ by more than 1.5 px has one verdict (pass1, pass2
+    or ambiguous), and a pass is used alone only where the verdict is that pass."""
+    p1 = _read_marks(MARKS)
+    far = set()
+    for clip, (dist, _, _) in _pass_differences().items():
+        for i, j in zip(*np.nonzero(dist > 1.5)):
+            far.add((clip, int(p1[clip][i, 0]), "LR"[j]))
+    rows = _csv_rows(ADJUDICATION)
+    keys = [(r["clip"], int(r["frame"]), r["side"]) for r in rows]
+    assert len(keys) == len(set(keys)) and set(keys) == far
+    for r in rows:
+        assert r["verdict"] in ("pass1", "pass2", "ambiguous"), r
+        assert r["truth"] == "mean" or r["truth"] == r["verdict"], r
 
 
 def test_marks_cover_the_six_clips_open_and_closed():
@@ -237,11 +310,12 @@ def test_marks_cover_the_six_clips_open_and_closed():
 @pytest.mark.real
 @pytest.mark.parametrize("clip", ["bbaf2n", "brbk7n", "lbax4n", "lbbc2a", "lrwp9a", "lwbsza"])
 def test_corners_near_the_hand_marked_ones(tracked, clip):
-    """What is reached now (a regression bound): median corner error <= 2.5 px, 95th
-    percentile <= 5 px, on every clip."""
+    """What is reached now (a regression bound): median corner error <= 3.5 px, 95th
+    percentile <= 6.5 px, on every clip (against the two passes' ground truth; the worst,
+    lbax4n, is at 3.1 / 6.1 px)."""
     err, _ = corner_errors(tracked[f"{clip}.mpg"][0], _marks()[clip])
-    assert np.median(err) <= 2.5, (clip, np.median(err))
-    assert np.percentile(err, 95) <= 5.0, (clip, np.percentile(err, 95))
+    assert np.median(err) <= 3.5, (clip, np.median(err))
+    assert np.percentile(err, 95) <= 6.5, (clip, np.percentile(err, 95))
 
 
 @pytest.mark.real
