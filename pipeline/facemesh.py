@@ -90,6 +90,9 @@ def crop_matrix(cx_px: float, cy_px: float, side_px: float) -> np.ndarray:
     return np.array([[s, 0.0, half - s * cx_px], [0.0, s, half - s * cy_px]])
 
 
+_INPUT_SCALE = np.float32(1.0 / 255.0)
+
+
 def run_mesh(net, frame_bgr: np.ndarray, roi) -> tuple[np.ndarray, float]:
     """Mesh points (468, 2) in frame px and the presence probability for crop ``roi``
     = (cx_px, cy_px, side_px) of a BGR uint8 frame (the model wants RGB: the crop is swapped)."""
@@ -98,7 +101,11 @@ def run_mesh(net, frame_bgr: np.ndarray, roi) -> tuple[np.ndarray, float]:
     m = crop_matrix(*roi)
     crop = cv2.warpAffine(frame_bgr, m, (INPUT_PX, INPUT_PX), flags=cv2.INTER_LINEAR,
                           borderMode=cv2.BORDER_REPLICATE)
-    blob = cv2.dnn.blobFromImage(crop, 1.0 / 255.0, swapRB=True)
+    # the input blob (1, 3, 192, 192) RGB, float32 pixel x float32(1/255): the values of
+    # cv2.dnn.blobFromImage(crop, 1 / 255, swapRB=True), at a fifth of its cost
+    blob = np.empty((1, 3, INPUT_PX, INPUT_PX), np.float32)
+    for k, channel in enumerate(cv2.split(crop)):
+        np.multiply(channel, _INPUT_SCALE, out=blob[0, 2 - k], dtype=np.float32)
     net.setInput(blob)
     pts, logit = net.forward(["conv2d_21", "conv2d_31"])
     pts = pts.reshape(468, 3)[:, :2].astype(float)
@@ -522,17 +529,32 @@ def regularise_corners(corners_px: np.ndarray, mesh_px: np.ndarray, usable: np.n
     axis = d / np.where(norm > 0, norm, 1.0)[:, None]
     # run id per frame: a window never reaches across an unusable frame
     run = np.cumsum(~ok)
+    # the windows as rows (n, 2k + 1) of frame indices; a member counts where it is inside
+    # the sweep, usable and in the frame's run
+    idx = np.arange(n)[:, None] + np.arange(-k, k + 1)[None, :]
+    inside = (idx >= 0) & (idx < n)
+    idx = idx.clip(0, n - 1)
+    member = inside & ok[idx] & (run[idx] == run[:, None])
+    count = member.sum(axis=1)
+    # at a sweep's or a run's end: two frames have no median
+    rows = np.flatnonzero(ok & (count >= 3))
     out = c.copy()
+    if rows.size == 0:
+        return out
+    bound = np.maximum(SWITCH_PX, SWITCH_WIDTH * norm[rows])
+    cnt = count[rows]
+    lo_i, hi_i = (cnt - 1) // 2, cnt // 2
     for j, sign in ((0, -1.0), (1, 1.0)):
         u = sign * np.einsum("ij,ij->i", c[:, j] - m[:, j], axis)
-        for i in np.flatnonzero(ok):
-            a, b = max(0, i - k), min(n, i + k + 1)
-            sel = ok[a:b] & (run[a:b] == run[i])
-            if sel.sum() < 3:
-                continue  # at a sweep's or a run's end: two frames have no median
-            med = float(np.median(u[a:b][sel]))
-            if abs(med - u[i]) > max(SWITCH_PX, SWITCH_WIDTH * norm[i]):
-                out[i, j] = c[i, j] + sign * (med - u[i]) * axis[i]
+        # np.median of each window's members: sorted with the others last (inf), the middle
+        # one, or the mean of the two middle ones
+        win = np.sort(np.where(member[rows], u[idx[rows]], np.inf), axis=1)
+        r = np.arange(rows.size)
+        med = (win[r, lo_i] + win[r, hi_i]) / 2
+        ui = u[rows]
+        switch = np.abs(med - ui) > bound
+        sel = rows[switch]
+        out[sel, j] = c[sel, j] + (sign * (med - ui)[switch])[:, None] * axis[sel]
     return out
 
 
