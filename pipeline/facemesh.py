@@ -588,11 +588,11 @@ def colour_corners(frame_bgr: np.ndarray, face_box) -> tuple[np.ndarray, float]:
     g, r = roi[..., 1], roi[..., 2]
     hue = r / (r + g + 1.0)
     hue = cv2.GaussianBlur(hue, (0, 0), 1.0)
-    lo, hi = np.percentile(hue, [2, 98])
+    lo, top_fifth, hi = np.percentile(hue, [2, 80, 98])  # one partition for the three
     if hi - lo < 1e-3:
         return nan, 0.0
     # lips are a minority of the mouth region: the reddest fifth, not an Otsu half
-    mask = (hue >= np.percentile(hue, 80)).astype(np.uint8) * 255
+    mask = (hue >= top_fifth).astype(np.uint8) * 255
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
     n, lab, stats, cent = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if n <= 1:
@@ -611,12 +611,13 @@ def colour_corners(frame_bgr: np.ndarray, face_box) -> tuple[np.ndarray, float]:
             best, best_score = i, score
     if best is None:
         return nan, 0.0
-    ys, xs = np.nonzero(lab == best)
+    blob = lab == best
+    ys, xs = np.nonzero(blob)
     xl, xr = xs.min(), xs.max()
     left = np.array([xl, ys[xs <= xl + 1].mean()]) + [mx0, my0]
     right = np.array([xr + 1.0, ys[xs >= xr - 1].mean()]) + [mx0, my0]
-    inside = hue[lab == best].mean()
-    outside = hue[lab != best].mean()
+    inside = hue[blob].mean()
+    outside = hue[~blob].mean()
     sep = (inside - outside) / max(hue.std(), 1e-6)
     conf = float(np.clip(sep / 4.0, 0.0, 1.0) * 0.6)  # never as sure as the mesh
     return np.stack([left, right]), conf
