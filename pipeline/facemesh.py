@@ -102,7 +102,7 @@ def run_mesh(net, frame_bgr: np.ndarray, roi) -> tuple[np.ndarray, float]:
     crop = cv2.warpAffine(frame_bgr, m, (INPUT_PX, INPUT_PX), flags=cv2.INTER_LINEAR,
                           borderMode=cv2.BORDER_REPLICATE)
     # the input blob (1, 3, 192, 192) RGB, float32 pixel x float32(1/255): the values of
-    # cv2.dnn.blobFromImage(crop, 1 / 255, swapRB=True), at a fifth of its cost
+    # cv2.dnn.blobFromImage(crop, 1 / 255, swapRB=True), at less cost
     blob = np.empty((1, 3, INPUT_PX, INPUT_PX), np.float32)
     for k, channel in enumerate(cv2.split(crop)):
         np.multiply(channel, _INPUT_SCALE, out=blob[0, 2 - k], dtype=np.float32)
