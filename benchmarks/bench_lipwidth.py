@@ -17,8 +17,9 @@ same run on the same frames, the two taking turns in each round, and the new tra
 to it printed. The fixed pure-Python loop of ``bench_workflow.py`` is timed (CPU) before and
 after: on a loaded or slow VM each figure is also printed scaled to the loop's usual pace.
 The fork server is used only once it has run a probe job. ``--tracker-only``: the forward
-pass and the trackers only. Decoding is outside the timed loops of the tracker (the same for
-every method).
+pass and the trackers only. ``--profile``: where the tracker's CPU goes instead (the net, the
+crop and input blob, the refinement's parts, the regularisation, the rest). Decoding is
+outside the timed loops of the tracker (the same for every method).
 """
 
 from __future__ import annotations
@@ -164,6 +165,99 @@ def best_rate(fn, n_frames, repeats):
     return best
 
 
+#: the tracker's parts timed by --profile: (module function, label); a function the
+#: tracker does not have is left out, and a part's CPU includes the parts it calls
+PROFILE_PARTS = (
+    ("track_frames", "whole tracker"),
+    ("run_mesh", "mesh (crop, input blob, forward pass, points)"),
+    ("refine_corners", "corner refinement"),
+    ("_refine_passes", "  dark-line searches"),
+    ("_lip_colour_end", "  lip-colour end"),
+    ("_onto_lip_line", "  lip-line height"),
+    ("_bound_by_lip_colour", "  lip-colour bound"),
+    ("regularise_corners", "offset regularisation"),
+    ("colour_corners", "colour fallback"),
+    ("detect_face", "face detection (cascade)"),
+)
+
+
+class _TimedNet:
+    """The net, its forward passes' CPU time summed in ``cpu_s``."""
+
+    def __init__(self, net):
+        self.net, self.cpu_s = net, 0.0
+
+    def setInput(self, blob):
+        self.net.setInput(blob)
+
+    def forward(self, *args):
+        t0 = time.process_time()
+        try:
+            return self.net.forward(*args)
+        finally:
+            self.cpu_s += time.process_time() - t0
+
+
+def profile_split(clips_frames, net, repeats: int = 2) -> dict:
+    """CPU s per part of ``facemesh.track_frames`` over ``clips_frames`` (the least of
+    ``repeats`` runs, each part from that run): PROFILE_PARTS by label and "forward pass".
+    Each function is wrapped in the module for the duration (the tracker calls them by
+    module name), so the figures carry a wrapper's cost (under 1 us a call)."""
+    saved, acc = {}, {}
+
+    def timed(name, fn):
+        def wrapper(*args, **kwargs):
+            t0 = time.process_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                acc[name] = acc.get(name, 0.0) + time.process_time() - t0
+        return wrapper
+
+    best = None
+    try:
+        for name, _ in PROFILE_PARTS:
+            if hasattr(facemesh, name):
+                saved[name] = getattr(facemesh, name)
+                setattr(facemesh, name, timed(name, saved[name]))
+        for _ in range(repeats):
+            acc.clear()
+            tnet = _TimedNet(net) if net is not None else None  # None: the colour fallback
+            for frames in clips_frames:
+                facemesh.track_frames(frames, tnet)
+            run = {label: acc.get(name, 0.0) for name, label in PROFILE_PARTS if name in saved}
+            run["forward pass"] = tnet.cpu_s if tnet is not None else 0.0
+            if best is None or run["whole tracker"] < best["whole tracker"]:
+                best = run
+    finally:
+        for name, fn in saved.items():
+            setattr(facemesh, name, fn)
+    return best
+
+
+def print_split(split: dict, n_frames: int, source: str):
+    """One line per part of :func:`profile_split`'s answer: CPU s, share, ms per frame."""
+    total = split["whole tracker"]
+    print(f"where the tracker's CPU goes, {source}, {n_frames} frames: {total:.3f} s CPU, "
+          f"{n_frames / total:.0f} frames/s/core with the first frames")
+    rows = []
+    for k, v in split.items():
+        if k == "whole tracker" or k == "forward pass":
+            continue
+        if k.startswith("mesh ("):
+            rows += [("forward pass", split["forward pass"]),
+                     ("crop, input blob, points", v - split["forward pass"])]
+            continue
+        rows.append((k, v))
+        if k == "corner refinement":
+            inner = sum(x for j, x in split.items() if j.startswith("  "))
+            rows.append(("  patch conversions and the rest", v - inner))
+    top = sum(v for k, v in rows if not k.startswith("  "))
+    rows.append(("the rest (mesh interpolation, bookkeeping)", total - top))
+    for k, v in rows:
+        print(f"  {k:44s} {v:7.3f} s {100 * v / total:5.1f} % {1e3 * v / n_frames:6.2f} ms/frame")
+
+
 STEP_GOAL_S = 0.18
 SWEEP_S = 2.2
 
@@ -249,6 +343,8 @@ def main(argv=None):
                     help="git commit of the previous tracker to time in the same run")
     ap.add_argument("--tracker-only", action="store_true",
                     help="time the forward pass and the two trackers only")
+    ap.add_argument("--profile", action="store_true",
+                    help="print where the tracker's CPU goes (GRID clips and a demo video)")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     model = ensure_model(args.model)
@@ -267,6 +363,16 @@ def main(argv=None):
         source = "a demo video"
     n = sum(len(f) for f in clips_frames)
     h, w = clips_frames[0][0].shape[:2]
+    if args.profile:
+        print(f"pace loop {loop_cpu_s():.2f} s CPU ({USUAL_LOOP_S} s at the usual pace)")
+        print_split(profile_split(clips_frames, net, args.repeats), n, source)
+        t = np.arange(150) / 25.0
+        with tempfile.TemporaryDirectory() as tmp:
+            videosynth.write_demo_video(Path(tmp) / "d.avi", t, np.sin(t),
+                                        0.5 + 0.5 * np.sin(2 * t), np.sin(3 * t))
+            demo = frames_of(Path(tmp) / "d.avi")
+        print_split(profile_split([demo], net, args.repeats), len(demo), "a demo video")
+        return 0
     print(f"{n} frames of {w}x{h} from {source}, 1 thread, CPU time, best of {args.repeats}")
 
     # baseline: forward pass alone, on crops from a tracked run

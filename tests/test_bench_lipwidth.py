@@ -1,4 +1,5 @@
-"""The lip-width benchmark uses its fork server only once a job has run through the socket."""
+"""The lip-width benchmark uses its fork server only once a job has run through the socket, and
+its profile of the tracker times the parts without changing the tracker."""
 
 import subprocess
 import sys
@@ -87,3 +88,29 @@ def test_a_server_that_exits_first_is_reported(bench, tmp_path):
     proc.wait(timeout=60)
     with pytest.raises(RuntimeError, match="exited with code 3"):
         bench.wait_for_server(tmp_path / "s", proc, timeout_s=60.0)
+
+
+def test_profile_times_the_parts_and_puts_the_tracker_back(bench, capsys, tmp_path):
+    import numpy as np
+
+    from pipeline import facemesh
+    from pipeline.demo import videosynth
+
+    before = {name: getattr(facemesh, name) for name, _ in bench.PROFILE_PARTS
+              if hasattr(facemesh, name)}
+    t = np.arange(4) / 25.0
+    videosynth.write_demo_video(tmp_path / "d.avi", t, np.zeros(4), np.full(4, 0.5),
+                                np.zeros(4))
+    frames = bench.frames_of(tmp_path / "d.avi")
+    # without the net the tracker runs the colour fallback on every frame
+    split = bench.profile_split([frames], None, repeats=1)
+    assert {name: getattr(facemesh, name) for name in before} == before
+    assert split["forward pass"] == 0.0
+    assert split["colour fallback"] > 0.0
+    # the top-level parts do not call one another (the forward pass is inside the mesh's)
+    parts = sum(v for k, v in split.items()
+                if k not in ("whole tracker", "forward pass") and not k.startswith("  "))
+    assert parts <= split["whole tracker"] * 1.001
+    bench.print_split(split, len(frames), "test")
+    out = capsys.readouterr().out
+    assert "colour fallback" in out and "the rest" in out
