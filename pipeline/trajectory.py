@@ -95,3 +95,38 @@ def track_many(t_s, hold_start_s, hold_end_s, values) -> np.ndarray:
         s = u * u * (3.0 - 2.0 * u)
         out[:, trans] = v[:, a] + (v[:, a + 1] - v[:, a]) * s
     return out
+
+
+def lengthen_transitions(hold_start_s, hold_end_s, values, min_transition_s: float,
+                         keep_fraction: float = 0.3):
+    """Holds whose transitions last at least ``min_transition_s`` where the holds allow.
+
+    A transition between two different values that is shorter than ``min_transition_s`` is
+    lengthened about its centre: the missing time is taken half from the end of the hold before
+    it and half from the start of the hold after it, and when one side cannot give its half the
+    other gives more. Every hold keeps at least the central ``keep_fraction`` of its length
+    (each end gives at most half of the rest), so each target is still reached and held at
+    the middle of its segment; this caps the lengthening. Flat transitions (equal values) are
+    left alone. Returns ``(hold_start_s, hold_end_s)`` for :func:`track`.
+    """
+    hs = np.array(hold_start_s, dtype=float)
+    he = np.array(hold_end_s, dtype=float)
+    v = np.asarray(values, dtype=float)
+    if not 0.0 <= keep_fraction <= 1.0:
+        raise ValueError("keep_fraction must be in [0, 1]")
+    if v.size < 2:
+        return hs, he
+    # short[k]: the time missing from the transition k -> k + 1
+    short = np.where(v[1:] != v[:-1], float(min_transition_s) - (hs[1:] - he[:-1]), 0.0)
+    short = np.maximum(short, 0.0)
+    # each end of a hold gives at most half of what the hold may lose, so the hold keeps
+    # keep_fraction of its length about its centre (the phone's middle stays on target)
+    share = 0.5 * (1.0 - keep_fraction) * (he - hs)
+    for k in np.nonzero(short > 0)[0]:
+        a, b = share[k], share[k + 1]  # the end of hold k, the start of hold k + 1
+        half = 0.5 * short[k]
+        ga, gb = min(half, a), min(half, b)
+        ga, gb = min(short[k] - gb, a), min(short[k] - ga, b)  # one side covers the other
+        he[k] -= ga
+        hs[k + 1] += gb
+    return hs, he

@@ -256,3 +256,29 @@ def test_track_many_matches_track():
     Y = track_many(t, hs, he, V)
     for p in range(3):
         assert np.allclose(Y[p], track(t, hs, he, V[p]))
+
+
+def test_lengthened_transitions_keep_every_target_at_the_phone_middle():
+    from pipeline.trajectory import lengthen_transitions
+
+    # short phones: 50 ms /f/ between two 60 ms neighbours, a long rest after
+    start = np.array([0.0, 0.06, 0.11, 0.17])
+    end = np.array([0.06, 0.11, 0.17, 0.5])
+    v = np.array([0.0, 1.0, 0.0, 0.0])
+    hs, he = hold_intervals(start, end)
+    ls, le = lengthen_transitions(hs, he, v, 0.08, keep_fraction=0.3)
+    # the transitions grow (here capped by the holds), the flat one is untouched
+    assert np.all(ls[1:] - le[:-1] >= hs[1:] - he[:-1] - 1e-12)
+    assert ls[1] - le[0] > hs[1] - he[0] and ls[3] - le[2] == pytest.approx(hs[3] - he[2])
+    # each hold keeps at least its central 30 %
+    mid, half = 0.5 * (hs + he), 0.15 * (he - hs)
+    assert np.all(ls <= mid - half + 1e-12) and np.all(le >= mid + half - 1e-12)
+    t = np.linspace(0, 0.5, 5001)
+    y = track(t, ls, le, v)
+    assert np.allclose(track(0.5 * (start + end), ls, le, v), v)
+    assert y.min() >= 0 and y.max() <= 1
+    # an already long transition is left alone; a large hold gives the whole shortfall
+    ls, le = lengthen_transitions([0.0, 1.0], [0.9, 2.0], [0.0, 1.0], 0.08)
+    assert np.allclose(ls, [0.0, 1.0]) and np.allclose(le, [0.9, 2.0])
+    ls, le = lengthen_transitions([0.0, 1.0], [0.99, 2.0], [0.0, 1.0], 0.08)
+    assert ls[1] - le[0] == pytest.approx(0.08) and le[0] == pytest.approx(0.955)

@@ -50,12 +50,9 @@ def test_chain_fit_recovers_the_truth(run):
         idi = np.array([r["I_identifiable"][v] for v in VISEME_IDS])
         assert idd.sum() >= 18, p
         assert np.abs(D - Dt)[idd].max() <= 0.1, p
-        if p == "LLipR":
-            # LLipR's truth is 0/1 (the labiodental product constant at /f v/); its measured
-            # normalisation puts 1 at the largest measured /f v/ target, so the mean /f v/
-            # target (the ideal) lies below 1 by the noise spread: checked on the others
-            idi &= np.array([v != "f" for v in VISEME_IDS])
         assert idi.sum() >= 8, p
+        if p == "LLipR":  # the labiodentals' retraction, the one viseme LLipR is about
+            assert idi[VISEME_IDS.index("f")]
         assert np.abs(I - It)[idi].max() <= 0.05, p
 
 

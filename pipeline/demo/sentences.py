@@ -143,8 +143,12 @@ _G_ADV = ("heute", "morgen", "oft", "immer", "gern", "draußen", "zusammen", "wi
 DURATION_S = {"plosive": 0.070, "nasal": 0.065, "fricative": 0.085, "r": 0.055,
               "lateral": 0.060, "h": 0.060, "glottal": 0.045, "affricate": 0.120,
               "long": 0.130, "short": 0.075, "schwa": 0.050, "er": 0.070, "diphthong": 0.160}
+#: ``min_transition_s``, ``keep_hold_fraction``: articulator movements between two targets last
+#: at least 80 ms where the holds allow (each hold keeping 30 % of its length); see
+#: :func:`simulate_utterance`
 SENTENCE_TIMING = {"jitter_sd": 0.15, "rate": (0.85, 1.15), "final_lengthening": 1.3,
-                   "min_phone_s": 0.030, "break_s": (0.15, 0.30), "rest_s": (0.35, 0.45)}
+                   "min_phone_s": 0.030, "break_s": (0.15, 0.30), "rest_s": (0.35, 0.45),
+                   "min_transition_s": 0.080, "keep_hold_fraction": 0.3}
 PAUSE_LABEL = "_"
 #: the generated prompts' own seed: the prompt list is the same for every demo seed and speaker
 PROMPT_SEED = 15
@@ -302,11 +306,24 @@ def simulate_utterance(row: dict, model: dict, rng, fs_hz: float, hold_fraction:
     normalised tracks, the phone intervals ``[(start, end, label)]`` (the TextGrid), the viseme
     tokens (dict of arrays: viseme, phone, phone_index, start_s, end_s, and ``target_<param>``)
     and the word intervals.
+
+    Each target is held over the centred ``hold_fraction`` of its viseme and the tracks move
+    along smoothsteps between holds, as in the logatome corpus; but read speech has phones of
+    30-60 ms, between whose holds a smoothstep would last only 20-25 ms, far faster than lips,
+    jaw or tongue move: in articulograph recordings of speech a single lip or jaw movement
+    between a consonant's and a vowel's position takes of the order of 100 ms. So every parameter's
+    transition between two different targets lasts at least ``SENTENCE_TIMING
+    ["min_transition_s"]`` (80 ms, the fast end of that range), lengthened about its centre
+    into the neighbouring holds (:func:`pipeline.trajectory.lengthen_transitions`), each hold
+    keeping ``keep_hold_fraction`` (30 %) of its length: every token still reaches and holds
+    its true target, which is what ``target_<param>`` records. Such steps also make the
+    pipeline's articulator low-pass ring, which the measured targets of short tokens would
+    carry.
     """
     import numpy as np
 
     from pipeline.inventory import PARAMETERS
-    from pipeline.trajectory import hold_intervals, track_many
+    from pipeline.trajectory import hold_intervals, lengthen_transitions, track
 
     phones = utterance_phones(row["text"], rng)
     dur = np.array([p[1] for p in phones])
@@ -318,8 +335,10 @@ def simulate_utterance(row: dict, model: dict, rng, fs_hz: float, hold_fraction:
     T = true_targets(chain.visemes, model)
     t_s = np.arange(n) / fs_hz
     hs, he = hold_intervals(chain.start_s, chain.end_s, hold_fraction)
-    Y = track_many(t_s, hs, he, np.vstack([T[p] for p in PARAMETERS]))
-    params = dict(zip(PARAMETERS, Y))
+    tm = SENTENCE_TIMING
+    params = {p: track(t_s, *lengthen_transitions(hs, he, T[p], tm["min_transition_s"],
+                                                  tm["keep_hold_fraction"]), T[p])
+              for p in PARAMETERS}
     intervals = [(float(edges[i]), float(edges[i + 1]), p[0]) for i, p in enumerate(phones)]
     tokens = {"viseme": list(chain.visemes),
               "phone": [phones[i][0] for i in chain.phone_index],
