@@ -311,14 +311,14 @@ def simulate_utterance(row: dict, model: dict, rng, fs_hz: float, hold_fraction:
     along smoothsteps between holds, as in the logatome corpus; but read speech has phones of
     30-60 ms, between whose holds a smoothstep would last only 20-25 ms, far faster than lips,
     jaw or tongue move: in articulograph recordings of speech a single lip or jaw movement
-    between a consonant's and a vowel's position takes of the order of 100 ms. So every parameter's
-    transition between two different targets lasts at least ``SENTENCE_TIMING
-    ["min_transition_s"]`` (80 ms, the fast end of that range), lengthened about its centre
-    into the neighbouring holds (:func:`pipeline.trajectory.lengthen_transitions`), each hold
-    keeping ``keep_hold_fraction`` (30 %) of its length: every token still reaches and holds
-    its true target, which is what ``target_<param>`` records. Such steps also make the
-    pipeline's articulator low-pass ring, which the measured targets of short tokens would
-    carry.
+    between a consonant's and a vowel's position takes of the order of 100 ms. So every
+    parameter's transition between two different targets lasts at least
+    ``SENTENCE_TIMING["min_transition_s"]`` (80 ms, the fast end), lengthened about its
+    centre into the neighbouring holds (:func:`pipeline.trajectory.lengthen_transitions`),
+    each hold keeping its central ``keep_hold_fraction`` (30 %): every token still holds its
+    true target (``target_<param>``) at the middle of its interval. Steps of 20-25 ms would
+    also make the pipeline's 20 Hz articulator low-pass ring, and the measured targets of
+    short tokens would carry that ringing.
     """
     import numpy as np
 
