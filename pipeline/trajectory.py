@@ -122,11 +122,11 @@ def lengthen_transitions(hold_start_s, hold_end_s, values, min_transition_s: flo
     # each end of a hold gives at most half of what the hold may lose, so the hold keeps
     # keep_fraction of its length about its centre (the phone's middle stays on target)
     share = 0.5 * (1.0 - keep_fraction) * (he - hs)
-    for k in np.nonzero(short > 0)[0]:
-        a, b = share[k], share[k + 1]  # the end of hold k, the start of hold k + 1
-        half = 0.5 * short[k]
-        ga, gb = min(half, a), min(half, b)
-        ga, gb = min(short[k] - gb, a), min(short[k] - ga, b)  # one side covers the other
-        he[k] -= ga
-        hs[k + 1] += gb
+    # transition k takes from the end of hold k and the start of hold k + 1 only, so all of
+    # them can be lengthened at once
+    a, b = share[:-1], share[1:]
+    ga, gb = np.minimum(0.5 * short, a), np.minimum(0.5 * short, b)
+    ga, gb = np.minimum(short - gb, a), np.minimum(short - ga, b)  # one side covers the other
+    he[:-1] -= ga
+    hs[1:] += gb
     return hs, he
