@@ -144,7 +144,7 @@ DURATION_S = {"plosive": 0.070, "nasal": 0.065, "fricative": 0.085, "r": 0.055,
               "lateral": 0.060, "h": 0.060, "glottal": 0.045, "affricate": 0.120,
               "long": 0.130, "short": 0.075, "schwa": 0.050, "er": 0.070, "diphthong": 0.160}
 #: ``min_transition_s``, ``keep_hold_fraction``: articulator movements between two targets last
-#: at least 80 ms where the holds allow (each hold keeping 30 % of its length); see
+#: at least 80 ms where the holds allow (each hold keeping its central 30 %); see
 #: :func:`simulate_utterance`
 SENTENCE_TIMING = {"jitter_sd": 0.15, "rate": (0.85, 1.15), "final_lengthening": 1.3,
                    "min_phone_s": 0.030, "break_s": (0.15, 0.30), "rest_s": (0.35, 0.45),
