@@ -78,19 +78,21 @@ def evaluate_utterances(utts: list[dict], tracks: dict, norm: dict, phoneset, k:
     """The k-fold evaluation. ``tracks``: utterance -> ``{"t_s", "<param>": normalised track}``
     (utterances without tracks are evaluated on targets only). Returns a JSON-able dict with
     ``rows`` (per model and parameter), ``literature`` (the four mm parameters' mean RMSE and
-    r per model), ``examples`` (a few held-out utterances' measured and predicted tracks)."""
+    r per model), ``examples`` (a few held-out utterances' measured and predicted tracks) and
+    ``folds`` (the held-out utterances of each fold)."""
     from pipeline.normalise import denormalise
 
     n = len(utts)
     doc = {"n_utterances": n, "n_tokens": int(sum(len(u["tokens"]["viseme"]) for u in utts)),
            "k": 0, "seed": seed, "hold_fraction": hold_fraction, "models": list(MODELS),
-           "rows": [], "examples": [], "literature": {}}
+           "rows": [], "examples": [], "literature": {}, "folds": []}
     if n < 2:
         doc["reason"] = (f"{n} utterance{'s' if n != 1 else ''}: a held-out evaluation needs "
                          f"at least 2")
         return doc
     fl = folds(n, k, seed)
     doc["k"] = len(fl)
+    doc["folds"] = [[str(utts[i]["utterance"]) for i in f] for f in fl]
     acc = {(m, p): {"tgt_n": [], "tgt_p": [], "tgt_raw_n": [], "tgt_raw_p": [],
                     "trk_n": [], "trk_p": [], "trk_raw_n": [], "trk_raw_p": []}
            for m in MODELS for p in params}

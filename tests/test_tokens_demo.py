@@ -1,6 +1,12 @@
 """The virtual speaker reading German sentences through ``snakemake all``: the dominance model
 fitted to the utterance chains recovers the truth, and its held-out target error is at the
-noise floor of the measured targets."""
+noise floor of the measured targets.
+
+60 utterances (the 30 hand-written prompts and 30 generated ones, 2024 tokens): with the
+5-fold evaluation every viseme of the corpus then has at least 3 training tokens in every
+fold (the rarest, /9/, has 5 tokens). With the 30 hand-written prompts alone /9/ and /o/ have
+one training token in some folds, and a held-out token predicted from one noisy token alone
+misses by sqrt(2) x the noise, which is no measure of the model."""
 
 import csv
 import json
@@ -14,6 +20,9 @@ from pipeline.inventory import VISEME_IDS
 pytestmark = pytest.mark.slow
 
 EMA = ("LJawH", "LipH", "TongueTipH", "TongueBackH", "LLipR")
+UTTERANCES = 60
+#: the fewest training tokens of any viseme in any fold of the held-out evaluation
+MIN_TRAINING_TOKENS = 3
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +33,7 @@ def run(tmp_path_factory):
     cfg = proj / "sentences.yaml"
     cfg.write_text(yaml.safe_dump({
         "demo": {"enabled": True, "folder": "raw/demo", "video": False, "corpus": "sentences",
-                 "utterances": 30, "seed": 11},
+                 "utterances": UTTERANCES, "seed": 11},
         "lipwidth": {"enabled": False},
         "fit": {"starts": 2, "random_search_seconds": 3600, "random_search_iterations": 50}}))
     snakemake(proj, f"--configfile={cfg}", "all", timeout=1500)
@@ -56,10 +65,14 @@ def test_chain_fit_recovers_the_truth(run):
         assert np.abs(I - It)[idi].max() <= 0.05, p
 
 
+def _tokens(proj):
+    with open(proj / "derived" / "demo" / "tokens.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
 def _noise_floor(proj, gt):
     """RMSE of the measured token targets against the true ones, per parameter."""
-    with open(proj / "derived" / "demo" / "tokens.csv", newline="") as fh:
-        rows = list(csv.DictReader(fh))
+    rows = _tokens(proj)
     err = {p: [] for p in EMA}
     for r in rows:
         tok = gt["sweeps"][r["utterance"]]["tokens"]
@@ -75,14 +88,19 @@ def test_held_out_targets_at_the_noise_floor(run):
     gt = _truth(run)
     floor = _noise_floor(run, gt)
     ev = json.loads((run / "derived" / "demo" / "utterance_eval.json").read_text())
-    assert ev["k"] == 5 and ev["n_utterances"] == 30
+    assert ev["k"] == 5 and ev["n_utterances"] == UTTERANCES
+    # what makes the held-out error a measure of the model: every viseme's ideal is learned
+    # from several tokens in every fold
+    toks = [(r["utterance"], r["viseme"]) for r in _tokens(run)]
+    held = [set(f) for f in ev["folds"]]
+    assert sorted(u for f in held for u in f) == sorted({u for u, _ in toks})
+    for v in {v for _, v in toks}:
+        n_train = [sum(1 for u, w in toks if w == v and u not in f) for f in held]
+        assert min(n_train) >= MIN_TRAINING_TOKENS, (v, n_train)
     rows = {(r["model"], r["param"]): r for r in ev["rows"]}
     for p in EMA:
         dom = rows[("dominance", p)]["target_rmse"]
-        # at the floor: within 10 %, or within 0.005 of the unit (0.1 mm at most, under the
-        # articulograph's 0.25 mm resolution) where a floor of sensor noise alone lets the
-        # estimation error of rare visemes show (TongueBackH: /9/ has 2 tokens, one per fold)
-        assert dom <= max(1.1 * floor[p], floor[p] + 0.005), (p, dom, floor[p])
+        assert dom <= 1.1 * floor[p], (p, dom, floor[p])
         # the context-free and pattern models are far above it (but for LLipR, all D = 1)
         if p != "LLipR":
             assert rows[("means", p)]["target_rmse"] > 3 * dom
