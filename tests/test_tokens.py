@@ -226,4 +226,7 @@ def test_evaluation_by_utterance_on_a_known_model():
         assert dom["track_rmse"] < 0.02 and dom["track_r"] > 0.99
         assert dom["track_rmse_phys"] == pytest.approx(10 * dom["track_rmse"], rel=1e-6)
     assert "mm RMS (r = " in literature_lines(doc)[0]
+    # every utterance held out once
+    assert len(doc["folds"]) == 4
+    assert sorted(sum(doc["folds"], [])) == sorted(str(u["utterance"]) for u in utts)
     assert "at least 2" in evaluate_utterances(utts[:1], tracks, norm, ps)["reason"]
