@@ -1,6 +1,12 @@
 """The virtual speaker reading German sentences through ``snakemake all``: the dominance model
 fitted to the utterance chains recovers the truth, and its held-out target error is at the
-noise floor of the measured targets."""
+noise floor of the measured targets.
+
+60 utterances (the 30 hand-written prompts and 30 generated ones, 2024 tokens): with the
+5-fold evaluation every viseme of the corpus then has at least 3 training tokens in every
+fold (the rarest, /9/, has 5 tokens). With the 30 hand-written prompts alone /9/ and /o/ have
+one training token in some folds, and a held-out token predicted from one noisy token alone
+misses by sqrt(2) x the noise, which is no measure of the model."""
 
 import csv
 import json
@@ -14,6 +20,9 @@ from pipeline.inventory import VISEME_IDS
 pytestmark = pytest.mark.slow
 
 EMA = ("LJawH", "LipH", "TongueTipH", "TongueBackH", "LLipR")
+UTTERANCES = 60
+#: the fewest training tokens of any viseme in any fold of the held-out evaluation
+MIN_TRAINING_TOKENS = 3
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +33,7 @@ def run(tmp_path_factory):
     cfg = proj / "sentences.yaml"
     cfg.write_text(yaml.safe_dump({
         "demo": {"enabled": True, "folder": "raw/demo", "video": False, "corpus": "sentences",
-                 "utterances": 30, "seed": 11},
+                 "utterances": UTTERANCES, "seed": 11},
         "lipwidth": {"enabled": False},
         "fit": {"starts": 2, "random_search_seconds": 3600, "random_search_iterations": 50}}))
     snakemake(proj, f"--configfile={cfg}", "all", timeout=1500)
@@ -50,19 +59,20 @@ def test_chain_fit_recovers_the_truth(run):
         idi = np.array([r["I_identifiable"][v] for v in VISEME_IDS])
         assert idd.sum() >= 18, p
         assert np.abs(D - Dt)[idd].max() <= 0.1, p
-        if p == "LLipR":
-            # LLipR's truth is 0/1 (the labiodental product constant at /f v/); its measured
-            # normalisation puts 1 at the largest measured /f v/ target, so the mean /f v/
-            # target (the ideal) lies below 1 by the noise spread: checked on the others
-            idi &= np.array([v != "f" for v in VISEME_IDS])
         assert idi.sum() >= 8, p
+        if p == "LLipR":  # the labiodentals' retraction, the one viseme LLipR is about
+            assert idi[VISEME_IDS.index("f")]
         assert np.abs(I - It)[idi].max() <= 0.05, p
+
+
+def _tokens(proj):
+    with open(proj / "derived" / "demo" / "tokens.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
 
 
 def _noise_floor(proj, gt):
     """RMSE of the measured token targets against the true ones, per parameter."""
-    with open(proj / "derived" / "demo" / "tokens.csv", newline="") as fh:
-        rows = list(csv.DictReader(fh))
+    rows = _tokens(proj)
     err = {p: [] for p in EMA}
     for r in rows:
         tok = gt["sweeps"][r["utterance"]]["tokens"]
@@ -78,7 +88,15 @@ def test_held_out_targets_at_the_noise_floor(run):
     gt = _truth(run)
     floor = _noise_floor(run, gt)
     ev = json.loads((run / "derived" / "demo" / "utterance_eval.json").read_text())
-    assert ev["k"] == 5 and ev["n_utterances"] == 30
+    assert ev["k"] == 5 and ev["n_utterances"] == UTTERANCES
+    # what makes the held-out error a measure of the model: every viseme's ideal is learned
+    # from several tokens in every fold
+    toks = [(r["utterance"], r["viseme"]) for r in _tokens(run)]
+    held = [set(f) for f in ev["folds"]]
+    assert sorted(u for f in held for u in f) == sorted({u for u, _ in toks})
+    for v in {v for _, v in toks}:
+        n_train = [sum(1 for u, w in toks if w == v and u not in f) for f in held]
+        assert min(n_train) >= MIN_TRAINING_TOKENS, (v, n_train)
     rows = {(r["model"], r["param"]): r for r in ev["rows"]}
     for p in EMA:
         dom = rows[("dominance", p)]["target_rmse"]
