@@ -38,6 +38,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import os
+import re
 import resource
 import shutil
 import sys
@@ -49,7 +50,15 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
-from bench_workflow import baseline_dag_s, copy_project, machine_speed_s, sh  # noqa: E402
+from bench_workflow import (  # noqa: E402
+    baseline_snakefile, copy_project, machine_speed_s, sh)
+
+
+def speed() -> tuple[float, float]:
+    """The speed loop's wall and CPU seconds, one run."""
+    c = time.process_time()
+    w = machine_speed_s()
+    return w, time.process_time() - c
 
 
 def children_cpu_s() -> float:
@@ -97,14 +106,38 @@ def generate(work: Path, cfg: str) -> tuple[float, float]:
     return dt, children_cpu_s() - c0
 
 
-def dag(work: Path, cfg: str) -> dict:
+def timed(cmd: str, cwd: Path) -> tuple[float, float, str]:
+    """Wall and CPU seconds of a command (its children's CPU time) and its output."""
+    c0 = children_cpu_s()
+    dt, log = sh(cmd, cwd)
+    return dt, children_cpu_s() - c0, log
+
+
+def dag(work: Path, cfg: str, batch: int, dry: bool = True) -> dict:
+    """The rule graph (every job built) with one job per sweep and with ``batch`` sweeps per
+    job (``sweeps_per_job``), wall and CPU; start-up and parse alone; a dry run."""
     out = {}
-    out["rulegraph"], _ = sh(f"{sys.executable} -m snakemake --rulegraph dot {cfg} -- all",
-                             work)
+    for k in (1, batch):
+        out[f"rulegraph{k}"], out[f"rulegraph{k}_cpu"], _ = timed(
+            f"{sys.executable} -m snakemake --rulegraph dot {cfg} "
+            f"--config sweeps_per_job={k} -- all", work)
+    out["rulegraph"] = out["rulegraph1"]
     out["parse"], _ = sh(f"{sys.executable} -m snakemake --list-rules {cfg}", work)
-    out["dry"], log = sh(f"{sys.executable} -m snakemake -n --cores 2 --quiet rules {cfg} -- all",
-                         work)
+    if dry:
+        out["dry"], _ = sh(f"{sys.executable} -m snakemake -n --cores 2 --quiet rules {cfg} "
+                           "-- all", work)
     return out
+
+
+def floor_dag(text: str, raw: tuple[int, int] | None = None) -> tuple[float, float]:
+    """Wall and CPU seconds of the rule graph of a workflow given as the Snakefile's text;
+    ``raw``: (speakers, sweeps) of the stand-in's raw files to write first."""
+    with tempfile.TemporaryDirectory(prefix="massy-floor-") as tmp:
+        Path(tmp, "Snakefile").write_text(text)
+        if raw:
+            standin_raw(Path(tmp), *raw)
+        dt, cpu, _ = timed(f"{sys.executable} -m snakemake --rulegraph dot --cores 1", Path(tmp))
+    return dt, cpu
 
 
 STAGES = ("ingest", "headcorrect", "lipwidth", "segments", "parameters", "targets", "qa")
@@ -148,16 +181,21 @@ def standin_snakefile(speakers: int, sweeps: int, batch: int = 1) -> str:
     return text
 
 
+def standin_raw(folder: Path, speakers: int, sweeps: int) -> None:
+    """The stand-in workflow's raw files: three a sweep."""
+    for s in range(speakers):
+        d = folder / "raw" / f"s{s}"
+        d.mkdir(parents=True)
+        for k in range(sweeps):
+            for e in (".0", ".1", ".TextGrid"):
+                (d / f"w{k:05d}{e}").touch()
+
+
 def run_standin(speakers: int, sweeps: int, batch: int) -> dict:
     with tempfile.TemporaryDirectory(prefix="massy-standin-") as tmp:
         tmp = Path(tmp)
         (tmp / "Snakefile").write_text(standin_snakefile(speakers, sweeps, batch))
-        for s in range(speakers):
-            d = tmp / "raw" / f"s{s}"
-            d.mkdir(parents=True)
-            for k in range(sweeps):
-                for e in (".0", ".1", ".TextGrid"):
-                    (d / f"w{k:05d}{e}").touch()
+        standin_raw(tmp, speakers, sweeps)
         c0 = children_cpu_s()
         dt, _ = sh(f"{sys.executable} -m snakemake --cores 2 --quiet rules", tmp)
         cpu = children_cpu_s() - c0
@@ -173,6 +211,121 @@ def run_standin(speakers: int, sweeps: int, batch: int) -> dict:
         reran = sum(p.stat().st_mtime_ns != t for p, t in zip(outs, before))
     return {"wall_s": dt, "cpu_s": cpu, "outputs": n_out, "rerun_wall_s": dt1,
             "rerun_cpu_s": cpu1, "rerun_sweeps": reran}
+
+
+def dry_jobs(log: str) -> list[dict]:
+    """The jobs of a dry run's output: rule, inputs, outputs, log and (with ``-p``) command."""
+    jobs = []
+    # a job's block starts with its time stamp, "[Thu Dec 17 20:58:00 2026]"
+    for block in re.split(r"\n\s*\n|\n(?=\[\w{3} \w{3} [ \d]\d [\d:]{8} \d{4}\]\n)", log):
+        m = re.search(r"^(?:local)?rule (\w+):\n", block, flags=re.M)
+        if not m:
+            continue
+        body, job = block[m.end():], {"rule": m.group(1)}
+        for key in ("input", "output", "log"):
+            f = re.search(rf"^    {key}: (.*)$", body, flags=re.M)
+            job[key] = f.group(1).split(", ") if f else []
+        c = body.find("Shell command: ")
+        job["shell"] = body[c + len("Shell command: "):].strip() if c >= 0 else ""
+        jobs.append(job)
+    return jobs
+
+
+def per_rule(jobs: list[dict]) -> dict:
+    """Jobs per rule, the batch rules (``process_sweeps_<n>``) counted together."""
+    out = {}
+    for j in jobs:
+        name = "process_sweeps_*" if j["rule"].startswith("process_sweeps_") else j["rule"]
+        out[name] = out.get(name, 0) + 1
+    return out
+
+
+def chains(jobs: list[dict]) -> int:
+    """Sweeps whose per-sweep chain these jobs run (one ``targets`` output each)."""
+    return sum(1 for j in jobs if j["rule"].startswith("process_sweep")
+               for o in j["output"] if "/targets/" in o)
+
+
+def incremental(src: Path, cfg: str, batch: int) -> dict:
+    """What one changed file of one sweep re-runs, with one job per sweep and with ``batch``
+    sweeps a job. In a scratch copy of the project whose raw folder links to ``src``'s corpus
+    (which is left as it is; the first speaker's folder is a copy, so that one of its files can
+    change): every job's outputs present, as empty files, except the first speaker's
+    consistency verdicts, reference and calibration and the chosen sweep's and its batch's
+    chains, computed for real by the jobs' own commands (their CPU is the work a re-run
+    repeats). Then the sweep's raw AG100 file, and separately its labels file, gets new
+    content: the jobs of ``snakemake -n`` per rule (rerun trigger: modification times)."""
+    out = {}
+    with tempfile.TemporaryDirectory(prefix="massy-rerun-") as tmp:
+        work = Path(tmp)
+        copy_project(work)
+        for f in cfg.split():
+            if f.endswith(".yaml") and not (work / f).exists():
+                shutil.copy2(src / f, work / f)
+        raw = work / "raw" / "demo"
+        raw.mkdir(parents=True)
+        speakers = sorted(d.name for d in (src / "raw" / "demo").iterdir() if d.is_dir())
+        spk = speakers[0]
+        for d in (src / "raw" / "demo").iterdir():
+            if d.name != spk:
+                (raw / d.name).symlink_to(d.resolve())
+        # copied with their times (a session's files must resolve inside its folder)
+        shutil.copytree((src / "raw" / "demo" / spk).resolve(), raw / spk)
+        base = f"{sys.executable} -m snakemake {cfg} --rerun-triggers mtime --config"
+        jobs = {k: dry_jobs(sh(f"{base} sweeps_per_job={k} -n -p -- all", work)[1])
+                for k in (1, batch)}
+        # the changed sweep: in the middle of the first speaker's second batch
+        batches = sorted((j for j in jobs[batch] if j["rule"].startswith("process_sweeps_")
+                          and f"/{spk}/" in j["output"][0]),
+                         key=lambda j: int(j["rule"].rsplit("_", 1)[1]))
+        job_n = batches[min(1, len(batches) - 1)]
+        ids = [re.search(r"/targets/(.+)\.h5$", o).group(1) for o in job_n["output"]
+               if "/targets/" in o]
+        sweep = ids[len(ids) // 2]
+        job_1 = next(j for j in jobs[1] if j["rule"] == "process_sweep"
+                     and any(o.endswith(f"/{spk}/targets/{sweep}.h5") for o in j["output"]))
+        raw_in = [f for f in job_1["input"] if f.startswith(f"raw/demo/{spk}/")]
+        changed = {"raw AG100 file": next(f for f in raw_in if not f.endswith(
+                       (".TextGrid", ".yaml"))),
+                   "labels file": next(f for f in raw_in if f.endswith(".TextGrid"))}
+        for j in jobs[1] + jobs[batch]:
+            for f in j["output"] + j["log"]:
+                (work / f).parent.mkdir(parents=True, exist_ok=True)
+        upstream = {r: next(j for j in jobs[1] if j["rule"] == r
+                            and f"/{spk}/" in j["output"][0])
+                    for r in ("consistency", "reference_frame", "calibrate")}
+        c0 = children_cpu_s()
+        for j in upstream.values():
+            sh(j["shell"], work)
+        out["upstream_cpu_s"] = children_cpu_s() - c0
+        out["sweep"], out["speaker"], out["batch_sweeps"] = sweep, spk, len(ids)
+        _, out["chain_cpu_s"], _ = timed(job_1["shell"], work)
+        _, out["batch_cpu_s"], _ = timed(job_n["shell"], work)
+        t0 = time.time()
+        for j in jobs[1] + jobs[batch]:
+            for f in j["output"]:
+                p = work / f
+                if p.is_relative_to(raw):
+                    continue  # the corpus's own files: never touched
+                p.touch()
+                os.utime(p, (t0, t0), follow_symlinks=False)
+        out["cases"] = {}
+        for what, f in {"nothing": None, **changed}.items():
+            path = work / f if f else None
+            if path:
+                keep = path.read_bytes(), path.stat().st_mtime
+                path.write_bytes(keep[0] + b"\n")  # new content
+                os.utime(path, (t0 + 10, t0 + 10))
+            case = out["cases"][what] = {}
+            for k in (1, batch):
+                dt, cpu, log = timed(f"{base} sweeps_per_job={k} -n -- all", work)
+                rerun = dry_jobs(log)
+                case[k] = {"wall_s": dt, "cpu_s": cpu, "jobs": len(rerun),
+                           "per_rule": per_rule(rerun), "chains": chains(rerun)}
+            if path:
+                path.write_bytes(keep[0])
+                os.utime(path, (keep[1], keep[1]))
+    return out
 
 
 def ema_stages(work: Path, speakers: int) -> dict:
@@ -223,7 +376,10 @@ def main() -> int:
                     help="with --keep: use a raw corpus written there by an earlier run")
     ap.add_argument("--run-jobs", action="store_true",
                     help="also run the stand-in workflow for Snakemake's cost per job")
-    ap.add_argument("--batch", type=int, default=10, help="sweeps per job, stand-in batched")
+    ap.add_argument("--batch", type=int, default=10,
+                    help="sweeps per job of the batched DAG (config sweeps_per_job)")
+    ap.add_argument("--no-rerun", action="store_true",
+                    help="skip the incremental-rerun measurement (small size)")
     args = ap.parse_args()
     if args.reuse and not args.keep:
         ap.error("--reuse needs --keep DIR")
@@ -250,14 +406,46 @@ def main() -> int:
             stamp.write_text(corpus_key(work, cfg))
             print(f"[{n} sweeps] raw corpus written: {r['gen_wall']:.1f} s wall, "
                   f"{r['gen_cpu']:.1f} s CPU", flush=True)
-        r["speed_dag"] = sp = machine_speed_s()
-        r.update(dag(work, cfg))
-        r["floor"] = baseline_dag_s(args.speakers, m + 2, chain=1)
-        print(f"[{n} sweeps] speed loop {sp:.2f} s; DAG (--rulegraph) {r['rulegraph']:.1f} s "
-              f"({at_usual_pace(r['rulegraph'], sp):.1f} s at the usual pace; parse "
-              f"{r['parse']:.1f} s, dry run {r['dry']:.1f} s); trivial workflow of the same "
-              f"job count {r['floor']:.1f} s: ratio {r['rulegraph'] / r['floor']:.2f}",
-              flush=True)
+        r["speed_dag"], r["speed_dag_cpu"] = sp, spc = speed()
+        r.update(dag(work, cfg, args.batch))
+        n_batches = -(-(m + 2) // args.batch)  # batches a speaker
+        r["floor"], r["floor_cpu"] = floor_dag(baseline_snakefile(args.speakers, m + 2, 1))
+        r[f"floor{args.batch}"], r[f"floor{args.batch}_cpu"] = floor_dag(
+            baseline_snakefile(args.speakers, n_batches, 1))
+        for k in (1, args.batch):
+            r[f"shape{k}"], r[f"shape{k}_cpu"] = floor_dag(
+                standin_snakefile(args.speakers, m + 2, k), raw=(args.speakers, m + 2))
+        print(f"[{n} sweeps] speed loop {sp:.2f} s wall, {spc:.2f} s CPU; parse "
+              f"{r['parse']:.1f} s, dry run {r['dry']:.1f} s", flush=True)
+        for k, fl in ((1, "floor"), (args.batch, f"floor{args.batch}")):
+            w, c = r[f"rulegraph{k}"], r[f"rulegraph{k}_cpu"]
+            jobs = args.speakers * ((m + 2) if k == 1 else n_batches)
+            print(f"[{n} sweeps]   {k:>3} sweep(s) a job: DAG (--rulegraph) {w:.1f} s wall "
+                  f"({at_usual_pace(w, sp):.1f} s at the usual pace), {c:.1f} s CPU "
+                  f"({at_usual_pace(c, spc):.1f} s); trivial workflow of the same job count "
+                  f"({jobs} + {args.speakers}) {r[fl]:.1f} s wall, {r[fl + '_cpu']:.1f} s CPU: "
+                  f"ours/floor {w / r[fl]:.2f} wall, {c / r[fl + '_cpu']:.2f} CPU; stand-in of "
+                  f"the same jobs and files {r[f'shape{k}']:.1f} s wall, "
+                  f"{r[f'shape{k}_cpu']:.1f} s CPU: ratio {w / r[f'shape{k}']:.2f} wall, "
+                  f"{c / r[f'shape{k}_cpu']:.2f} CPU", flush=True)
+        k = args.batch
+        print(f"[{n} sweeps]   batches of {k} / one job per sweep: DAG "
+              f"{r[f'rulegraph{k}'] / r['rulegraph1']:.2f} wall, "
+              f"{r[f'rulegraph{k}_cpu'] / r['rulegraph1_cpu']:.2f} CPU", flush=True)
+        if m == args.small and not args.no_rerun:
+            r["rerun"] = inc = incremental(work, cfg, args.batch)
+            print(f"[{n} sweeps] incremental rerun (speaker {inc['speaker']}, sweep "
+                  f"{inc['sweep']}, its batch {inc['batch_sweeps']} sweeps): the sweep's chain "
+                  f"{inc['chain_cpu_s']:.2f} s CPU, its batch's job {inc['batch_cpu_s']:.2f} s "
+                  f"CPU ({inc['batch_cpu_s'] / inc['batch_sweeps']:.2f} s a sweep); the "
+                  f"speaker's consistency + reference + calibration {inc['upstream_cpu_s']:.1f}"
+                  f" s CPU", flush=True)
+            for what, case in inc["cases"].items():
+                for kk, c in case.items():
+                    rules = ", ".join(f"{r_} {c_}" for r_, c_ in sorted(c["per_rule"].items()))
+                    print(f"[{n} sweeps]   {what} changed, {kk:>3} sweep(s) a job: "
+                          f"{c['jobs']} jobs, {c['chains']} sweep chains ({rules}); the dry "
+                          f"run {c['wall_s']:.1f} s wall, {c['cpu_s']:.1f} s CPU", flush=True)
         r["speed_ema"] = sp = machine_speed_s(time.process_time)
         r["ema"] = ema_stages(work, args.speakers)
         e = r["ema"]
@@ -285,10 +473,17 @@ def main() -> int:
     rows = [("raw corpus (CPU)", a["gen_cpu"], b["gen_cpu"], "ms"),
             ("parse (wall)", a["parse"], b["parse"], "ms"),
             ("DAG, --rulegraph (wall)", a["rulegraph"], b["rulegraph"], "ms"),
+            ("DAG, --rulegraph (CPU)", a["rulegraph1_cpu"], b["rulegraph1_cpu"], "ms"),
+            (f"DAG, batches of {args.batch} (wall)", a[f"rulegraph{args.batch}"],
+             b[f"rulegraph{args.batch}"], "ms"),
+            (f"DAG, batches of {args.batch} (CPU)", a[f"rulegraph{args.batch}_cpu"],
+             b[f"rulegraph{args.batch}_cpu"], "ms"),
             ("DAG without parse (wall)", a["rulegraph"] - a["parse"],
              b["rulegraph"] - b["parse"], "ms"),
             ("dry run (wall)", a["dry"], b["dry"], "ms"),
             ("trivial workflow DAG (wall)", a["floor"], b["floor"], "ms"),
+            ("trivial, batched job count (wall)", a[f"floor{args.batch}"],
+             b[f"floor{args.batch}"], "ms"),
             ("ingest + head correction (CPU)", a["ema"]["cpu_s"], b["ema"]["cpu_s"], "ms")]
     print(f"  {'step':<34}{'per sweep':>12}{'per sweep':>12}{'ratio':>8}")
     for name, x, y, _ in rows:
@@ -314,6 +509,15 @@ def main() -> int:
           f"{dag_usual / 15:.2f}; against Snakemake's floor of the same job count "
           f"({b['floor']:.1f} s) {b['rulegraph'] / b['floor']:.2f}x (at {na} sweeps "
           f"{a['rulegraph'] / a['floor']:.2f}x)")
+    k = args.batch
+    w, c = b[f"rulegraph{k}"], b[f"rulegraph{k}_cpu"]
+    print(f"  DAG built at {nb} sweeps in batches of {k}: {w:.1f} s wall, "
+          f"{at_usual_pace(w, b['speed_dag']):.1f} s at the usual pace, goal 15 s, ratio "
+          f"{at_usual_pace(w, b['speed_dag']) / 15:.2f}; {c:.1f} s CPU "
+          f"({at_usual_pace(c, b['speed_dag_cpu']):.1f} s at the usual pace); against one job "
+          f"per sweep {w / b['rulegraph1']:.2f} wall, {c / b['rulegraph1_cpu']:.2f} CPU "
+          f"(at {na} sweeps {a[f'rulegraph{k}'] / a['rulegraph1']:.2f}, "
+          f"{a[f'rulegraph{k}_cpu'] / a['rulegraph1_cpu']:.2f})")
     xrt = b["ema"]["rec_s"] / b["ema"]["cpu_s"]
     xrt_usual = xrt / at_usual_pace(1.0, b["speed_ema"])
     print(f"  EMA stages at {nb} sweeps: {xrt:.0f}x real time per core with the speed loop at "

@@ -21,8 +21,9 @@ if SWEEPS_PER_JOB > 1:
         def fill(x):
             if callable(x):
                 return x(wc)
-            if hasattr(x, "apply_wildcards"):  # a file pattern
+            if getattr(x, "flags", None):  # a file pattern with flags (report()): kept
                 return x.apply_wildcards(values)
+            # a plain pattern or string: the string alone (a new IOFile per file is dear)
             return _apply_wildcards(x, values) if isinstance(x, str) else x
 
         named_in = {k: fill(v) for k, v in r.input.items()}
@@ -37,7 +38,11 @@ if SWEEPS_PER_JOB > 1:
                          input=_types.SimpleNamespace(**named_in),
                          output=_types.SimpleNamespace(**{k: str(v) for k, v in outputs.items()}),
                          params=_types.SimpleNamespace(**params), log=log, threads=1)
-        return inputs, list(outputs.values()), cmd
+        # the targets file first: Snakemake finds a requested file's producer by matching the
+        # rule's outputs in order, compiling each one's regex the first time (about 1 ms
+        # each), and the targets are the file of a sweep that most rules ask for
+        ordered = [outputs["targets"]] + [v for k, v in outputs.items() if k != "targets"]
+        return inputs, ordered, cmd
 
     for _spk in SPEAKERS:
         _ids = SWEEPS[_spk]
@@ -53,7 +58,8 @@ if SWEEPS_PER_JOB > 1:
                 input:
                     list(dict.fromkeys(f for p in _parts for f in p[0])),
                 output:
-                    [f for p in _parts for f in p[1]],
+                    # stage by stage: every sweep's targets, then the other stages (above)
+                    [p[1][i] for i in range(len(_parts[0][1])) for p in _parts],
                 params:
                     # bound now (the shell line is evaluated when the job runs, after the loop)
                     commands="\n".join(p[2] for p in _parts),
