@@ -1,7 +1,8 @@
 """Scale: N speakers x M read sentences of the virtual speaker (default 10 x 500 = 5000 sweeps).
 
     python benchmarks/bench_scale.py [--speakers 10] [--utterances 500] [--small 100]
-                                     [--keep DIR [--reuse]] [--run-jobs] [--batch 10]
+                                     [--keep DIR [--reuse]] [--batch 10] [--no-rerun]
+                                     [--run-jobs]
 
 Copies the tracked project into a folder per corpus size (``--speakers`` x ``--small`` and
 ``--speakers`` x ``--utterances`` read sentences, each speaker with its two rest trials; by
@@ -12,25 +13,30 @@ default 1 020 and 5 020 sweeps) and for each size measures:
    --reuse`` a corpus that an earlier run wrote into DIR for the same configuration is used
    as it is (the slow part on a shared machine: 28 min for 5 020 sweeps under load);
 2. the DAG build of the whole workflow with the raw files present (``snakemake --rulegraph``,
-   which builds every job; start-up and parse alone with ``--list-rules``; a dry run), and
-   Snakemake's own floor measured in the same run: a trivial workflow with one job per sweep
-   and one aggregate per speaker. Goal: <= 15 s at 5000 sweeps;
-3. the EMA stages, ingest (session reader: AG100 decode, SHA-256, protocol) and head
+   which builds every job), wall and CPU, with one job per sweep and with ``--batch`` sweeps
+   per job (config ``sweeps_per_job``, rules/batches.smk), and their ratio; start-up and
+   parse alone (``--list-rules``); a dry run. Snakemake's own floor in the same run, for each:
+   a trivial workflow of the same job count (one one-file job per sweep or per batch, one
+   aggregate per speaker), and a stand-in of the same jobs and files (``standin_snakefile``:
+   three raw inputs and seven outputs a sweep). Goal: <= 15 s at 5000 sweeps;
+3. at the small size (unless ``--no-rerun``), what one changed file of one sweep re-runs,
+   with one job per sweep and in batches (``incremental``): the jobs of ``snakemake -n`` per
+   rule, the sweep chains among them, and the CPU of the sweep's own job and of its batch's
+   job, run for real;
+4. the EMA stages, ingest (session reader: AG100 decode, SHA-256, protocol) and head
    correction, in this process on every sweep of the corpus: CPU seconds against seconds of
    recording, the multiple of real time per core (goal >= 1000x); and with each step's HDF5
    output written for one speaker's sweeps into one folder (as the workflow does);
-4. with ``--run-jobs``: Snakemake's execution cost per job, on a stand-in workflow of the same
-   shape as ``process_sweep`` (per sweep one job with three raw inputs, the reference and the
-   model as inputs and seven outputs, its command ``touch``; one aggregate per speaker), run for
-   real with ``--cores 2`` at both sizes, with one job per sweep and with ``--batch`` sweeps per
-   job. Slow on a shared machine (about 60 ms of CPU per job): off by default.
+5. with ``--run-jobs``: Snakemake's execution cost per job, on the stand-in workflow, run for
+   real with ``--cores 2`` at both sizes, with one job per sweep and with ``--batch`` sweeps
+   per job. Slow on a shared machine (about 60 ms of CPU per job): off by default.
 
 Then per step the cost per sweep at both sizes and their ratio (1.0 = linear; a step that
 grows faster than linearly shows a ratio well above 1). The machine is a shared VM whose pace
 drifts: the speed loop (``bench_workflow.machine_speed_s``, 1.2 s at the usual pace) is run
-before each size's DAG figures (its wall time, for wall figures) and EMA figures (its CPU
-time, for CPU figures) and printed beside them, with the figure scaled to the usual pace; the
-ratios to Snakemake's floor measured in the same minutes are the robust ones.
+before each size's DAG figures (its wall time for wall figures, its CPU time for CPU figures)
+and EMA figures (its CPU time) and printed beside them, with the figure scaled to the usual
+pace; the ratios to Snakemake's floor measured in the same minutes are the robust ones.
 """
 
 from __future__ import annotations
@@ -122,10 +128,11 @@ def dag(work: Path, cfg: str, batch: int, dry: bool = True) -> dict:
             f"{sys.executable} -m snakemake --rulegraph dot {cfg} "
             f"--config sweeps_per_job={k} -- all", work)
     out["rulegraph"] = out["rulegraph1"]
-    out["parse"], _ = sh(f"{sys.executable} -m snakemake --list-rules {cfg}", work)
+    out["parse"], out["parse_cpu"], _ = timed(f"{sys.executable} -m snakemake --list-rules {cfg}",
+                                              work)
     if dry:
-        out["dry"], _ = sh(f"{sys.executable} -m snakemake -n --cores 2 --quiet rules {cfg} "
-                           "-- all", work)
+        out["dry"], out["dry_cpu"], _ = timed(
+            f"{sys.executable} -m snakemake -n --cores 2 --quiet rules {cfg} -- all", work)
     return out
 
 
@@ -416,7 +423,8 @@ def main() -> int:
             r[f"shape{k}"], r[f"shape{k}_cpu"] = floor_dag(
                 standin_snakefile(args.speakers, m + 2, k), raw=(args.speakers, m + 2))
         print(f"[{n} sweeps] speed loop {sp:.2f} s wall, {spc:.2f} s CPU; parse "
-              f"{r['parse']:.1f} s, dry run {r['dry']:.1f} s", flush=True)
+              f"{r['parse']:.1f} s wall, {r['parse_cpu']:.1f} s CPU; dry run {r['dry']:.1f} s "
+              f"wall, {r['dry_cpu']:.1f} s CPU", flush=True)
         for k, fl in ((1, "floor"), (args.batch, f"floor{args.batch}")):
             w, c = r[f"rulegraph{k}"], r[f"rulegraph{k}_cpu"]
             jobs = args.speakers * ((m + 2) if k == 1 else n_batches)
@@ -472,6 +480,7 @@ def main() -> int:
           f"{a['speed_ema']:.2f} s / {b['speed_ema']:.2f} s of CPU")
     rows = [("raw corpus (CPU)", a["gen_cpu"], b["gen_cpu"], "ms"),
             ("parse (wall)", a["parse"], b["parse"], "ms"),
+            ("parse (CPU)", a["parse_cpu"], b["parse_cpu"], "ms"),
             ("DAG, --rulegraph (wall)", a["rulegraph"], b["rulegraph"], "ms"),
             ("DAG, --rulegraph (CPU)", a["rulegraph1_cpu"], b["rulegraph1_cpu"], "ms"),
             (f"DAG, batches of {args.batch} (wall)", a[f"rulegraph{args.batch}"],
@@ -481,6 +490,7 @@ def main() -> int:
             ("DAG without parse (wall)", a["rulegraph"] - a["parse"],
              b["rulegraph"] - b["parse"], "ms"),
             ("dry run (wall)", a["dry"], b["dry"], "ms"),
+            ("dry run (CPU)", a["dry_cpu"], b["dry_cpu"], "ms"),
             ("trivial workflow DAG (wall)", a["floor"], b["floor"], "ms"),
             ("trivial, batched job count (wall)", a[f"floor{args.batch}"],
              b[f"floor{args.batch}"], "ms"),
