@@ -21,7 +21,7 @@ if SWEEPS_PER_JOB > 1:
         def fill(x):
             if callable(x):
                 return x(wc)
-            if getattr(x, "flags", None):  # a file pattern with flags (report()): kept
+            if getattr(x, "flags", None):  # a file pattern with flags (ancient(), ...): kept
                 return x.apply_wildcards(values)
             # a plain pattern or string: the string alone (a new IOFile per file is dear)
             return _apply_wildcards(x, values) if isinstance(x, str) else x
