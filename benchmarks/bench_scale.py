@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import json
 import os
 import re
 import resource
@@ -253,14 +254,43 @@ def chains(jobs: list[dict]) -> int:
                for o in j["output"] if "/targets/" in o)
 
 
+def served_cpu(cmds: list[str], work: Path, sessions: list[str]) -> list[float]:
+    """CPU seconds of each command run with the fork server, as the workflow runs its jobs by
+    default (pipeline/jobserver/: the imports paid once per run): the forked steps' own CPU
+    (``$MASSY_JOB_TIMES``) plus the command's (bash, the thin client)."""
+    from pipeline.jobserver.app import TIMES_ENV
+    from pipeline.jobserver.server import start, stop
+
+    times = work / "job_times.jsonl"
+    os.environ[TIMES_ENV] = str(times)
+    proc, path = start(sessions=sessions)
+    t_end = time.monotonic() + 300  # its imports take a while on a loaded machine
+    while not os.path.exists(path) and proc.poll() is None and time.monotonic() < t_end:
+        time.sleep(0.1)
+    if not os.path.exists(path):
+        stop(proc, path)
+        raise SystemExit("the fork server did not start")
+    out = []
+    try:
+        for cmd in cmds:
+            n0 = len(times.read_text().splitlines()) if times.exists() else 0
+            _, cpu, _ = timed(cmd, work)
+            steps = [json.loads(t) for t in times.read_text().splitlines()[n0:]]
+            out.append(cpu + sum(r["cpu_s"] for r in steps))
+    finally:
+        stop(proc, path)
+        os.environ.pop(TIMES_ENV, None)
+    return out
+
+
 def incremental(src: Path, cfg: str, batch: int) -> dict:
     """What one changed file of one sweep re-runs, with one job per sweep and with ``batch``
     sweeps a job. In a scratch copy of the project whose raw folder links to ``src``'s corpus
     (which is left as it is; the first speaker's folder is a copy, so that one of its files can
     change): every job's outputs present, as empty files, except the first speaker's
     consistency verdicts, reference and calibration and the chosen sweep's and its batch's
-    chains, computed for real by the jobs' own commands (their CPU is the work a re-run
-    repeats). Then the sweep's raw AG100 file, and separately its labels file, gets new
+    chains, computed for real by the jobs' own commands, each one alone and with the fork
+    server (their CPU is the work a re-run repeats). Then the sweep's raw AG100 file, and separately its labels file, gets new
     content: the jobs of ``snakemake -n`` per rule (rerun trigger: modification times)."""
     out = {}
     with tempfile.TemporaryDirectory(prefix="massy-rerun-") as tmp:
@@ -308,6 +338,8 @@ def incremental(src: Path, cfg: str, batch: int) -> dict:
         out["sweep"], out["speaker"], out["batch_sweeps"] = sweep, spk, len(ids)
         _, out["chain_cpu_s"], _ = timed(job_1["shell"], work)
         _, out["batch_cpu_s"], _ = timed(job_n["shell"], work)
+        out["served_chain_cpu_s"], out["served_batch_cpu_s"] = served_cpu(
+            [job_1["shell"], job_n["shell"]], work, [str(raw / spk / "session.yaml")])
         t0 = time.time()
         for j in jobs[1] + jobs[batch]:
             for f in j["output"]:
@@ -445,7 +477,9 @@ def main() -> int:
             print(f"[{n} sweeps] incremental rerun (speaker {inc['speaker']}, sweep "
                   f"{inc['sweep']}, its batch {inc['batch_sweeps']} sweeps): the sweep's chain "
                   f"{inc['chain_cpu_s']:.2f} s CPU, its batch's job {inc['batch_cpu_s']:.2f} s "
-                  f"CPU ({inc['batch_cpu_s'] / inc['batch_sweeps']:.2f} s a sweep); the "
+                  f"CPU ({inc['batch_cpu_s'] / inc['batch_sweeps']:.2f} s a sweep); with the "
+                  f"fork server {inc['served_chain_cpu_s']:.2f} s and "
+                  f"{inc['served_batch_cpu_s']:.2f} s; the "
                   f"speaker's consistency + reference + calibration {inc['upstream_cpu_s']:.1f}"
                   f" s CPU", flush=True)
             for what, case in inc["cases"].items():
