@@ -22,7 +22,7 @@ default 1 020 and 5 020 sweeps) and for each size measures:
 3. at the small size (unless ``--no-rerun``), what one changed file of one sweep re-runs,
    with one job per sweep and in batches (``incremental``): the jobs of ``snakemake -n`` per
    rule, the sweep chains among them, and the CPU of the sweep's own job and of its batch's
-   job, run for real;
+   job, run for real, alone and with the fork server;
 4. the EMA stages, ingest (session reader: AG100 decode, SHA-256, protocol) and head
    correction, in this process on every sweep of the corpus: CPU seconds against seconds of
    recording, the multiple of real time per core (goal >= 1000x); and with each step's HDF5
