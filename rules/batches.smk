@@ -9,8 +9,12 @@
 if SWEEPS_PER_JOB > 1:
     import types as _types
 
+    from snakemake.io import AnnotatedString as _AnnotatedString
     from snakemake.io import apply_wildcards as _apply_wildcards
     from snakemake.utils import format as _sm_format
+
+    #: the lip-width QA plot's caption in a batch (the per-sweep one names its wildcards)
+    _BATCH_CAPTION = "../report/lipwidth_qa_batch.rst"
 
     def _render_sweep(speaker, sweep):
         """process_sweep's inputs, outputs, log and command for one sweep."""
@@ -22,7 +26,17 @@ if SWEEPS_PER_JOB > 1:
             if callable(x):
                 return x(wc)
             if getattr(x, "flags", None):  # a file pattern with flags (ancient(), ...): kept
-                return x.apply_wildcards(values)
+                # as an annotated string: a rule keeps the flags of those, not of a file
+                # object of another rule
+                f = _AnnotatedString(_apply_wildcards(str(x), values))
+                f.flags = dict(x.flags)
+                rep = f.flags.get("report")
+                if rep is not None:  # a batch has no wildcards: its own caption, and the
+                    # report's category filled here
+                    f.flags["report"] = rep._replace(caption=_BATCH_CAPTION, **{
+                        k: _apply_wildcards(getattr(rep, k), values)
+                        for k in ("category", "subcategory") if getattr(rep, k)})
+                return f
             # a plain pattern or string: the string alone (a new IOFile per file is dear)
             return _apply_wildcards(x, values) if isinstance(x, str) else x
 
@@ -31,7 +45,8 @@ if SWEEPS_PER_JOB > 1:
         for x in r.input:
             v = fill(x)
             inputs += [str(p) for p in v] if isinstance(v, (list, tuple)) else [str(v)]
-        outputs = {k: fill(v) for k, v in r.output.items()}
+        # the rule's own outputs: the proxy's (rules.x.output) have lost their flags (report())
+        outputs = {k: fill(v) for k, v in r.rule.output.items()}
         params = {k: fill(v) for k, v in r.params.items()}
         log = str(fill(r.log[0]))
         cmd = _sm_format(r.rule.shellcmd, wildcards=wc,
@@ -42,7 +57,7 @@ if SWEEPS_PER_JOB > 1:
         # rule's outputs in order, compiling each one's regex the first time (about 1 ms
         # each), and the targets are the file of a sweep that most rules ask for
         ordered = [outputs["targets"]] + [v for k, v in outputs.items() if k != "targets"]
-        return inputs, ordered, cmd
+        return inputs, ordered, cmd, log
 
     for _spk in SPEAKERS:
         _ids = SWEEPS[_spk]
@@ -64,14 +79,18 @@ if SWEEPS_PER_JOB > 1:
                     # bound now (the shell line is evaluated when the job runs, after the loop)
                     commands="\n".join(p[2] for p in _parts),
                     sweeps=" ".join(_batch),
+                    speaker=_spk,
                 conda:
                     "../envs/pipeline.yaml"
                 log:
-                    f"logs/{_spk}/batches/{_batch[0]}-{_batch[-1]}.log",
+                    # each sweep's own log too: Snakemake makes their folders (the sweeps'
+                    # commands write into them) and keeps them when the batch fails
+                    batch=f"logs/{_spk}/batches/{_batch[0]}-{_batch[-1]}.log",
+                    **{f"sweep{_i}": p[3] for _i, p in enumerate(_parts)},
                 threads: 1
                 resources:
                     mem_mb=1000,
                     runtime=10 * len(_batch),
                 shell:
                     "bash -euo pipefail -c {params.commands:q}"
-                    " && echo {params.sweeps:q} > {log:q}"
+                    " && echo {params.sweeps:q} > {log.batch:q}"

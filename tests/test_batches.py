@@ -1,4 +1,5 @@
-"""Batches of sweeps per job (config ``sweeps_per_job``, rules/batches.smk): the DAG."""
+"""Batches of sweeps per job (config ``sweeps_per_job``, rules/batches.smk): the DAG, and a
+batched run against one job per sweep."""
 
 from __future__ import annotations
 
@@ -52,3 +53,34 @@ def test_batches_replace_the_per_sweep_jobs(tmp_path):
         assert len(re.findall(rf"process-sweep .*?--sweep {re.escape(sw)} .*?--ingest "
                               rf"derived/demo/ingest/{re.escape(sw)}\.h5", four)) == 1, sw
         assert f"derived/demo/targets/{sw}.h5" in four
+
+
+@pytest.mark.slow
+def test_batched_run_gives_the_same_outputs_and_report(tmp_path):
+    """The tiny fixture run end to end in batches of 4 sweeps: every output equal in content to
+    the run with one job per sweep, each sweep's log written, and Snakemake's report listing
+    every sweep's lip-width QA plot."""
+    import os
+
+    from helpers import compare_outputs as cmp
+    from test_reproducible import run_fixture, snapshot_project
+
+    one = snapshot_project(tmp_path / "one")
+    four = tmp_path / "four"
+    shutil.copytree(one, four)
+    run_fixture(one, targets=["all"])
+    run_fixture(four, targets=["all"], extra=["--config", "sweeps_per_job=4", "--"])
+    res = cmp.compare_trees(one / "derived", four / "derived")
+    bad = {k: v["differences"] for k, v in res["files"].items() if not v["content_equal"]}
+    assert res["equal"], (bad, res["only_a"], res["only_b"])
+    sweeps = sorted(p.stem for p in (one / "derived" / "demo" / "targets").glob("*.h5"))
+    assert len(sweeps) == 9
+    assert sorted(p.stem for p in (four / "logs" / "demo" / "sweeps").glob("*.log")) == sweeps
+    p = subprocess.run([sys.executable, "-m", "snakemake", "--configfile", "fixture.yaml",
+                        "--config", "sweeps_per_job=4", "--report", "report.html", "--", "all"],
+                       cwd=four, capture_output=True, text=True,
+                       env=dict(os.environ, PYTHONHASHSEED="0"))
+    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
+    added = re.findall(r"Adding (\S+\.png)", p.stdout + p.stderr)
+    assert sorted(set(added) & {f"{s}.png" for s in sweeps}) == [f"{s}.png" for s in sweeps]
+    assert "WARNING" not in p.stdout + p.stderr
