@@ -167,8 +167,8 @@ def _band_profile(gray_f32: np.ndarray, origin, axis, normal, u_px: np.ndarray,
                   half_band_px: float, columns=None):
     """Darkness along the mouth axis: per position u (px from ``origin``), the mean of the two
     darkest samples across a band of +-half_band_px perpendicular to the axis; with
-    ``columns`` (a bool mask over ``u_px``) a tuple of that, the samples (v, u) at those
-    positions and their offsets v across the band (for :func:`_band_halves`)."""
+    ``columns`` true a tuple of that, all the samples (v, u) in the band's order and their
+    offsets v across the band (for :func:`_band_halves`)."""
     import cv2
 
     v = np.arange(-half_band_px, half_band_px + 1e-9, 0.5)
@@ -176,10 +176,11 @@ def _band_profile(gray_f32: np.ndarray, origin, axis, normal, u_px: np.ndarray,
     py = origin[1] + u_px[None, :] * axis[1] + v[:, None] * normal[1]
     samp = cv2.remap(gray_f32, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE)
-    cols = None if columns is None else samp[:, columns]  # a copy, in the band's order
-    samp.partition(1, axis=0)  # the two darkest first (in place: samp is ours)
-    prof = (samp[0] + samp[1]) / 2
-    return prof if columns is None else (prof, cols, v)
+    if columns is None:
+        samp.partition(1, axis=0)  # the two darkest first (in place: samp is ours)
+        return (samp[0] + samp[1]) / 2
+    two = np.partition(samp, 1, axis=0)[:2]  # the two darkest first; samp kept in order
+    return (two[0] + two[1]) / 2, samp, v
 
 
 def _band_halves(cols: np.ndarray, v: np.ndarray):
@@ -434,22 +435,26 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
     u_rough = width / 2.0
     # outward coordinate: 0 at the centre, positive towards the corner; the same for both
     u = np.arange(u_rough - 0.35 * width, u_rough + 0.3 * width, step)
+    n = u.size
+    # the zones are runs of u (it increases): slices [i_in:j_in] (inner), [i_out:] (beyond
+    # the corner), [:j_start] (where the search may start).
     # dark: the darkest part of the mouth near the corner (the line between closed lips,
     # or the shadow at the corner of an open smile whose middle is bright teeth); not the
     # middle of an open mouth, whose depth would make the corner move with the jaw
-    in_inner = (u > u_rough - zone * width) & (u < u_rough + 0.05 * width)
-    in_outer = u > u_rough + 0.18 * width
-    in_start = u < u_rough + 0.1 * width
+    i_in = int(u.searchsorted(u_rough - zone * width, "right"))
+    j_in = int(u.searchsorted(u_rough + 0.05 * width, "left"))
+    i_out = int(u.searchsorted(u_rough + 0.18 * width, "right"))
+    j_start = int(u.searchsorted(u_rough + 0.1 * width, "left"))
     rough = np.stack([left, right])
-    if in_inner.sum() < 3 or in_outer.sum() < 3:
+    if j_in - i_in < 3 or n - i_out < 3:
         return rough, 0.0
-    # both corners' profiles in one remap, one row each (left, right); beyond the corner
-    # also each half of the band on its own
-    prof, cols, v = _band_profile(patch, centre, axis, normal, np.concatenate([-u, u]),
-                                  half_band, columns=np.concatenate([in_outer, in_outer]))
-    prof = prof.reshape(2, u.size)
-    dark = _row_quantile(prof[:, in_inner], DARK_QUANTILE)
-    outer = np.sort(prof[:, in_outer], axis=1)
+    # both corners' profiles in one remap, one row each (left, right); the samples are kept
+    # for each half of the band beyond the corner
+    prof, samp, v = _band_profile(patch, centre, axis, normal, np.concatenate([-u, u]),
+                                  half_band, columns=True)
+    prof = prof.reshape(2, n)
+    dark = _row_quantile(prof[:, i_in:j_in], DARK_QUANTILE)
+    outer = np.sort(prof[:, i_out:], axis=1)
     skin = _sorted_quantile(outer, 0.9)
     # hair beside the corner (a moustache hanging down above it, a beard's edge below) is
     # as dark as the line between the lips: where one half of the band beyond the corner
@@ -458,6 +463,7 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
     # the halves)
     hair = dark + DEEP_LEVEL * (skin - dark)
     if (_sorted_quantile(outer, HAIR_QUANTILE) < hair).any():
+        cols = np.concatenate([samp[:, i_out:n], samp[:, n + i_out:]], axis=1)
         up, low = (np.sort(h.reshape(2, -1), axis=1) for h in _band_halves(cols, v))
         hair_up = _sorted_quantile(up, HAIR_QUANTILE) < hair
         hair_low = _sorted_quantile(low, HAIR_QUANTILE) < hair
@@ -467,28 +473,35 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
     # the corner is where the lip line's darkness rises part of the way to the skin beyond
     # it: the first such crossing outwards from the last dark sample of the mouth, sub-pixel
     level = dark + EDGE_LEVEL * contrast
-    # start at the first clearly dark sample (DEEP_LEVEL of the way from dark to skin): a
-    # sample only just below the level, followed by a brighter stretch (teeth, a highlight
-    # on the lip line), must not end the search before the corner
-    deep = (prof < (dark + DEEP_LEVEL * contrast)[:, None]) & in_start
-    below = (prof < level[:, None]) & in_start
-    first_dark = np.where(deep.any(axis=1), np.argmax(deep, axis=1),
-                          np.where(below.any(axis=1), np.argmax(below, axis=1), 0))
-    idx = np.arange(u.size)
-    above = (prof >= level[:, None]) & (idx >= first_dark[:, None])
+    deep_level = dark + DEEP_LEVEL * contrast
     out = rough.copy()
     confs = [0.0, 0.0]
     for k, sign in ((0, -1.0), (1, 1.0)):
         if contrast[k] < 6.0:
             continue
-        if not above[k].any():
+        row = prof[k]
+        # start at the first clearly dark sample (DEEP_LEVEL of the way from dark to skin):
+        # a sample only just below the level, followed by a brighter stretch (teeth, a
+        # highlight on the lip line), must not end the search before the corner
+        first_dark = 0
+        if j_start > 0:
+            head = row[:j_start]
+            deep = head < deep_level[k]
+            if deep.any():
+                first_dark = int(deep.argmax())
+            else:
+                below = head < level[k]
+                if below.any():
+                    first_dark = int(below.argmax())
+        above = row[first_dark:] >= level[k]
+        if not above.any():
             confs[k] = 0.1
             continue
-        i = int(np.argmax(above[k]))
+        i = first_dark + int(above.argmax())
         if i == 0:
             uc = float(u[0])
         else:
-            p0, p1 = prof[k, i - 1], prof[k, i]
+            p0, p1 = row[i - 1], row[i]
             frac = 0.0 if p1 == p0 else (level[k] - p0) / (p1 - p0)
             uc = float(u[i - 1] + min(max(frac, 0.0), 1.0) * (u[i] - u[i - 1]))
         out[k] = centre + sign * axis * uc
