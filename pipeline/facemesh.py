@@ -321,9 +321,14 @@ def _lip_colour_end(red, rough, info, levels=(LIP_LEVEL,)) -> np.ndarray:
     outer = u > 0.72 * width
     first = int(np.flatnonzero(inner)[-1])
     ends = np.full((len(levels), 2), np.nan)
-    for k, sign in ((0, -1.0), (1, 1.0)):
-        prof = _row_quantile(_sample(red, centre, sign * axis, normal, u, v).T, 0.9)
-        wide = _row_quantile(_sample(red, centre, sign * axis, normal, u[inner], v_wide).T, 0.9)
+    # both corners in one remap each: columns left (-u) then right (+u)
+    u_in = u[inner]
+    profs = _row_quantile(_sample(red, centre, axis, normal, np.concatenate([-u, u]), v).T,
+                          0.9).reshape(2, -1)
+    wides = _row_quantile(_sample(red, centre, axis, normal, np.concatenate([-u_in, u_in]),
+                                  v_wide).T, 0.9).reshape(2, -1)
+    for k in (0, 1):
+        prof, wide = profs[k], wides[k]
         lip, skin = _median(wide), _median(prof[outer])
         info["colour_contrast"][k] = lip - skin
         if lip - skin < MIN_LIP_CONTRAST:
@@ -366,12 +371,22 @@ def _onto_lip_line(grey, corners, rough):
     half = 2.0 + 0.02 * width
     v = np.arange(-half, half + 1e-9, 0.25)
     out = corners.copy()
+    # both corners' windows in one remap: rows (corner, v), columns u
+    steps = np.linspace(-1.0, 1.0, 5)
+    px = np.empty((2, v.size, steps.size))
+    py = np.empty_like(px)
     for k, sign in ((0, -1.0), (1, 1.0)):
         u_c = float(sign * np.dot(corners[k] - centre, axis))
         v_c = float(np.dot(corners[k] - centre, normal))
-        us = u_c - LINE_INSIDE * width + np.linspace(-1.0, 1.0, 5)
+        us = u_c - LINE_INSIDE * width + steps
         origin = centre + normal * v_c
-        prof = _sample(grey, origin, sign * axis, normal, us, v).mean(axis=1)
+        ax = sign * axis
+        px[k] = origin[0] + us[None, :] * ax[0] + v[:, None] * normal[0]
+        py[k] = origin[1] + us[None, :] * ax[1] + v[:, None] * normal[1]
+    profs = _remap(grey, px.reshape(-1, steps.size), py.reshape(-1, steps.size)) \
+        .reshape(px.shape).mean(axis=2)
+    for k in (0, 1):
+        prof = profs[k]
         i = int(np.argmin(prof))
         off = 0.0
         if 0 < i < v.size - 1:
@@ -384,10 +399,15 @@ def _onto_lip_line(grey, corners, rough):
 
 def _sample(img, origin, axis, normal, u_px, v_px):
     """Bilinear samples of ``img`` at origin + u axis + v normal: array (v, u)."""
-    import cv2
-
     px = origin[0] + u_px[None, :] * axis[0] + v_px[:, None] * normal[0]
     py = origin[1] + u_px[None, :] * axis[1] + v_px[:, None] * normal[1]
+    return _remap(img, px, py)
+
+
+def _remap(img, px, py):
+    """Bilinear samples of ``img`` at (px, py), float arrays of one shape (edges replicated)."""
+    import cv2
+
     return cv2.remap(img, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE)
 
