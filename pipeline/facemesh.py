@@ -283,7 +283,7 @@ def _refine_passes(patch, start, iterations: int):
     """The dark-line refinement from ``start`` (2, 2), re-centred up to ``iterations`` times."""
     c, conf = start.copy(), 0.0
     for _ in range(max(1, iterations)):
-        c_new, conf = _refine_once(patch, c[0], c[1])
+        c_new, conf = _refine_pair(patch, c)
         if conf <= 0.0:
             break
         done = np.abs(c_new - c).max() < 0.1
@@ -441,12 +441,20 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
     """One refinement pass of both corners on a smoothed float32 patch (patch px); the dark
     level is taken over ``zone`` x the width inside each corner, the skin level beyond it
     (from the half of the band without hair where only one half holds hair)."""
-    left = np.asarray(left_px, dtype=float)
-    right = np.asarray(right_px, dtype=float)
+    return _refine_pair(patch, np.stack([np.asarray(left_px, dtype=float),
+                                         np.asarray(right_px, dtype=float)]), zone)
+
+
+def _refine_pair(patch: np.ndarray, rough: np.ndarray,
+                 zone: float = CORNER_ZONE) -> tuple[np.ndarray, float]:
+    """:func:`_refine_once` of the corners ``rough`` (2, 2) float64, patch px."""
+    import math
+
+    left, right = rough[0], rough[1]
     d = right - left
     width = float(np.hypot(d[0], d[1]))
-    if not np.isfinite(width) or width < 6:
-        return np.stack([left, right]), 0.0
+    if not math.isfinite(width) or width < 6:
+        return rough.copy(), 0.0
     axis = d / width
     normal = np.array([-axis[1], axis[0]])
     centre = (left + right) / 2.0
@@ -465,9 +473,8 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
     j_in = int(u.searchsorted(u_rough + 0.05 * width, "left"))
     i_out = int(u.searchsorted(u_rough + 0.18 * width, "right"))
     j_start = int(u.searchsorted(u_rough + 0.1 * width, "left"))
-    rough = np.stack([left, right])
     if j_in - i_in < 3 or n - i_out < 3:
-        return rough, 0.0
+        return rough.copy(), 0.0
     # both corners' profiles in one remap, one row each (left, right); the samples are kept
     # for each half of the band beyond the corner
     prof, samp, v = _band_profile(patch, centre, axis, normal, np.concatenate([-u, u]),
@@ -503,21 +510,19 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
         # start at the first clearly dark sample (DEEP_LEVEL of the way from dark to skin):
         # a sample only just below the level, followed by a brighter stretch (teeth, a
         # highlight on the lip line), must not end the search before the corner
+        # (argmax: the first true entry, or 0 when there is none)
         first_dark = 0
         if j_start > 0:
             head = row[:j_start]
-            deep = head < deep_level[k]
-            if deep.any():
-                first_dark = int(deep.argmax())
-            else:
-                below = head < level[k]
-                if below.any():
-                    first_dark = int(below.argmax())
-        above = row[first_dark:] >= level[k]
-        if not above.any():
+            first_dark = int((head < deep_level[k]).argmax())
+            if not head[first_dark] < deep_level[k]:
+                first_dark = int((head < level[k]).argmax())
+                if not head[first_dark] < level[k]:
+                    first_dark = 0
+        i = first_dark + int((row[first_dark:] >= level[k]).argmax())
+        if not row[i] >= level[k]:
             confs[k] = 0.1
             continue
-        i = first_dark + int(above.argmax())
         if i == 0:
             uc = float(u[0])
         else:
