@@ -172,10 +172,8 @@ def _band_profile(gray_f32: np.ndarray, origin, axis, normal, u_px: np.ndarray,
     import cv2
 
     v = np.arange(-half_band_px, half_band_px + 1e-9, 0.5)
-    px = origin[0] + u_px[None, :] * axis[0] + v[:, None] * normal[0]
-    py = origin[1] + u_px[None, :] * axis[1] + v[:, None] * normal[1]
-    samp = cv2.remap(gray_f32, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR,
-                     borderMode=cv2.BORDER_REPLICATE)
+    pxy = _grid(origin, axis, normal, u_px, v)
+    samp = cv2.remap(gray_f32, pxy[0], pxy[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     if columns is None:
         samp.partition(1, axis=0)  # the two darkest first (in place: samp is ours)
         return (samp[0] + samp[1]) / 2
@@ -399,16 +397,25 @@ def _onto_lip_line(grey, corners, rough):
 
 def _sample(img, origin, axis, normal, u_px, v_px):
     """Bilinear samples of ``img`` at origin + u axis + v normal: array (v, u)."""
-    px = origin[0] + u_px[None, :] * axis[0] + v_px[:, None] * normal[0]
-    py = origin[1] + u_px[None, :] * axis[1] + v_px[:, None] * normal[1]
-    return _remap(img, px, py)
+    pxy = _grid(origin, axis, normal, u_px, v_px)
+    return _remap(img, pxy[0], pxy[1])
+
+
+def _grid(origin, axis, normal, u_px, v_px) -> np.ndarray:
+    """The points origin + u axis + v normal as float32 (x or y, v, u): both coordinates in
+    one array expression (computed in float64, then rounded)."""
+    o = np.asarray(origin, dtype=float)[:, None, None]
+    a = np.asarray(axis, dtype=float)[:, None, None]
+    nrm = np.asarray(normal, dtype=float)[:, None, None]
+    return (o + u_px[None, None, :] * a + v_px[None, :, None] * nrm).astype(np.float32)
 
 
 def _remap(img, px, py):
     """Bilinear samples of ``img`` at (px, py), float arrays of one shape (edges replicated)."""
     import cv2
 
-    return cv2.remap(img, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR,
+    return cv2.remap(img, px.astype(np.float32, copy=False), py.astype(np.float32, copy=False),
+                     cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE)
 
 
