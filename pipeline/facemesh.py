@@ -174,11 +174,13 @@ def _band_profile(gray_f32: np.ndarray, origin, axis, normal, u_px: np.ndarray,
     v = np.arange(-half_band_px, half_band_px + 1e-9, 0.5)
     pxy = _grid(origin, axis, normal, u_px, v)
     samp = cv2.remap(gray_f32, pxy[0], pxy[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    if columns is None:
-        samp.partition(1, axis=0)  # the two darkest first (in place: samp is ours)
-        return (samp[0] + samp[1]) / 2
-    two = np.partition(samp, 1, axis=0)[:2]  # the two darkest first; samp kept in order
-    return (two[0] + two[1]) / 2, samp, v
+    # the two darkest per column: the least, then the least of the rest (one occurrence of
+    # the least taken out), cheaper than a partition across the band
+    darkest = samp.min(axis=0)
+    rest = samp if columns is None else samp.copy()  # samp is ours; kept when returned
+    rest[samp.argmin(axis=0), np.arange(samp.shape[1])] = np.inf
+    prof = (darkest + rest.min(axis=0)) / 2
+    return prof if columns is None else (prof, samp, v)
 
 
 def _band_halves(cols: np.ndarray, v: np.ndarray):
