@@ -230,8 +230,12 @@ def refine_corners(image: np.ndarray, left_px, right_px, iterations: int = 3,
     patch = image[lo[1]:hi[1], lo[0]:hi[0]]
     red = None
     if patch.ndim == 3:
-        red = cv2.cvtColor(patch, cv2.COLOR_BGR2LAB)[..., 1].astype(np.float32)
-        red = cv2.GaussianBlur(red, (0, 0), 0.8)
+        # a* only where _lip_colour_end samples it (the rest of the patch is never read)
+        y0, y1, x0, x1 = _lip_colour_window(rough - lo, patch.shape)
+        red = np.zeros(patch.shape[:2], np.float32)
+        red[y0:y1, x0:x1] = cv2.GaussianBlur(
+            cv2.cvtColor(patch[y0:y1, x0:x1], cv2.COLOR_BGR2LAB)[..., 1].astype(np.float32),
+            (0, 0), 0.8)
         patch = cv2.cvtColor(patch, cv2.COLOR_BGR2GRAY)
     patch = cv2.GaussianBlur(patch.astype(np.float32), (0, 0), 0.8)
     rough_p = rough - lo
@@ -301,6 +305,19 @@ def _mouth_frame(rough):
     return (rough[0] + rough[1]) / 2.0, axis, np.array([-axis[1], axis[0]]), width
 
 
+def _lip_colour_window(rough, shape) -> tuple[int, int, int, int]:
+    """Rows y0:y1 and columns x0:x1 of a patch of ``shape`` that hold every point
+    :func:`_lip_colour_end` samples for the corners ``rough`` (patch px), with a margin of
+    6 px: a bilinear sample's 2 x 2 pixels and the 7-tap kernel of the smoothing with
+    sigma 0.8 px around them (smoothed over this window, those pixels get the same values
+    as over the whole patch)."""
+    centre, axis, normal, width = _mouth_frame(rough)
+    extent = 0.9 * width * np.abs(axis) + max(3.0, 0.25 * width) * np.abs(normal) + 6.0
+    x0, y0 = np.floor(centre - extent).astype(int).clip(0)
+    x1, y1 = np.ceil(centre + extent).astype(int) + 1
+    return int(y0), int(min(y1, shape[0])), int(x0), int(min(x1, shape[1]))
+
+
 def _lip_colour_end(red, rough, info, levels=(LIP_LEVEL,)) -> np.ndarray:
     """Where the lip colour ends along the rough mouth axis: px from the centre per corner
     (NaN where lips and skin are alike in colour).
@@ -362,6 +379,10 @@ def _bound_by_lip_colour(corners, rough, u_red, info):
     return out
 
 
+#: positions along the axis (px) around the point where a corner's height is taken
+_LINE_STEPS = np.linspace(-1.0, 1.0, 5)
+
+
 def _onto_lip_line(grey, corners, rough):
     """Put each corner's height on the lip line: the darkest point across the mouth (sub-pixel,
     parabola) just inside the corner. The mesh's corners sit 1-2 px off the line on the GRID
@@ -372,7 +393,7 @@ def _onto_lip_line(grey, corners, rough):
     v = np.arange(-half, half + 1e-9, 0.25)
     out = corners.copy()
     # both corners' windows in one remap: rows (corner, v), columns u
-    steps = np.linspace(-1.0, 1.0, 5)
+    steps = _LINE_STEPS
     px = np.empty((2, v.size, steps.size))
     py = np.empty_like(px)
     for k, sign in ((0, -1.0), (1, 1.0)):
