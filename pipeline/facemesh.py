@@ -167,19 +167,20 @@ def _band_profile(gray_f32: np.ndarray, origin, axis, normal, u_px: np.ndarray,
                   half_band_px: float, columns=None):
     """Darkness along the mouth axis: per position u (px from ``origin``), the mean of the two
     darkest samples across a band of +-half_band_px perpendicular to the axis; with
-    ``columns`` (a bool mask over ``u_px``) a tuple of that, the samples (v, u) at those
-    positions and their offsets v across the band (for :func:`_band_halves`)."""
+    ``columns`` true a tuple of that, all the samples (v, u) in the band's order and their
+    offsets v across the band (for :func:`_band_halves`)."""
     import cv2
 
     v = np.arange(-half_band_px, half_band_px + 1e-9, 0.5)
-    px = origin[0] + u_px[None, :] * axis[0] + v[:, None] * normal[0]
-    py = origin[1] + u_px[None, :] * axis[1] + v[:, None] * normal[1]
-    samp = cv2.remap(gray_f32, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR,
-                     borderMode=cv2.BORDER_REPLICATE)
-    cols = None if columns is None else samp[:, columns]  # a copy, in the band's order
-    samp.partition(1, axis=0)  # the two darkest first (in place: samp is ours)
-    prof = (samp[0] + samp[1]) / 2
-    return prof if columns is None else (prof, cols, v)
+    pxy = _grid(origin, axis, normal, u_px, v)
+    samp = cv2.remap(gray_f32, pxy[0], pxy[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    # the two darkest per column: the least, then the least of the rest (one occurrence of
+    # the least taken out), cheaper than a partition across the band
+    darkest = samp.min(axis=0)
+    rest = samp if columns is None else samp.copy()  # samp is ours; kept when returned
+    rest[samp.argmin(axis=0), np.arange(samp.shape[1])] = np.inf
+    prof = (darkest + rest.min(axis=0)) / 2
+    return prof if columns is None else (prof, samp, v)
 
 
 def _band_halves(cols: np.ndarray, v: np.ndarray):
@@ -229,8 +230,12 @@ def refine_corners(image: np.ndarray, left_px, right_px, iterations: int = 3,
     patch = image[lo[1]:hi[1], lo[0]:hi[0]]
     red = None
     if patch.ndim == 3:
-        red = cv2.cvtColor(patch, cv2.COLOR_BGR2LAB)[..., 1].astype(np.float32)
-        red = cv2.GaussianBlur(red, (0, 0), 0.8)
+        # a* only where _lip_colour_end samples it (the rest of the patch is never read)
+        y0, y1, x0, x1 = _lip_colour_window(rough - lo, patch.shape)
+        red = np.zeros(patch.shape[:2], np.float32)
+        red[y0:y1, x0:x1] = cv2.GaussianBlur(
+            cv2.cvtColor(patch[y0:y1, x0:x1], cv2.COLOR_BGR2LAB)[..., 1].astype(np.float32),
+            (0, 0), 0.8)
         patch = cv2.cvtColor(patch, cv2.COLOR_BGR2GRAY)
     patch = cv2.GaussianBlur(patch.astype(np.float32), (0, 0), 0.8)
     rough_p = rough - lo
@@ -282,7 +287,7 @@ def _refine_passes(patch, start, iterations: int):
     """The dark-line refinement from ``start`` (2, 2), re-centred up to ``iterations`` times."""
     c, conf = start.copy(), 0.0
     for _ in range(max(1, iterations)):
-        c_new, conf = _refine_once(patch, c[0], c[1])
+        c_new, conf = _refine_pair(patch, c)
         if conf <= 0.0:
             break
         done = np.abs(c_new - c).max() < 0.1
@@ -298,6 +303,19 @@ def _mouth_frame(rough):
     width = float(np.hypot(d[0], d[1]))
     axis = d / width
     return (rough[0] + rough[1]) / 2.0, axis, np.array([-axis[1], axis[0]]), width
+
+
+def _lip_colour_window(rough, shape) -> tuple[int, int, int, int]:
+    """Rows y0:y1 and columns x0:x1 of a patch of ``shape`` that hold every point
+    :func:`_lip_colour_end` samples for the corners ``rough`` (patch px), with a margin of
+    6 px: a bilinear sample's 2 x 2 pixels and the 7-tap kernel of the smoothing with
+    sigma 0.8 px around them (smoothed over this window, those pixels get the same values
+    as over the whole patch)."""
+    centre, axis, normal, width = _mouth_frame(rough)
+    extent = 0.9 * width * np.abs(axis) + max(3.0, 0.25 * width) * np.abs(normal) + 6.0
+    x0, y0 = np.floor(centre - extent).astype(int).clip(0)
+    x1, y1 = np.ceil(centre + extent).astype(int) + 1
+    return int(y0), int(min(y1, shape[0])), int(x0), int(min(x1, shape[1]))
 
 
 def _lip_colour_end(red, rough, info, levels=(LIP_LEVEL,)) -> np.ndarray:
@@ -320,9 +338,14 @@ def _lip_colour_end(red, rough, info, levels=(LIP_LEVEL,)) -> np.ndarray:
     outer = u > 0.72 * width
     first = int(np.flatnonzero(inner)[-1])
     ends = np.full((len(levels), 2), np.nan)
-    for k, sign in ((0, -1.0), (1, 1.0)):
-        prof = _row_quantile(_sample(red, centre, sign * axis, normal, u, v).T, 0.9)
-        wide = _row_quantile(_sample(red, centre, sign * axis, normal, u[inner], v_wide).T, 0.9)
+    # both corners in one remap each: columns left (-u) then right (+u)
+    u_in = u[inner]
+    profs = _row_quantile(_sample(red, centre, axis, normal, np.concatenate([-u, u]), v).T,
+                          0.9).reshape(2, -1)
+    wides = _row_quantile(_sample(red, centre, axis, normal, np.concatenate([-u_in, u_in]),
+                                  v_wide).T, 0.9).reshape(2, -1)
+    for k in (0, 1):
+        prof, wide = profs[k], wides[k]
         lip, skin = _median(wide), _median(prof[outer])
         info["colour_contrast"][k] = lip - skin
         if lip - skin < MIN_LIP_CONTRAST:
@@ -356,6 +379,10 @@ def _bound_by_lip_colour(corners, rough, u_red, info):
     return out
 
 
+#: positions along the axis (px) around the point where a corner's height is taken
+_LINE_STEPS = np.linspace(-1.0, 1.0, 5)
+
+
 def _onto_lip_line(grey, corners, rough):
     """Put each corner's height on the lip line: the darkest point across the mouth (sub-pixel,
     parabola) just inside the corner. The mesh's corners sit 1-2 px off the line on the GRID
@@ -365,12 +392,22 @@ def _onto_lip_line(grey, corners, rough):
     half = 2.0 + 0.02 * width
     v = np.arange(-half, half + 1e-9, 0.25)
     out = corners.copy()
+    # both corners' windows in one remap: rows (corner, v), columns u
+    steps = _LINE_STEPS
+    px = np.empty((2, v.size, steps.size))
+    py = np.empty_like(px)
     for k, sign in ((0, -1.0), (1, 1.0)):
         u_c = float(sign * np.dot(corners[k] - centre, axis))
         v_c = float(np.dot(corners[k] - centre, normal))
-        us = u_c - LINE_INSIDE * width + np.linspace(-1.0, 1.0, 5)
+        us = u_c - LINE_INSIDE * width + steps
         origin = centre + normal * v_c
-        prof = _sample(grey, origin, sign * axis, normal, us, v).mean(axis=1)
+        ax = sign * axis
+        px[k] = origin[0] + us[None, :] * ax[0] + v[:, None] * normal[0]
+        py[k] = origin[1] + us[None, :] * ax[1] + v[:, None] * normal[1]
+    profs = _remap(grey, px.reshape(-1, steps.size), py.reshape(-1, steps.size)) \
+        .reshape(px.shape).mean(axis=2)
+    for k in (0, 1):
+        prof = profs[k]
         i = int(np.argmin(prof))
         off = 0.0
         if 0 < i < v.size - 1:
@@ -383,11 +420,25 @@ def _onto_lip_line(grey, corners, rough):
 
 def _sample(img, origin, axis, normal, u_px, v_px):
     """Bilinear samples of ``img`` at origin + u axis + v normal: array (v, u)."""
+    pxy = _grid(origin, axis, normal, u_px, v_px)
+    return _remap(img, pxy[0], pxy[1])
+
+
+def _grid(origin, axis, normal, u_px, v_px) -> np.ndarray:
+    """The points origin + u axis + v normal as float32 (x or y, v, u): both coordinates in
+    one array expression (computed in float64, then rounded)."""
+    o = np.asarray(origin, dtype=float)[:, None, None]
+    a = np.asarray(axis, dtype=float)[:, None, None]
+    nrm = np.asarray(normal, dtype=float)[:, None, None]
+    return (o + u_px[None, None, :] * a + v_px[None, :, None] * nrm).astype(np.float32)
+
+
+def _remap(img, px, py):
+    """Bilinear samples of ``img`` at (px, py), float arrays of one shape (edges replicated)."""
     import cv2
 
-    px = origin[0] + u_px[None, :] * axis[0] + v_px[:, None] * normal[0]
-    py = origin[1] + u_px[None, :] * axis[1] + v_px[:, None] * normal[1]
-    return cv2.remap(img, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR,
+    return cv2.remap(img, px.astype(np.float32, copy=False), py.astype(np.float32, copy=False),
+                     cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE)
 
 
@@ -420,12 +471,20 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
     """One refinement pass of both corners on a smoothed float32 patch (patch px); the dark
     level is taken over ``zone`` x the width inside each corner, the skin level beyond it
     (from the half of the band without hair where only one half holds hair)."""
-    left = np.asarray(left_px, dtype=float)
-    right = np.asarray(right_px, dtype=float)
+    return _refine_pair(patch, np.stack([np.asarray(left_px, dtype=float),
+                                         np.asarray(right_px, dtype=float)]), zone)
+
+
+def _refine_pair(patch: np.ndarray, rough: np.ndarray,
+                 zone: float = CORNER_ZONE) -> tuple[np.ndarray, float]:
+    """:func:`_refine_once` of the corners ``rough`` (2, 2) float64, patch px."""
+    import math
+
+    left, right = rough[0], rough[1]
     d = right - left
     width = float(np.hypot(d[0], d[1]))
-    if not np.isfinite(width) or width < 6:
-        return np.stack([left, right]), 0.0
+    if not math.isfinite(width) or width < 6:
+        return rough.copy(), 0.0
     axis = d / width
     normal = np.array([-axis[1], axis[0]])
     centre = (left + right) / 2.0
@@ -434,22 +493,25 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
     u_rough = width / 2.0
     # outward coordinate: 0 at the centre, positive towards the corner; the same for both
     u = np.arange(u_rough - 0.35 * width, u_rough + 0.3 * width, step)
+    n = u.size
+    # the zones are runs of u (it increases): slices [i_in:j_in] (inner), [i_out:] (beyond
+    # the corner), [:j_start] (where the search may start).
     # dark: the darkest part of the mouth near the corner (the line between closed lips,
     # or the shadow at the corner of an open smile whose middle is bright teeth); not the
     # middle of an open mouth, whose depth would make the corner move with the jaw
-    in_inner = (u > u_rough - zone * width) & (u < u_rough + 0.05 * width)
-    in_outer = u > u_rough + 0.18 * width
-    in_start = u < u_rough + 0.1 * width
-    rough = np.stack([left, right])
-    if in_inner.sum() < 3 or in_outer.sum() < 3:
-        return rough, 0.0
-    # both corners' profiles in one remap, one row each (left, right); beyond the corner
-    # also each half of the band on its own
-    prof, cols, v = _band_profile(patch, centre, axis, normal, np.concatenate([-u, u]),
-                                  half_band, columns=np.concatenate([in_outer, in_outer]))
-    prof = prof.reshape(2, u.size)
-    dark = _row_quantile(prof[:, in_inner], DARK_QUANTILE)
-    outer = np.sort(prof[:, in_outer], axis=1)
+    i_in = int(u.searchsorted(u_rough - zone * width, "right"))
+    j_in = int(u.searchsorted(u_rough + 0.05 * width, "left"))
+    i_out = int(u.searchsorted(u_rough + 0.18 * width, "right"))
+    j_start = int(u.searchsorted(u_rough + 0.1 * width, "left"))
+    if j_in - i_in < 3 or n - i_out < 3:
+        return rough.copy(), 0.0
+    # both corners' profiles in one remap, one row each (left, right); the samples are kept
+    # for each half of the band beyond the corner
+    prof, samp, v = _band_profile(patch, centre, axis, normal, np.concatenate([-u, u]),
+                                  half_band, columns=True)
+    prof = prof.reshape(2, n)
+    dark = _row_quantile(prof[:, i_in:j_in], DARK_QUANTILE)
+    outer = np.sort(prof[:, i_out:], axis=1)
     skin = _sorted_quantile(outer, 0.9)
     # hair beside the corner (a moustache hanging down above it, a beard's edge below) is
     # as dark as the line between the lips: where one half of the band beyond the corner
@@ -458,6 +520,7 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
     # the halves)
     hair = dark + DEEP_LEVEL * (skin - dark)
     if (_sorted_quantile(outer, HAIR_QUANTILE) < hair).any():
+        cols = np.concatenate([samp[:, i_out:n], samp[:, n + i_out:]], axis=1)
         up, low = (np.sort(h.reshape(2, -1), axis=1) for h in _band_halves(cols, v))
         hair_up = _sorted_quantile(up, HAIR_QUANTILE) < hair
         hair_low = _sorted_quantile(low, HAIR_QUANTILE) < hair
@@ -467,28 +530,33 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
     # the corner is where the lip line's darkness rises part of the way to the skin beyond
     # it: the first such crossing outwards from the last dark sample of the mouth, sub-pixel
     level = dark + EDGE_LEVEL * contrast
-    # start at the first clearly dark sample (DEEP_LEVEL of the way from dark to skin): a
-    # sample only just below the level, followed by a brighter stretch (teeth, a highlight
-    # on the lip line), must not end the search before the corner
-    deep = (prof < (dark + DEEP_LEVEL * contrast)[:, None]) & in_start
-    below = (prof < level[:, None]) & in_start
-    first_dark = np.where(deep.any(axis=1), np.argmax(deep, axis=1),
-                          np.where(below.any(axis=1), np.argmax(below, axis=1), 0))
-    idx = np.arange(u.size)
-    above = (prof >= level[:, None]) & (idx >= first_dark[:, None])
+    deep_level = dark + DEEP_LEVEL * contrast
     out = rough.copy()
     confs = [0.0, 0.0]
     for k, sign in ((0, -1.0), (1, 1.0)):
         if contrast[k] < 6.0:
             continue
-        if not above[k].any():
+        row = prof[k]
+        # start at the first clearly dark sample (DEEP_LEVEL of the way from dark to skin):
+        # a sample only just below the level, followed by a brighter stretch (teeth, a
+        # highlight on the lip line), must not end the search before the corner
+        # (argmax: the first true entry, or 0 when there is none)
+        first_dark = 0
+        if j_start > 0:
+            head = row[:j_start]
+            first_dark = int((head < deep_level[k]).argmax())
+            if not head[first_dark] < deep_level[k]:
+                first_dark = int((head < level[k]).argmax())
+                if not head[first_dark] < level[k]:
+                    first_dark = 0
+        i = first_dark + int((row[first_dark:] >= level[k]).argmax())
+        if not row[i] >= level[k]:
             confs[k] = 0.1
             continue
-        i = int(np.argmax(above[k]))
         if i == 0:
             uc = float(u[0])
         else:
-            p0, p1 = prof[k, i - 1], prof[k, i]
+            p0, p1 = row[i - 1], row[i]
             frac = 0.0 if p1 == p0 else (level[k] - p0) / (p1 - p0)
             uc = float(u[i - 1] + min(max(frac, 0.0), 1.0) * (u[i] - u[i - 1]))
         out[k] = centre + sign * axis * uc
