@@ -46,6 +46,7 @@ RED_MARGIN = 0.0                             # of the width: how far past the re
 BEYOND_RED = 0.05                            # of the width: a line end this far past it is doubtful
 MIN_LIP_CONTRAST = 4.0                       # a* units; below, colour does not bound a corner
 LINE_INSIDE = 0.04                           # of the width: where a corner's height is taken
+LINE_SIDE_PX = 2.0                           # the lip line is darker than both sides this far
 SETTLE_PASSES = 4                            # mesh passes on a fresh face box, at most
 SETTLE_PX = 0.5                              # settled: the crop moves less than this
 ROI_SCALE = 1.5                              # crop side / landmark extent, as MediaPipe does
@@ -384,13 +385,16 @@ _LINE_STEPS = np.linspace(-1.0, 1.0, 5)
 
 
 def _onto_lip_line(grey, corners, rough):
-    """Put each corner's height on the lip line: the darkest point across the mouth (sub-pixel,
-    parabola) just inside the corner. The mesh's corners sit 1-2 px off the line on the GRID
-    clips, and the corner search only moves along the axis through them."""
+    """Put each corner's height on the lip line: the point across the mouth just inside the
+    corner that is most darker than the samples ``LINE_SIDE_PX`` above and below it (sub-pixel,
+    parabola): a line, not the edge of a dark region (a moustache touching the lips is darker
+    than the line but has no brighter side above it). The mesh's corners sit 1-2 px off the
+    line on the GRID clips, and the corner search only moves along the axis through them."""
     centre, axis, normal, width = _mouth_frame(rough)
     # a narrow search: a moustache or a shadow a few px above or below must not win
     half = 2.0 + 0.02 * width
-    v = np.arange(-half, half + 1e-9, 0.25)
+    side = int(round(LINE_SIDE_PX / 0.25))
+    v = np.arange(-half - LINE_SIDE_PX, half + LINE_SIDE_PX + 1e-9, 0.25)
     out = corners.copy()
     # both corners' windows in one remap: rows (corner, v), columns u
     steps = _LINE_STEPS
@@ -408,13 +412,15 @@ def _onto_lip_line(grey, corners, rough):
         .reshape(px.shape).mean(axis=2)
     for k in (0, 1):
         prof = profs[k]
-        i = int(np.argmin(prof))
+        # how much darker each row within +-half is than the darker of its two sides
+        depth = np.minimum(prof[:-2 * side], prof[2 * side:]) - prof[side:-side]
+        i = int(np.argmax(depth))
         off = 0.0
-        if 0 < i < v.size - 1:
-            den = prof[i - 1] - 2 * prof[i] + prof[i + 1]
-            if den > 0:
-                off = 0.5 * (prof[i - 1] - prof[i + 1]) / den * (v[1] - v[0])
-        out[k] = corners[k] + normal * (v[i] + off)
+        if 0 < i < depth.size - 1:
+            den = depth[i - 1] - 2 * depth[i] + depth[i + 1]
+            if den < 0:
+                off = 0.5 * (depth[i - 1] - depth[i + 1]) / den * (v[1] - v[0])
+        out[k] = corners[k] + normal * (v[side + i] + off)
     return out
 
 
@@ -526,6 +532,11 @@ def _refine_pair(patch: np.ndarray, rough: np.ndarray,
         hair_low = _sorted_quantile(low, HAIR_QUANTILE) < hair
         skin = np.where(hair_up & ~hair_low, _sorted_quantile(low, 0.9),
                         np.where(hair_low & ~hair_up, _sorted_quantile(up, 0.9), skin))
+    # the skin just past the corner: where the profile beyond it falls again (hair or a
+    # shadow farther out, a moustache hanging down beside a narrowed mouth), the zone from
+    # 18 % of the width out holds no skin and the line's end would be found inside the corner
+    i_c = int(u.searchsorted(u_rough, "left"))
+    skin = np.maximum(skin, _row_quantile(prof[:, i_c:], 0.9))
     contrast = skin - dark
     # the corner is where the lip line's darkness rises part of the way to the skin beyond
     # it: the first such crossing outwards from the last dark sample of the mouth, sub-pixel
