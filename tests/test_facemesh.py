@@ -62,6 +62,8 @@ CLIPS = ["bbaf2n", "brbk7n", "lbax4n", "lbbc2a", "lrwp9a", "lwbsza"]
 #: docs/LIPWIDTH.md
 JITTER_NOT_MET = set()
 STRETCH_NOT_MET = {"bbaf2n", "lbbc2a", "lwbsza"}
+#: ... and where the single-frame stretch goal is not met (lbbc2a meets it, at -1.97 % at 1.1)
+SINGLE_STRETCH_NOT_MET = {"bbaf2n", "lwbsza"}
 
 
 def _known(clips, not_met):
@@ -94,7 +96,7 @@ def _width(frame, net):
 
 
 @pytest.mark.real
-@pytest.mark.parametrize("clip", _known(CLIPS, STRETCH_NOT_MET))
+@pytest.mark.parametrize("clip", _known(CLIPS, SINGLE_STRETCH_NOT_MET))
 def test_stretched_mouth_measured_within_2_percent(net, clip):
     frame = _frames(GRID / f"{clip}.mpg")[0]
     w0, c0 = _width(frame, net)
