@@ -532,6 +532,17 @@ def _refine_pair(patch: np.ndarray, rough: np.ndarray,
         hair_low = _sorted_quantile(low, HAIR_QUANTILE) < hair
         skin = np.where(hair_up & ~hair_low, _sorted_quantile(low, 0.9),
                         np.where(hair_low & ~hair_up, _sorted_quantile(up, 0.9), skin))
+        one_side = hair_up != hair_low
+        if one_side.any():
+            # and the line is followed in that half and along the axis: the darkest samples
+            # across the whole band run on along the hair's edge past the corner
+            prof = prof.copy()
+            for k in np.flatnonzero(one_side):
+                rows = slice(int(np.searchsorted(v, -0.5, "right")), None) if hair_up[k] \
+                    else slice(0, int(np.searchsorted(v, 0.5, "left")))
+                part = np.sort(samp[rows, k * n:(k + 1) * n], axis=0)
+                prof[k] = (part[0] + part[1]) / 2
+            dark = _row_quantile(prof[:, i_in:j_in], DARK_QUANTILE)
     # the skin just past the corner: where the profile beyond it falls again (hair or a
     # shadow farther out, a moustache hanging down beside a narrowed mouth), the zone from
     # 18 % of the width out holds no skin and the line's end would be found inside the corner
