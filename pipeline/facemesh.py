@@ -543,11 +543,13 @@ def _refine_pair(patch: np.ndarray, rough: np.ndarray,
                 part = np.sort(samp[rows, k * n:(k + 1) * n], axis=0)
                 prof[k] = (part[0] + part[1]) / 2
             dark = _row_quantile(prof[:, i_in:j_in], DARK_QUANTILE)
-    # the skin just past the corner: where the profile beyond it falls again (hair or a
-    # shadow farther out, a moustache hanging down beside a narrowed mouth), the zone from
-    # 18 % of the width out holds no skin and the line's end would be found inside the corner
+    # the skin just past the corner: where the profile beyond it falls back more than half-way
+    # to the line's darkness (hair or a shadow farther out, a moustache hanging down beside a
+    # narrowed mouth), the zone from 18 % of the width out holds no skin and the line's end
+    # would be found inside the corner; a milder fall (the face's own shading) is left alone
     i_c = int(u.searchsorted(u_rough, "left"))
-    skin = np.maximum(skin, _row_quantile(prof[:, i_c:], 0.9))
+    near = _row_quantile(prof[:, i_c:], 0.9)
+    skin = np.where(skin < (near + dark) / 2, near, skin)
     contrast = skin - dark
     # the corner is where the lip line's darkness rises part of the way to the skin beyond
     # it: the first such crossing outwards from the last dark sample of the mouth, sub-pixel
