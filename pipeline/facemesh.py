@@ -476,7 +476,9 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
                  zone: float = CORNER_ZONE) -> tuple[np.ndarray, float]:
     """One refinement pass of both corners on a smoothed float32 patch (patch px); the dark
     level is taken over ``zone`` x the width inside each corner, the skin level beyond it
-    (from the half of the band without hair where only one half holds hair)."""
+    (from the half of the band without hair, which then also gives the profile, where only
+    one half holds hair; from just past the corner where the profile falls back farther
+    out)."""
     return _refine_pair(patch, np.stack([np.asarray(left_px, dtype=float),
                                          np.asarray(right_px, dtype=float)]), zone)
 
