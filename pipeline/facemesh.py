@@ -550,8 +550,10 @@ def _refine_pair(patch: np.ndarray, rough: np.ndarray,
     # narrowed mouth), the zone from 18 % of the width out holds no skin and the line's end
     # would be found inside the corner; a milder fall (the face's own shading) is left alone
     i_c = int(u.searchsorted(u_rough, "left"))
-    near = _row_quantile(prof[:, i_c:], 0.9)
-    skin = np.where(skin < (near + dark) / 2, near, skin)
+    # (the 90th percentile is at most the maximum: mostly no need to sort)
+    if (skin < (prof[:, i_c:].max(axis=1) + dark) / 2).any():
+        near = _row_quantile(prof[:, i_c:], 0.9)
+        skin = np.where(skin < (near + dark) / 2, near, skin)
     contrast = skin - dark
     # the corner is where the lip line's darkness rises part of the way to the skin beyond
     # it: the first such crossing outwards from the last dark sample of the mouth, sub-pixel
