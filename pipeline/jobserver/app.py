@@ -53,7 +53,8 @@ class PipelineApp:
         a warm-up that fails is skipped (the job then pays the cost itself)."""
         os.environ.setdefault("MPLBACKEND", "Agg")
         os.environ.setdefault("OPENCV_FOR_THREADS_NUM", "1")
-        for warm in (_matplotlib, _qa_figures, self._sessions, _source_hash, _schemas):
+        for warm in (_matplotlib, _qa_figures, self._sessions, _source_hash, _schemas, _opencv,
+                     _face_mesh):
             try:
                 warm()
             except Exception:
@@ -134,6 +135,36 @@ def _qa_figures() -> None:
     from pipeline.reporting.qa import warm_up
 
     warm_up()
+
+
+def _opencv() -> None:
+    """OpenCV's colour tables: a process's first BGR -> CIELAB conversion builds them (~0.1 s
+    of CPU, in every lip-width job otherwise). The server is held to one OpenCV thread first,
+    as a job is, so that no thread pool is started before forking."""
+    import cv2
+    import numpy as np
+
+    cv2.setNumThreads(int(os.environ.get("OPENCV_FOR_THREADS_NUM", "1")))
+    img = np.zeros((8, 8, 3), np.uint8)
+    cv2.cvtColor(img, cv2.COLOR_BGR2LAB)
+    cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+
+
+def _face_mesh() -> None:
+    """The workflow's face-mesh model (``resources/face_landmark.tflite`` of the working
+    folder, where the fetch step puts it), read and run once: a lip-width job then finds it in
+    ``load_net``'s cache (keyed by path, size and modification time: a re-fetched file is read
+    again) instead of reading it and paying the first forward pass's set-up (~20 ms)."""
+    from pipeline.steps.lipwidth import MODEL_FILE, load_model
+
+    if os.path.isfile(MODEL_FILE):
+        net, _ = load_model(MODEL_FILE)  # None for the fetch step's "unavailable" marker
+        if net is not None:
+            import numpy as np
+
+            from pipeline import facemesh
+
+            facemesh.run_mesh(net, np.zeros((64, 64, 3), np.uint8), (32.0, 32.0, 64.0))
 
 
 def _source_hash() -> None:

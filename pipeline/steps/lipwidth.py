@@ -19,6 +19,8 @@ from pipeline.steps._common import (add_options_argument, add_sweep_arguments, l
                                     parse_options, setup_logging, step_info, upstream_rejected)
 
 STAGE = "lipwidth"
+#: where the workflow keeps the face-mesh model (rules/lipwidth.smk; the server warms it)
+MODEL_FILE = "resources/face_landmark.tflite"
 
 
 #: the reason recorded for every sweep of a session with ``video: none``
