@@ -119,8 +119,16 @@ def roi_from_box(box) -> tuple[float, float, float]:
     return x + w / 2.0, y + h / 2.0, ROI_SCALE * max(w, h)
 
 
+def _extent(pts_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The least and the largest x and y of points (n, 2): ``pts.min(0)``, ``pts.max(0)``
+    from the coordinates as rows (a reduction over the first axis of an (n, 2) array costs
+    five times as much)."""
+    rows = np.ascontiguousarray(pts_px.T)
+    return rows.min(1), rows.max(1)
+
+
 def roi_from_mesh(pts_px: np.ndarray) -> tuple[float, float, float]:
-    lo, hi = pts_px.min(0), pts_px.max(0)
+    lo, hi = _extent(pts_px)
     c = (lo + hi) / 2.0
     return float(c[0]), float(c[1]), float(ROI_SCALE * max(hi - lo))
 
@@ -352,10 +360,11 @@ def _lip_colour_end(red, rough, info, levels=(LIP_LEVEL,)) -> np.ndarray:
             continue
         for j, lev in enumerate(levels):
             level = skin + lev * (lip - skin)
-            below = np.flatnonzero(prof[first:] < level)
-            if below.size == 0:
+            below = prof[first:] < level
+            b = int(below.argmax())  # the first crossing, or 0 when there is none
+            if not below[b]:
                 continue
-            i = first + int(below[0])
+            i = first + b
             p0, p1 = prof[i - 1], prof[i]
             frac = 0.0 if p0 == p1 else (p0 - level) / (p0 - p1)
             ends[j, k] = float(u[i - 1] + min(max(frac, 0.0), 1.0) * (u[i] - u[i - 1]))
@@ -533,6 +542,12 @@ def _refine_pair(patch: np.ndarray, rough: np.ndarray,
     deep_level = dark + DEEP_LEVEL * contrast
     out = rough.copy()
     confs = [0.0, 0.0]
+    # the scalars per corner as Python floats, the float32 values exactly (a float32 array
+    # compared with one is compared with the float32 scalar): less numpy per corner
+    level_k, deep_k = level.tolist(), deep_level.tolist()
+    conf_k = (contrast / 40.0).tolist()
+    cx, cy = centre.tolist()
+    ax, ay = axis.tolist()
     for k, sign in ((0, -1.0), (1, 1.0)):
         if contrast[k] < 6.0:
             continue
@@ -541,16 +556,17 @@ def _refine_pair(patch: np.ndarray, rough: np.ndarray,
         # a sample only just below the level, followed by a brighter stretch (teeth, a
         # highlight on the lip line), must not end the search before the corner
         # (argmax: the first true entry, or 0 when there is none)
+        lev, deep = level_k[k], deep_k[k]
         first_dark = 0
         if j_start > 0:
             head = row[:j_start]
-            first_dark = int((head < deep_level[k]).argmax())
-            if not head[first_dark] < deep_level[k]:
-                first_dark = int((head < level[k]).argmax())
-                if not head[first_dark] < level[k]:
+            first_dark = int((head < deep).argmax())
+            if not head[first_dark] < deep:
+                first_dark = int((head < lev).argmax())
+                if not head[first_dark] < lev:
                     first_dark = 0
-        i = first_dark + int((row[first_dark:] >= level[k]).argmax())
-        if not row[i] >= level[k]:
+        i = first_dark + int((row[first_dark:] >= lev).argmax())
+        if not row[i] >= lev:
             confs[k] = 0.1
             continue
         if i == 0:
@@ -559,8 +575,9 @@ def _refine_pair(patch: np.ndarray, rough: np.ndarray,
             p0, p1 = row[i - 1], row[i]
             frac = 0.0 if p1 == p0 else (level[k] - p0) / (p1 - p0)
             uc = float(u[i - 1] + min(max(frac, 0.0), 1.0) * (u[i] - u[i - 1]))
-        out[k] = centre + sign * axis * uc
-        confs[k] = min(max(contrast[k] / 40.0, 0.0), 1.0)
+        # centre + sign axis uc, per coordinate in the same float64 steps
+        out[k] = (cx + sign * ax * uc, cy + sign * ay * uc)
+        confs[k] = min(max(conf_k[k], 0.0), 1.0)
     return out, float(min(confs))
 
 
@@ -863,7 +880,7 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto",
             conf[i] = pres[i] * (q if info["rejected"].any() else 0.5 + 0.5 * q)
             aper[i] = float(np.hypot(*(pts[INNER_LOWER] - pts[INNER_UPPER])))
             fmeth[i] = "mesh"
-            lo, hi = pts.min(0), pts.max(0)
+            lo, hi = _extent(pts)
             colour_box = (lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1])
             continue
         if use_colour:
