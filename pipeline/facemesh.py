@@ -223,7 +223,9 @@ def refine_corners(image: np.ndarray, left_px, right_px, iterations: int = 3,
     """
     import cv2
 
-    rough = np.stack([np.asarray(left_px, float), np.asarray(right_px, float)])
+    import math
+
+    rough = np.array([np.asarray(left_px, float), np.asarray(right_px, float)])
     info = {"rejected": np.zeros(2, bool), "colour_bound": np.zeros(2, bool),
             "colour_contrast": np.full(2, np.nan)}
     w_rough = float(np.hypot(*(rough[1] - rough[0])))
@@ -232,9 +234,12 @@ def refine_corners(image: np.ndarray, left_px, right_px, iterations: int = 3,
     # one smoothed patch for all passes, large enough for any window a pass can look at;
     # sub-pixel work needs a little smoothing: noise must not decide the crossing
     reach = (0.9 + MAX_MESH_DISAGREE) * w_rough
-    lo = np.floor(rough.min(0) - reach).astype(int).clip(0)
-    hi = np.ceil(rough.max(0) + reach).astype(int) + 1
-    hi = np.minimum(hi, [image.shape[1], image.shape[0]])
+    # the bounds in Python numbers (the values of the same numpy steps on (2,) arrays)
+    (lx, ly), (rx, ry) = rough.tolist()
+    lo = np.array([max(0, math.floor(min(lx, rx) - reach)),
+                   max(0, math.floor(min(ly, ry) - reach))])
+    hi = np.array([min(math.ceil(max(lx, rx) + reach) + 1, image.shape[1]),
+                   min(math.ceil(max(ly, ry) + reach) + 1, image.shape[0])])
     patch = image[lo[1]:hi[1], lo[0]:hi[0]]
     red = None
     if patch.ndim == 3:
@@ -319,11 +324,17 @@ def _lip_colour_window(rough, shape) -> tuple[int, int, int, int]:
     6 px: a bilinear sample's 2 x 2 pixels and the 7-tap kernel of the smoothing with
     sigma 0.8 px around them (smoothed over this window, those pixels get the same values
     as over the whole patch)."""
+    import math
+
     centre, axis, normal, width = _mouth_frame(rough)
-    extent = 0.9 * width * np.abs(axis) + max(3.0, 0.25 * width) * np.abs(normal) + 6.0
-    x0, y0 = np.floor(centre - extent).astype(int).clip(0)
-    x1, y1 = np.ceil(centre + extent).astype(int) + 1
-    return int(y0), int(min(y1, shape[0])), int(x0), int(min(x1, shape[1]))
+    across = max(3.0, 0.25 * width)
+    # per coordinate in Python floats, the steps of the (2,) array expression
+    # centre -+ (0.9 width |axis| + across |normal| + 6)
+    (cx, cy), (ax, ay), (nx, ny) = centre.tolist(), axis.tolist(), normal.tolist()
+    ex = 0.9 * width * abs(ax) + across * abs(nx) + 6.0
+    ey = 0.9 * width * abs(ay) + across * abs(ny) + 6.0
+    return (max(0, math.floor(cy - ey)), min(math.ceil(cy + ey) + 1, shape[0]),
+            max(0, math.floor(cx - ex)), min(math.ceil(cx + ex) + 1, shape[1]))
 
 
 def _lip_colour_end(red, rough, info, levels=(LIP_LEVEL,)) -> np.ndarray:
