@@ -146,3 +146,25 @@ def test_a_job_of_another_interpreter_runs_in_its_own(tmp_path):
             assert len(seen) == 1, "a job of another interpreter joined the server"
     finally:
         lst.close()
+
+
+def test_warm_up_leaves_the_face_model_to_the_jobs(tmp_path, monkeypatch):
+    """The server's warm-up reads the workflow's model (resources/ of the working folder) into
+    ``load_net``'s cache, where a forked job finds it, and builds OpenCV's CIELAB tables."""
+    from pipeline import facemesh
+    from pipeline.jobserver.app import PipelineApp
+    from pipeline.steps.fetch_model import ensure_model
+    from pipeline.steps.lipwidth import MODEL_FILE
+
+    try:
+        model = ensure_model(ROOT / "resources" / "face_landmark.tflite")
+    except RuntimeError as e:
+        pytest.skip(f"face-landmark model cannot be fetched: {e}")
+    (tmp_path / "resources").mkdir()
+    os.symlink(model, tmp_path / MODEL_FILE)
+    monkeypatch.chdir(tmp_path)
+    facemesh._net_cache.clear()
+    PipelineApp().warm_up()
+    assert len(facemesh._net_cache) == 1
+    net = next(iter(facemesh._net_cache.values()))
+    assert facemesh.load_net(MODEL_FILE) is net  # a job's load: no second read
