@@ -120,8 +120,16 @@ def roi_from_box(box) -> tuple[float, float, float]:
     return x + w / 2.0, y + h / 2.0, ROI_SCALE * max(w, h)
 
 
+def _extent(pts_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The least and the largest x and y of points (n, 2): ``pts.min(0)``, ``pts.max(0)``
+    from the coordinates as rows (a reduction over the first axis of an (n, 2) array costs
+    five times as much)."""
+    rows = np.ascontiguousarray(pts_px.T)
+    return rows.min(1), rows.max(1)
+
+
 def roi_from_mesh(pts_px: np.ndarray) -> tuple[float, float, float]:
-    lo, hi = pts_px.min(0), pts_px.max(0)
+    lo, hi = _extent(pts_px)
     c = (lo + hi) / 2.0
     return float(c[0]), float(c[1]), float(ROI_SCALE * max(hi - lo))
 
@@ -216,7 +224,9 @@ def refine_corners(image: np.ndarray, left_px, right_px, iterations: int = 3,
     """
     import cv2
 
-    rough = np.stack([np.asarray(left_px, float), np.asarray(right_px, float)])
+    import math
+
+    rough = np.array([np.asarray(left_px, float), np.asarray(right_px, float)])
     info = {"rejected": np.zeros(2, bool), "colour_bound": np.zeros(2, bool),
             "colour_contrast": np.full(2, np.nan)}
     w_rough = float(np.hypot(*(rough[1] - rough[0])))
@@ -225,9 +235,12 @@ def refine_corners(image: np.ndarray, left_px, right_px, iterations: int = 3,
     # one smoothed patch for all passes, large enough for any window a pass can look at;
     # sub-pixel work needs a little smoothing: noise must not decide the crossing
     reach = (0.9 + MAX_MESH_DISAGREE) * w_rough
-    lo = np.floor(rough.min(0) - reach).astype(int).clip(0)
-    hi = np.ceil(rough.max(0) + reach).astype(int) + 1
-    hi = np.minimum(hi, [image.shape[1], image.shape[0]])
+    # the bounds in Python numbers (the values of the same numpy steps on (2,) arrays)
+    (lx, ly), (rx, ry) = rough.tolist()
+    lo = np.array([max(0, math.floor(min(lx, rx) - reach)),
+                   max(0, math.floor(min(ly, ry) - reach))])
+    hi = np.array([min(math.ceil(max(lx, rx) + reach) + 1, image.shape[1]),
+                   min(math.ceil(max(ly, ry) + reach) + 1, image.shape[0])])
     patch = image[lo[1]:hi[1], lo[0]:hi[0]]
     red = None
     if patch.ndim == 3:
@@ -312,11 +325,17 @@ def _lip_colour_window(rough, shape) -> tuple[int, int, int, int]:
     6 px: a bilinear sample's 2 x 2 pixels and the 7-tap kernel of the smoothing with
     sigma 0.8 px around them (smoothed over this window, those pixels get the same values
     as over the whole patch)."""
+    import math
+
     centre, axis, normal, width = _mouth_frame(rough)
-    extent = 0.9 * width * np.abs(axis) + max(3.0, 0.25 * width) * np.abs(normal) + 6.0
-    x0, y0 = np.floor(centre - extent).astype(int).clip(0)
-    x1, y1 = np.ceil(centre + extent).astype(int) + 1
-    return int(y0), int(min(y1, shape[0])), int(x0), int(min(x1, shape[1]))
+    across = max(3.0, 0.25 * width)
+    # per coordinate in Python floats, the steps of the (2,) array expression
+    # centre -+ (0.9 width |axis| + across |normal| + 6)
+    (cx, cy), (ax, ay), (nx, ny) = centre.tolist(), axis.tolist(), normal.tolist()
+    ex = 0.9 * width * abs(ax) + across * abs(nx) + 6.0
+    ey = 0.9 * width * abs(ay) + across * abs(ny) + 6.0
+    return (max(0, math.floor(cy - ey)), min(math.ceil(cy + ey) + 1, shape[0]),
+            max(0, math.floor(cx - ex)), min(math.ceil(cx + ex) + 1, shape[1]))
 
 
 def _lip_colour_end(red, rough, info, levels=(LIP_LEVEL,)) -> np.ndarray:
@@ -353,10 +372,11 @@ def _lip_colour_end(red, rough, info, levels=(LIP_LEVEL,)) -> np.ndarray:
             continue
         for j, lev in enumerate(levels):
             level = skin + lev * (lip - skin)
-            below = np.flatnonzero(prof[first:] < level)
-            if below.size == 0:
+            below = prof[first:] < level
+            b = int(below.argmax())  # the first crossing, or 0 when there is none
+            if not below[b]:
                 continue
-            i = first + int(below[0])
+            i = first + b
             p0, p1 = prof[i - 1], prof[i]
             frac = 0.0 if p0 == p1 else (p0 - level) / (p0 - p1)
             ends[j, k] = float(u[i - 1] + min(max(frac, 0.0), 1.0) * (u[i] - u[i - 1]))
@@ -561,6 +581,12 @@ def _refine_pair(patch: np.ndarray, rough: np.ndarray,
     deep_level = dark + DEEP_LEVEL * contrast
     out = rough.copy()
     confs = [0.0, 0.0]
+    # the scalars per corner as Python floats, the float32 values exactly (a float32 array
+    # compared with one is compared with the float32 scalar): less numpy per corner
+    level_k, deep_k = level.tolist(), deep_level.tolist()
+    conf_k = (contrast / 40.0).tolist()
+    cx, cy = centre.tolist()
+    ax, ay = axis.tolist()
     for k, sign in ((0, -1.0), (1, 1.0)):
         if contrast[k] < 6.0:
             continue
@@ -569,16 +595,17 @@ def _refine_pair(patch: np.ndarray, rough: np.ndarray,
         # a sample only just below the level, followed by a brighter stretch (teeth, a
         # highlight on the lip line), must not end the search before the corner
         # (argmax: the first true entry, or 0 when there is none)
+        lev, deep = level_k[k], deep_k[k]
         first_dark = 0
         if j_start > 0:
             head = row[:j_start]
-            first_dark = int((head < deep_level[k]).argmax())
-            if not head[first_dark] < deep_level[k]:
-                first_dark = int((head < level[k]).argmax())
-                if not head[first_dark] < level[k]:
+            first_dark = int((head < deep).argmax())
+            if not head[first_dark] < deep:
+                first_dark = int((head < lev).argmax())
+                if not head[first_dark] < lev:
                     first_dark = 0
-        i = first_dark + int((row[first_dark:] >= level[k]).argmax())
-        if not row[i] >= level[k]:
+        i = first_dark + int((row[first_dark:] >= lev).argmax())
+        if not row[i] >= lev:
             confs[k] = 0.1
             continue
         if i == 0:
@@ -587,8 +614,9 @@ def _refine_pair(patch: np.ndarray, rough: np.ndarray,
             p0, p1 = row[i - 1], row[i]
             frac = 0.0 if p1 == p0 else (level[k] - p0) / (p1 - p0)
             uc = float(u[i - 1] + min(max(frac, 0.0), 1.0) * (u[i] - u[i - 1]))
-        out[k] = centre + sign * axis * uc
-        confs[k] = min(max(contrast[k] / 40.0, 0.0), 1.0)
+        # centre + sign axis uc, per coordinate in the same float64 steps
+        out[k] = (cx + sign * ax * uc, cy + sign * ay * uc)
+        confs[k] = min(max(conf_k[k], 0.0), 1.0)
     return out, float(min(confs))
 
 
@@ -891,7 +919,7 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto",
             conf[i] = pres[i] * (q if info["rejected"].any() else 0.5 + 0.5 * q)
             aper[i] = float(np.hypot(*(pts[INNER_LOWER] - pts[INNER_UPPER])))
             fmeth[i] = "mesh"
-            lo, hi = pts.min(0), pts.max(0)
+            lo, hi = _extent(pts)
             colour_box = (lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1])
             continue
         if use_colour:
