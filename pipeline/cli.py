@@ -27,6 +27,8 @@ STEPS = {
     "targets": ("pipeline.steps.targets", "target frames and values of one sweep"),
     "process-sweep": ("pipeline.steps.process_sweep",
                       "one sweep's stages in order, ingest to targets and its lip-width QA"),
+    "batch-manifest": ("pipeline.steps.batch_manifest",
+                       "the record that a batch of sweeps is complete (sweeps_per_job > 1)"),
     "normalise": ("pipeline.steps.normalise", "corpus normalisation of the parameters"),
     "pattern-db": ("pipeline.steps.pattern_db", "the pattern database P(C|V), P(V|C)"),
     "tokens": ("pipeline.steps.tokens", "token table and token pattern database"),

@@ -1,10 +1,13 @@
 # Sweeps in batches (config `sweeps_per_job` > 1): one job runs, for each of up to
 # `sweeps_per_job` sweeps of one speaker, the command of `process_sweep` (rules/sweeps.smk)
-# with that sweep's files, one after the other; `process_sweep` itself then matches no file.
-# The batch declares every per-sweep output, so the rules downstream are the same. Fewer jobs:
-# Snakemake pays per job in the DAG, in every scheduling round (each round looks at every
-# ready job and its inputs) and at each job start; the price is that a changed sweep re-runs
-# its whole batch (docs/WORKFLOW.md, "Batches of sweeps").
+# with that sweep's files, one after the other, then writes the batch's manifest
+# (`batch-manifest`); `process_sweep` itself then matches no file. Fewer jobs and far fewer
+# files: Snakemake pays per job and per declared file in the DAG, in every scheduling round
+# and at each job start, so a batch declares its manifest and its sweeps' lip-width QA plots
+# (for Snakemake's --report), not every sweep's stage files, and the rules that read those
+# wait for the manifests (`sweep_jobs`, rules/common.smk). The price: a changed sweep re-runs
+# its whole batch, and Snakemake no longer sees the per-sweep files (docs/WORKFLOW.md,
+# "Batches of sweeps").
 
 if SWEEPS_PER_JOB > 1:
     import types as _types
@@ -53,19 +56,38 @@ if SWEEPS_PER_JOB > 1:
                          input=_types.SimpleNamespace(**named_in),
                          output=_types.SimpleNamespace(**{k: str(v) for k, v in outputs.items()}),
                          params=_types.SimpleNamespace(**params), log=log, threads=1)
-        # the targets file first: Snakemake finds a requested file's producer by matching the
-        # rule's outputs in order, compiling each one's regex the first time (about 1 ms
-        # each), and the targets are the file of a sweep that most rules ask for
-        ordered = [outputs["targets"]] + [v for k, v in outputs.items() if k != "targets"]
-        return inputs, ordered, cmd, log
+        return inputs, outputs, cmd, log
+
+    #: the outputs of process_sweep a batch declares itself: the lip-width QA plots, whose
+    #: report() flag puts them into Snakemake's --report (one file a sweep; the stage files
+    #: are the manifest's)
+    _DECLARED = ("lipwidth_qa",)
+    #: a batch's command is one argument of bash (Linux: at most 128 KiB)
+    _MAX_COMMAND = 120_000
+
+    def _layout(speaker):
+        """stage -> a sweep's file of that stage with '{sweep}' for its id, as JSON for the
+        manifest step ('{' escaped as in opts(): Snakemake fills wildcards into params)."""
+        doc = {k: _apply_wildcards(str(v), {"speaker": speaker, "sweep": "{sweep}"})
+               for k, v in rules.process_sweep.rule.output.items()}
+        return re.sub(r"\{(?=\s*[.\w])", r"\\u007b", json.dumps(doc, sort_keys=True))
 
     for _spk in SPEAKERS:
-        _ids = SWEEPS[_spk]
-        for _first in range(0, len(_ids), SWEEPS_PER_JOB):
-            _batch = _ids[_first:_first + SWEEPS_PER_JOB]
+        for _batch in BATCHES[_spk]:
             _parts = [_render_sweep(_spk, _sw) for _sw in _batch]
             _n = len(BATCH_NAMES) + 1
             BATCH_NAMES.append(f"process_sweeps_{_n}")
+            # the folders of the sweeps' logs and files: Snakemake makes those of declared
+            # files only
+            _dirs = sorted({os.path.dirname(f) for p in _parts
+                            for f in [p[3]] + [str(v) for v in p[1].values()]})
+            _commands = "\n".join(p[2] for p in _parts)
+            if len(_commands) > _MAX_COMMAND:
+                raise ValueError(
+                    f"sweeps_per_job {SWEEPS_PER_JOB}: the command of the batch "
+                    f"{_batch[0]}-{_batch[-1]} of speaker {_spk} is {len(_commands)} "
+                    f"characters, more than one command line takes ({_MAX_COMMAND}); "
+                    f"choose fewer sweeps per job")
 
             rule:
                 name:
@@ -73,24 +95,31 @@ if SWEEPS_PER_JOB > 1:
                 input:
                     list(dict.fromkeys(f for p in _parts for f in p[0])),
                 output:
-                    # stage by stage: every sweep's targets, then the other stages (above)
-                    [p[1][i] for i in range(len(_parts[0][1])) for p in _parts],
+                    # the manifest first: Snakemake finds a requested file's producer by
+                    # matching the rule's outputs in order, and the manifest is the file
+                    # every other rule asks for
+                    manifest=batch_manifest(_spk, _batch),
+                    **{f"{k}_{i}": p[1][k] for k in _DECLARED for i, p in enumerate(_parts)},
                 params:
                     # bound now (the shell line is evaluated when the job runs, after the loop)
-                    commands="\n".join(p[2] for p in _parts),
-                    sweeps=" ".join(_batch),
+                    dirs=_dirs,
+                    commands=_commands,
+                    sweeps=list(_batch),
                     speaker=_spk,
+                    layout=_layout(_spk),
                 conda:
                     "../envs/pipeline.yaml"
                 log:
-                    # each sweep's own log too: Snakemake makes their folders (the sweeps'
-                    # commands write into them) and keeps them when the batch fails
-                    batch=f"logs/{_spk}/batches/{_batch[0]}-{_batch[-1]}.log",
-                    **{f"sweep{_i}": p[3] for _i, p in enumerate(_parts)},
+                    f"logs/{_spk}/batches/{_batch[0]}-{_batch[-1]}.log",
                 threads: 1
                 resources:
                     mem_mb=1000,
                     runtime=10 * len(_batch),
                 shell:
-                    "bash -euo pipefail -c {params.commands:q}"
-                    " && echo {params.sweeps:q} > {log.batch:q}"
+                    # each sweep's command writes its own log, as with one job per sweep
+                    "set -euo pipefail\n"
+                    "mkdir -p {params.dirs:q}\n"
+                    "{params.commands}\n"
+                    "python -m pipeline batch-manifest --speaker {params.speaker:q}"
+                    " --sweeps {params.sweeps:q} --layout {params.layout:q}"
+                    " --out {output.manifest:q} > {log:q} 2>&1"

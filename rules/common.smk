@@ -78,6 +78,20 @@ def _alternation(values):
 
 SWEEPS_PER_JOB = int(config["sweeps_per_job"])
 BATCH_NAMES = []  # the batch rules (rules/batches.smk) when SWEEPS_PER_JOB > 1
+#: speaker -> its batches of sweeps in sheet order, when SWEEPS_PER_JOB > 1
+BATCHES = {spk: [ids[i:i + SWEEPS_PER_JOB] for i in range(0, len(ids), SWEEPS_PER_JOB)]
+           for spk, ids in SWEEPS.items()} if SWEEPS_PER_JOB > 1 else {}
+
+
+def batch_manifest(speaker, batch):
+    """The one file a batch job declares (rules/batches.smk), written once all its sweeps'
+    files are."""
+    return f"{DERIVED}/{speaker}/batches/{batch[0]}-{batch[-1]}.json"
+
+
+#: (speaker, sweep) -> its batch's manifest
+BATCH_OF = {(spk, sw): batch_manifest(spk, b) for spk, bs in BATCHES.items() for b in bs
+            for sw in b}
 #: the sweeps process_sweep makes: all of them, or none when batches make them
 PER_SWEEP_JOB_IDS = _alternation([s for v in SWEEPS.values() for s in v]) \
     if SWEEPS_PER_JOB == 1 else "(?!)"
@@ -170,6 +184,21 @@ def _phoneset_files(sess):
 
 
 PHONESET_FILES = {spk: _phoneset_files(sess) for spk, (_, sess, _) in SESSIONS.items()}
+
+
+@input_function
+def sweep_jobs(wc):
+    """What a rule that reads per-sweep files waits for: one file of each job that makes
+    them, for the pattern's sweeps (a ``pattern`` wildcard) or else all the speaker's. With
+    one job per sweep that is each sweep's targets file (its job writes the other stages'
+    files too); in batches, each batch's manifest, the one file a batch declares. The rule
+    gets the per-sweep paths themselves as params (``per_sweep``, ``qa_files``): a string
+    costs the DAG nothing, a file costs it a lookup of its producer (docs/WORKFLOW.md)."""
+    pattern = getattr(wc, "pattern", None)
+    sweeps = sweeps_of_pattern(wc.speaker, pattern) if pattern else SWEEPS[wc.speaker]
+    if SWEEPS_PER_JOB == 1:
+        return [f"{DERIVED}/{wc.speaker}/targets/{s}.h5" for s in sweeps]
+    return list(dict.fromkeys(BATCH_OF[(wc.speaker, s)] for s in sweeps))
 
 
 def per_sweep(template, speaker, kinds=None):
@@ -289,8 +318,8 @@ def calibration_inputs(wc):
 def qa_inputs(wc):
     d = f"{DERIVED}/{wc.speaker}"
     return {
-        # a sweep's last stage: its earlier stages' files come with it (qa_files)
-        "targets": [f"{d}/targets/{s}.h5" for s in sweeps_of_pattern(wc.speaker, wc.pattern)],
+        # the jobs of the pattern's sweeps, one file each; the files themselves are qa_files
+        "sweeps": sweep_jobs(wc),
         # ancient: a plot is redrawn when its own sweep changes, not every time another sweep
         # moves the corpus normalisation (docs/WORKFLOW.md; --forcerun qa_pattern redraws all)
         "normalisation": ancient(f"{d}/normalisation.json"),
@@ -299,13 +328,13 @@ def qa_inputs(wc):
 
 @input_function
 def qa_files(wc):
-    """The pattern's sweeps' files of the earlier stages, and their videos (params). The
-    files are not listed as inputs: each comes from the same job as a listed one, and every
+    """The pattern's sweeps' files of every stage, and their videos (params). The files are
+    not listed as inputs: each comes from the job of a listed one (sweep_jobs), and every
     input costs the DAG a lookup."""
     sweeps = sweeps_of_pattern(wc.speaker, wc.pattern)
     d = f"{DERIVED}/{wc.speaker}"
     out = {st: [f"{d}/{st}/{s}.h5" for s in sweeps]
-           for st in ("headcorrect", "parameters", "segments", "lipwidth")}
+           for st in ("headcorrect", "parameters", "segments", "lipwidth", "targets")}
     out["video"] = [ROWS[(wc.speaker, s)]["video"] or "" for s in sweeps]
     return out
 

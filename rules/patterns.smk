@@ -3,11 +3,12 @@
 
 rule normalise:
     input:
-        targets=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/targets/{{sweep}}.h5", wc.speaker),
+        # every sweep's job, one file each (one input per upstream job, docs/WORKFLOW.md)
+        sweeps=sweep_jobs,
     output:
         f"{DERIVED}/{{speaker}}/normalisation.json",
     params:
-        # from the same jobs as the targets (one input per upstream job, docs/WORKFLOW.md)
+        targets=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/targets/{{sweep}}.h5", wc.speaker),
         parameters=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/parameters/{{sweep}}.h5", wc.speaker),
         segments=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/segments/{{sweep}}.h5", wc.speaker),
     conda:
@@ -19,7 +20,7 @@ rule normalise:
         mem_mb=2000,
         runtime=10,
     shell:
-        "python -m pipeline normalise --parameters {params.parameters:q} --targets {input.targets:q}"
+        "python -m pipeline normalise --parameters {params.parameters:q} --targets {params.targets:q}"
         " --segments {params.segments:q} --out {output:q} > {log:q} 2>&1"
 
 

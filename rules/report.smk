@@ -26,7 +26,7 @@ rule qa_pattern:
     shell:
         "python -m pipeline qa --pattern {wildcards.pattern} --headcorrect {params.files[headcorrect]:q}"
         " --parameters {params.files[parameters]:q} --segments {params.files[segments]:q}"
-        " --targets {input.targets:q} --lipwidth {params.files[lipwidth]:q}"
+        " --targets {params.files[targets]:q} --lipwidth {params.files[lipwidth]:q}"
         " --normalisation {input.normalisation:q} --video {params.files[video]:q}"
         " --out {output.png:q} --thumbnail {output.thumbnail:q} > {log:q} 2>&1"
 

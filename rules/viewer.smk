@@ -8,8 +8,8 @@
 
 rule viewer:
     input:
-        # every sweep's job, one file each (the step reads the other stages' files beside it)
-        targets=lambda wc: per_sweep(f"{DERIVED}/{{speaker}}/targets/{{sweep}}.h5", wc.speaker),
+        # every sweep's job, one file each (the step reads the sweeps' files by their layout)
+        sweeps=sweep_jobs,
     output:
         f"{REPORTS}/viewer/{{speaker}}/index.html",
     params:
