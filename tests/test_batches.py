@@ -1,17 +1,21 @@
 """Batches of sweeps per job (config ``sweeps_per_job``, rules/batches.smk): the DAG, and a
-batched run against one job per sweep."""
+batched run against one job per sweep, also after one labels file changed."""
 
 from __future__ import annotations
 
+import json
+import os
 import re
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+STAGES = ("ingest", "headcorrect", "lipwidth", "segments", "parameters", "targets")
 
 
 def _snapshot(dst: Path) -> Path:
@@ -28,40 +32,93 @@ def _snapshot(dst: Path) -> Path:
     return dst
 
 
-def _dry_run(work: Path, *config) -> str:
-    p = subprocess.run([sys.executable, "-m", "snakemake", "-n", "-p", "--configfile",
-                        "fixture.yaml", "--config", *config, "--", "all"], cwd=work,
-                       capture_output=True, text=True)
+def _snakemake(work: Path, *args) -> str:
+    p = subprocess.run([sys.executable, "-m", "snakemake", "--configfile", "fixture.yaml",
+                        *args], cwd=work, capture_output=True, text=True,
+                       env=dict(os.environ, PYTHONHASHSEED="0"))
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
     return p.stdout + p.stderr
+
+
+def _dry_run(work: Path, *config) -> str:
+    return _snakemake(work, "-n", "-p", "--config", *config, "--", "all")
+
+
+def _jobs(log: str) -> dict:
+    """rule -> [(inputs, outputs)] of a dry run's jobs."""
+    out = {}
+    for block in re.split(r"\n\s*\n", log):
+        m = re.search(r"^(?:local)?rule (\w+):$", block, flags=re.M)
+        if m:
+            files = {k: (re.search(rf"^    {k}: (.*)$", block, flags=re.M) or [None, ""])[1]
+                     for k in ("input", "output")}
+            out.setdefault(m.group(1), []).append(
+                tuple([f for f in files[k].split(", ") if f] for k in ("input", "output")))
+    return out
 
 
 def test_batches_replace_the_per_sweep_jobs(tmp_path):
     work = _snapshot(tmp_path / "w")
     one = _dry_run(work, "sweeps_per_job=1")
     four = _dry_run(work, "sweeps_per_job=4")
-    jobs1 = set(re.findall(r"^rule (process_sweeps?(?:_\d+)?):", one, flags=re.M))
-    jobs4 = re.findall(r"^rule (process_sweeps?(?:_\d+)?):", four, flags=re.M)
-    assert jobs1 == {"process_sweep"}
+    jobs1, jobs4 = _jobs(one), _jobs(four)
+    assert {r for r in jobs1 if r.startswith("process_sweep")} == {"process_sweep"}
     # the fixture's 9 sweeps (2 rest trials, 3 patterns, 4 sentences) in batches of 4, 4, 1
-    assert sorted(jobs4) == ["process_sweeps_1", "process_sweeps_2", "process_sweeps_3"]
+    batches = sorted(r for r in jobs4 if r.startswith("process_sweep"))
+    assert batches == ["process_sweeps_1", "process_sweeps_2", "process_sweeps_3"]
     # each batch runs process_sweep's own command for each of its sweeps
     sweeps = re.findall(r"process-sweep .*?--sweep (\S+) .*?--ingest derived/demo/ingest/\1\.h5",
                         one)
     assert len(sweeps) == 9
     for sw in sweeps:
-        assert len(re.findall(rf"process-sweep .*?--sweep {re.escape(sw)} .*?--ingest "
-                              rf"derived/demo/ingest/{re.escape(sw)}\.h5", four)) == 1, sw
-        assert f"derived/demo/targets/{sw}.h5" in four
+        cmd1 = re.search(rf"python -m pipeline process-sweep .*--sweep {re.escape(sw)} .*$",
+                         one, flags=re.M).group(0)
+        assert four.count(cmd1) == 1, sw
+    # a batch declares its manifest and its sweeps' lip-width QA plots, no stage file
+    manifests = []
+    for rule in batches:
+        (inputs, outputs), = jobs4[rule]
+        assert outputs[0].startswith("derived/demo/batches/") and outputs[0].endswith(".json")
+        manifests.append(outputs[0])
+        assert all(o.startswith("reports/qa/demo/lipwidth/") for o in outputs[1:])
+    assert manifests == ["derived/demo/batches/rest1-t-i.json",
+                         "derived/demo/batches/k-u-s003.json",
+                         "derived/demo/batches/s004-s004.json"]
+    declared = [o for jobs in jobs4.values() for _, outs in jobs for o in outs]
+    assert not [o for o in declared if re.match(rf"derived/demo/({'|'.join(STAGES)})/", o)]
+    # the rules that read per-sweep files wait for the manifests: one file a batch
+    for rule in ("normalise", "viewer"):
+        (inputs, _), = jobs4[rule]
+        assert inputs == manifests, rule
+        (inputs1, _), = jobs1[rule]
+        assert sorted(inputs1) == sorted(f"derived/demo/targets/{s}.h5" for s in sweeps), rule
+    # a pattern's QA plot waits for its sweep's batch only
+    qa = {outs[0]: ins for ins, outs in jobs4["qa_pattern"]}
+    assert qa["reports/qa/demo/t-i.png"] == [manifests[0], "derived/demo/normalisation.json"]
+    assert qa["reports/qa/demo/k-u.png"] == [manifests[1], "derived/demo/normalisation.json"]
+    # and every sweep's files are still named in the commands
+    norm = re.search(r"python -m pipeline normalise .*$", four, flags=re.M).group(0)
+    assert norm == re.search(r"python -m pipeline normalise .*$", one, flags=re.M).group(0)
+
+
+def _rerun_jobs(work: Path, *config) -> dict:
+    """rule -> jobs of a dry run on a built tree (what a run would re-run)."""
+    return {r: len(j) for r, j in _jobs(_snakemake(work, "-n", "--config", *config, "--",
+                                                    "all")).items()}
+
+
+def _mtimes(work: Path, sweeps) -> dict:
+    return {sw: [(work / "derived" / "demo" / st / f"{sw}.h5").stat().st_mtime_ns
+                 for st in STAGES] for sw in sweeps}
 
 
 @pytest.mark.slow
 def test_batched_run_gives_the_same_outputs_and_report(tmp_path):
     """The tiny fixture run end to end in batches of 4 sweeps: every output equal in content to
-    the run with one job per sweep, each sweep's log written, and Snakemake's report listing
-    every sweep's lip-width QA plot."""
-    import os
-
+    the run with one job per sweep, each sweep's log written, each batch's manifest, and
+    Snakemake's report listing every sweep's lip-width QA plot. Then one sentence's labels file
+    gets new content: in batches its batch re-runs (and no other), and both trees are still
+    equal."""
     from helpers import compare_outputs as cmp
     from test_reproducible import run_fixture, snapshot_project
 
@@ -70,17 +127,71 @@ def test_batched_run_gives_the_same_outputs_and_report(tmp_path):
     shutil.copytree(one, four)
     run_fixture(one, targets=["all"])
     run_fixture(four, targets=["all"], extra=["--config", "sweeps_per_job=4", "--"])
-    res = cmp.compare_trees(one / "derived", four / "derived")
-    bad = {k: v["differences"] for k, v in res["files"].items() if not v["content_equal"]}
-    assert res["equal"], (bad, res["only_a"], res["only_b"])
-    sweeps = sorted(p.stem for p in (one / "derived" / "demo" / "targets").glob("*.h5"))
+
+    def same_outputs():
+        manifests = four / "derived" / "demo" / "batches"
+        moved = tmp_path / "manifests"
+        shutil.rmtree(moved, ignore_errors=True)
+        shutil.move(manifests, moved)  # batch mode's own files, compared below
+        try:
+            res = cmp.compare_trees(one / "derived", four / "derived")
+        finally:
+            shutil.move(moved, manifests)
+        bad = {k: v["differences"] for k, v in res["files"].items() if not v["content_equal"]}
+        assert res["equal"], (bad, res["only_a"], res["only_b"])
+        for tree in (one, four):
+            assert (tree / "reports" / "index.html").stat().st_size > 0
+        assert sorted(p.name for p in (one / "reports" / "qa").rglob("*.png")) == \
+            sorted(p.name for p in (four / "reports" / "qa").rglob("*.png"))
+
+    same_outputs()
+    sweeps = [p.stem for p in (one / "derived" / "demo" / "targets").glob("*.h5")]
     assert len(sweeps) == 9
-    assert sorted(p.stem for p in (four / "logs" / "demo" / "sweeps").glob("*.log")) == sweeps
+    assert sorted(p.stem for p in (four / "logs" / "demo" / "sweeps").glob("*.log")) == \
+        sorted(sweeps)
+    batches = {}
+    for f in sorted((four / "derived" / "demo" / "batches").glob("*.json")):
+        doc = json.loads(f.read_text())
+        assert doc["speaker"] == "demo"
+        for sw in doc["sweeps"]:
+            batches[sw] = f.name
+            assert sorted(doc["files"][sw]) == sorted(STAGES + ("lipwidth_qa",))
+            for st, path in doc["files"][sw].items():
+                assert (four / path).is_file() and path in doc["info"]["inputs"], (sw, st)
+    assert sorted(batches) == sorted(sweeps)
+    assert sorted(set(batches.values())) == ["k-u-s003.json", "rest1-t-i.json",
+                                             "s004-s004.json"]
+
     p = subprocess.run([sys.executable, "-m", "snakemake", "--configfile", "fixture.yaml",
                         "--config", "sweeps_per_job=4", "--report", "report.html", "--", "all"],
                        cwd=four, capture_output=True, text=True,
                        env=dict(os.environ, PYTHONHASHSEED="0"))
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
     added = re.findall(r"Adding (\S+\.png)", p.stdout + p.stderr)
-    assert sorted(set(added) & {f"{s}.png" for s in sweeps}) == [f"{s}.png" for s in sweeps]
+    assert sorted(set(added) & {f"{s}.png" for s in sweeps}) == sorted(f"{s}.png" for s in sweeps)
     assert "WARNING" not in p.stdout + p.stderr
+
+    # nothing to do in either tree
+    assert _rerun_jobs(one, "sweeps_per_job=1") == {}
+    assert _rerun_jobs(four, "sweeps_per_job=4") == {}
+    # a sentence's labels file gets new content (the same tiers, one more line at its end)
+    changed = "s002"
+    assert batches[changed] == "k-u-s003.json"
+    t = time.time() + 5
+    for tree in (one, four):
+        grid = next((tree / "raw" / "demo").rglob(f"{changed}.TextGrid"))
+        grid.write_text(grid.read_text() + "\n")
+        os.utime(grid, (t, t))
+    jobs1 = _rerun_jobs(one, "sweeps_per_job=1")
+    jobs4 = _rerun_jobs(four, "sweeps_per_job=4")
+    assert jobs1.pop("process_sweep") == 1
+    assert jobs4.pop("process_sweeps_2") == 1 and not [r for r in jobs4 if "sweep" in r]
+    assert jobs1 == jobs4  # the same aggregates after them
+    before = _mtimes(four, sweeps)
+    run_fixture(one, targets=["all"])
+    run_fixture(four, targets=["all"], extra=["--config", "sweeps_per_job=4", "--"])
+    after = _mtimes(four, sweeps)
+    rerun = sorted(sw for sw in sweeps if after[sw] != before[sw])
+    assert rerun == sorted(sw for sw, b in batches.items() if b == "k-u-s003.json")
+    assert all(all(a != b for a, b in zip(after[sw], before[sw])) for sw in rerun)
+    same_outputs()

@@ -3,7 +3,8 @@
 In batches (config ``sweeps_per_job`` > 1, rules/batches.smk) a batch job runs each of its
 sweeps' ``process-sweep`` command and then this step, which checks that every sweep's files
 are there and writes the manifest: the one file the batch declares to Snakemake and the one
-the aggregates wait for. It lists the batch's sweeps and, per sweep, its file of each stage.
+the aggregates wait for. It lists the batch's sweeps and, per sweep, its file of each stage,
+with the provenance of every output (``info``: the files' SHA-256 as its inputs).
 """
 
 from __future__ import annotations
@@ -34,7 +35,11 @@ def manifest(speaker: str, sweeps: list[str], layout: dict[str, str]) -> dict:
             if not Path(f).is_file():
                 raise InputError(f, f"sweep {sw}, stage {stage}",
                                  "the file its process-sweep command writes", "none")
-    return {"speaker": speaker, "sweeps": list(sweeps), "files": files}
+    from pipeline.steps._common import step_info
+
+    return {"speaker": speaker, "sweeps": list(sweeps), "files": files,
+            "info": step_info("batch-manifest", inputs=[f for sw in sweeps
+                                                        for f in files[sw].values()])}
 
 
 def run(args) -> int:
