@@ -19,44 +19,70 @@ if SWEEPS_PER_JOB > 1:
     #: the lip-width QA plot's caption in a batch (the per-sweep one names its wildcards)
     _BATCH_CAPTION = "../report/lipwidth_qa_batch.rst"
 
-    def _render_sweep(speaker, sweep):
-        """process_sweep's inputs, outputs, log and command for one sweep."""
+    #: stands for the sweep id while a speaker's commands are rendered: letters only, as
+    #: shell-safe as every sweep id (pipeline.session.SAFE_ID), so that quoting is the same
+    _SWEEP = "SWEEPIDOFTHISBATCH"
+
+    def _fill(x, wc):
+        """One of process_sweep's inputs, outputs, params or log for the wildcards ``wc``."""
+        values = vars(wc)
+        if callable(x):
+            return x(wc)
+        if getattr(x, "flags", None):  # a file pattern with flags (ancient(), ...): kept as
+            # an annotated string: a rule keeps the flags of those, not of a file object of
+            # another rule
+            f = _AnnotatedString(_apply_wildcards(str(x), values))
+            f.flags = dict(x.flags)
+            rep = f.flags.get("report")
+            if rep is not None:  # a batch has no wildcards: its own caption, and the
+                # report's category filled here
+                f.flags["report"] = rep._replace(caption=_BATCH_CAPTION, **{
+                    k: _apply_wildcards(getattr(rep, k), values)
+                    for k in ("category", "subcategory") if getattr(rep, k)})
+            return f
+        # a plain pattern or string: the string alone (a new IOFile per file is dear)
+        return _apply_wildcards(x, values) if isinstance(x, str) else x
+
+    def _speaker_template(speaker):
+        """process_sweep's outputs, log and command for a sweep of ``speaker``, with _SWEEP
+        for its id: Snakemake's formatting of a command costs about a millisecond, so it is
+        done once a speaker and a sweep's own is the template with its id put in."""
         r = rules.process_sweep
-        values = {"speaker": speaker, "sweep": sweep}
-        wc = _types.SimpleNamespace(**values)
-
-        def fill(x):
-            if callable(x):
-                return x(wc)
-            if getattr(x, "flags", None):  # a file pattern with flags (ancient(), ...): kept
-                # as an annotated string: a rule keeps the flags of those, not of a file
-                # object of another rule
-                f = _AnnotatedString(_apply_wildcards(str(x), values))
-                f.flags = dict(x.flags)
-                rep = f.flags.get("report")
-                if rep is not None:  # a batch has no wildcards: its own caption, and the
-                    # report's category filled here
-                    f.flags["report"] = rep._replace(caption=_BATCH_CAPTION, **{
-                        k: _apply_wildcards(getattr(rep, k), values)
-                        for k in ("category", "subcategory") if getattr(rep, k)})
-                return f
-            # a plain pattern or string: the string alone (a new IOFile per file is dear)
-            return _apply_wildcards(x, values) if isinstance(x, str) else x
-
-        named_in = {k: fill(v) for k, v in r.input.items()}
-        inputs = []
-        for x in r.input:
-            v = fill(x)
-            inputs += [str(p) for p in v] if isinstance(v, (list, tuple)) else [str(v)]
+        wc = _types.SimpleNamespace(speaker=speaker, sweep=_SWEEP)
+        named_in = {k: _fill(v, wc) for k, v in r.input.items()}
         # the rule's own outputs: the proxy's (rules.x.output) have lost their flags (report())
-        outputs = {k: fill(v) for k, v in r.rule.output.items()}
-        params = {k: fill(v) for k, v in r.params.items()}
-        log = str(fill(r.log[0]))
+        outputs = {k: _fill(v, wc) for k, v in r.rule.output.items()}
+        params = {k: _fill(v, wc) for k, v in r.params.items()}
+        log = str(_fill(r.log[0], wc))
         cmd = _sm_format(r.rule.shellcmd, wildcards=wc,
                          input=_types.SimpleNamespace(**named_in),
                          output=_types.SimpleNamespace(**{k: str(v) for k, v in outputs.items()}),
                          params=_types.SimpleNamespace(**params), log=log, threads=1)
-        return inputs, outputs, cmd, log
+        # the sweeps' raw files and videos are the consistency job's inputs, upstream of every
+        # batch of the speaker through the reference: a change re-runs them all that way, and
+        # listed here again each would cost the DAG a lookup of its producer
+        upstream = set(session_inputs(wc))
+        return outputs, log, cmd, upstream
+
+    def _render_sweep(speaker, sweep, template):
+        """process_sweep's inputs not upstream of the batch, its outputs, log and command for
+        one sweep, from the speaker's template."""
+        outputs, log, cmd, upstream = template
+        wc = _types.SimpleNamespace(speaker=speaker, sweep=sweep)
+        inputs = []
+        for x in rules.process_sweep.input:
+            v = _fill(x, wc)
+            inputs += [str(p) for p in v] if isinstance(v, (list, tuple)) else [str(v)]
+
+        def put(f):
+            if isinstance(f, _AnnotatedString):
+                g = _AnnotatedString(str(f).replace(_SWEEP, sweep))
+                g.flags = f.flags
+                return g
+            return f.replace(_SWEEP, sweep)
+
+        return ([f for f in inputs if f not in upstream], {k: put(v) for k, v in outputs.items()},
+                cmd.replace(_SWEEP, sweep), log.replace(_SWEEP, sweep))
 
     #: the outputs of process_sweep a batch declares itself: the lip-width QA plots, whose
     #: report() flag puts them into Snakemake's --report (one file a sweep; the stage files
@@ -73,8 +99,9 @@ if SWEEPS_PER_JOB > 1:
         return re.sub(r"\{(?=\s*[.\w])", r"\\u007b", json.dumps(doc, sort_keys=True))
 
     for _spk in SPEAKERS:
+        _template = _speaker_template(_spk)
         for _batch in BATCHES[_spk]:
-            _parts = [_render_sweep(_spk, _sw) for _sw in _batch]
+            _parts = [_render_sweep(_spk, _sw, _template) for _sw in _batch]
             _n = len(BATCH_NAMES) + 1
             BATCH_NAMES.append(f"process_sweeps_{_n}")
             # the folders of the sweeps' logs and files: Snakemake makes those of declared

@@ -157,15 +157,28 @@ def session_file(wc):
     return str(SESSIONS[wc.speaker][0])
 
 
+_RAW_FILES = {}
+
+
+def sweep_raw_files(speaker, sweep):
+    """A sweep's raw files that exist (``pipeline.session.sweep_inputs``), looked up once: its
+    job, the consistency job and the calibration all list them (a few stat calls each)."""
+    key = (speaker, sweep)
+    if key not in _RAW_FILES:
+        _, sess, _ = SESSIONS[speaker]
+        _RAW_FILES[key] = [str(p) for p in raw_files(sess, sess.sweep_entry(sweep),
+                                                     existing_only=True)]
+    return _RAW_FILES[key]
+
+
 @input_function
 def sweep_inputs(wc):
     """A sweep's raw files, video and labels file that exist, and the session's phone-set
     file (the labels' mapping to visemes: an edited one re-segments). Missing ones are the
     steps' to report: the reader rejects the sweep, the lip-width step records it without
     LipW, the segment step rejects it or uses the annotations."""
-    path, sess, _ = SESSIONS[wc.speaker]
     row = ROWS[(wc.speaker, wc.sweep)]
-    files = [str(p) for p in raw_files(sess, sess.sweep_entry(wc.sweep), existing_only=True)]
+    files = list(sweep_raw_files(wc.speaker, wc.sweep))
     files += [row[k] for k in ("video", "labels") if row[k] and os.path.exists(row[k])]
     return files + PHONESET_FILES[wc.speaker]
 
@@ -244,7 +257,7 @@ def session_inputs(wc):
     path, sess, rows = SESSIONS[wc.speaker]
     files = [str(path)]
     for r in rows:
-        files += [str(p) for p in raw_files(sess, sess.sweep_entry(r["sweep"]), existing_only=True)]
+        files += sweep_raw_files(wc.speaker, r["sweep"])
         if r["video"] and os.path.exists(r["video"]):
             files.append(r["video"])
     return list(dict.fromkeys(files))
@@ -277,7 +290,7 @@ def reference_inputs(wc):
     files = [str(path)]
     for s in reference_sweeps(wc):
         if (wc.speaker, s) in ROWS:  # else the step records it as skipped
-            files += [str(p) for p in raw_files(sess, sess.sweep_entry(s), existing_only=True)]
+            files += sweep_raw_files(wc.speaker, s)
     return files
 
 
@@ -307,8 +320,7 @@ def calibration_inputs(wc):
         return files
     for r in rows:
         if r["kind"] == "pattern":
-            files += [str(p) for p in raw_files(sess, sess.sweep_entry(r["sweep"]),
-                                                 existing_only=True)]
+            files += sweep_raw_files(wc.speaker, r["sweep"])
             if r["labels"] and os.path.exists(r["labels"]):
                 files.append(r["labels"])
     return files

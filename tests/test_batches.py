@@ -101,10 +101,16 @@ def test_batches_replace_the_per_sweep_jobs(tmp_path):
     assert norm == re.search(r"python -m pipeline normalise .*$", one, flags=re.M).group(0)
 
 
+#: what re-runs a job below: modification times (the fixture's first run records the
+#: consistency job's inputs before the simulation has written them, so the set of its input
+#: files "changed" once after it, in either mode)
+MTIME = ("--rerun-triggers", "mtime")
+
+
 def _rerun_jobs(work: Path, *config) -> dict:
     """rule -> jobs of a dry run on a built tree (what a run would re-run)."""
-    return {r: len(j) for r, j in _jobs(_snakemake(work, "-n", "--config", *config, "--",
-                                                    "all")).items()}
+    return {r: len(j) for r, j in _jobs(_snakemake(work, "-n", *MTIME, "--config", *config,
+                                                    "--", "all")).items()}
 
 
 def _mtimes(work: Path, sweeps) -> dict:
@@ -188,8 +194,8 @@ def test_batched_run_gives_the_same_outputs_and_report(tmp_path):
     assert jobs4.pop("process_sweeps_2") == 1 and not [r for r in jobs4 if "sweep" in r]
     assert jobs1 == jobs4  # the same aggregates after them
     before = _mtimes(four, sweeps)
-    run_fixture(one, targets=["all"])
-    run_fixture(four, targets=["all"], extra=["--config", "sweeps_per_job=4", "--"])
+    run_fixture(one, targets=["all"], extra=MTIME)
+    run_fixture(four, targets=["all"], extra=[*MTIME, "--config", "sweeps_per_job=4", "--"])
     after = _mtimes(four, sweeps)
     rerun = sorted(sw for sw in sweeps if after[sw] != before[sw])
     assert rerun == sorted(sw for sw, b in batches.items() if b == "k-u-s003.json")
