@@ -1,7 +1,7 @@
 """Scale: N speakers x M read sentences of the virtual speaker (default 10 x 500 = 5000 sweeps).
 
     python benchmarks/bench_scale.py [--speakers 10] [--utterances 500] [--small 100]
-                                     [--keep DIR [--reuse]] [--batch 10] [--no-rerun]
+                                     [--keep DIR [--reuse]] [--batch 10,50] [--no-rerun]
                                      [--run-jobs]
 
 Copies the tracked project into a folder per corpus size (``--speakers`` x ``--small`` and
@@ -13,30 +13,31 @@ default 1 020 and 5 020 sweeps) and for each size measures:
    --reuse`` a corpus that an earlier run wrote into DIR for the same configuration is used
    as it is (the slow part on a shared machine: 28 min for 5 020 sweeps under load);
 2. the DAG build of the whole workflow with the raw files present (``snakemake --rulegraph``,
-   which builds every job), wall and CPU, with one job per sweep and with ``--batch`` sweeps
-   per job (config ``sweeps_per_job``, rules/batches.smk), and their ratio; start-up and
-   parse alone (``--list-rules``); a dry run. Snakemake's own floor in the same run, for each:
-   a trivial workflow of the same job count (one one-file job per sweep or per batch, one
-   aggregate per speaker), and a stand-in of the same jobs and files (``standin_snakefile``:
-   three raw inputs and seven outputs a sweep). Goal: <= 15 s at 5000 sweeps;
+   which builds every job), wall and CPU, with one job per sweep and with each of the
+   ``--batch`` sizes of sweeps per job (config ``sweeps_per_job``, rules/batches.smk), and
+   their ratio; start-up and parse alone (``--list-rules``); a dry run. Snakemake's own floor
+   in the same run, for each: a trivial workflow of the same job count (one one-file job per
+   sweep or per batch, one aggregate per speaker), and a stand-in of the same jobs and files
+   (``standin_snakefile``). Goal: <= 15 s at 5000 sweeps;
 3. at the small size (unless ``--no-rerun``), what one changed file of one sweep re-runs,
-   with one job per sweep and in batches (``incremental``): the jobs of ``snakemake -n`` per
-   rule, the sweep chains among them, and the CPU of the sweep's own job and of its batch's
-   job, run for real, alone and with the fork server;
+   with one job per sweep and in batches of each size (``incremental``): the jobs of
+   ``snakemake -n`` per rule, the sweep chains among them, and the CPU of the sweep's own job
+   and of its batches' jobs, run for real with the fork server (and the sweep's job and the
+   smallest batch without it);
 4. the EMA stages, ingest (session reader: AG100 decode, SHA-256, protocol) and head
    correction, in this process on every sweep of the corpus: CPU seconds against seconds of
    recording, the multiple of real time per core (goal >= 1000x); and with each step's HDF5
    output written for one speaker's sweeps into one folder (as the workflow does);
 5. with ``--run-jobs``: Snakemake's execution cost per job, on the stand-in workflow, run for
-   real with ``--cores 2`` at both sizes, with one job per sweep and with ``--batch`` sweeps
-   per job. Slow on a shared machine (about 60 ms of CPU per job): off by default.
+   real with ``--cores 2`` at both sizes, with one job per sweep and with each batch size.
+   Slow on a shared machine (about 60 ms of CPU per job): off by default.
 
 Then per step the cost per sweep at both sizes and their ratio (1.0 = linear; a step that
 grows faster than linearly shows a ratio well above 1). The machine is a shared VM whose pace
 drifts: the speed loop (``bench_workflow.machine_speed_s``, 1.2 s at the usual pace) is run
-before each size's DAG figures (its wall time for wall figures, its CPU time for CPU figures)
-and EMA figures (its CPU time) and printed beside them, with the figure scaled to the usual
-pace; the ratios to Snakemake's floor measured in the same minutes are the robust ones.
+before each size's DAG figures and EMA figures and printed beside them, with the load; the
+goals are judged on the figures as measured, and the ratios to Snakemake's floor measured in
+the same minutes are the robust ones.
 """
 
 from __future__ import annotations
@@ -120,11 +121,11 @@ def timed(cmd: str, cwd: Path) -> tuple[float, float, str]:
     return dt, children_cpu_s() - c0, log
 
 
-def dag(work: Path, cfg: str, batch: int, dry: bool = True) -> dict:
-    """The rule graph (every job built) with one job per sweep and with ``batch`` sweeps per
-    job (``sweeps_per_job``), wall and CPU; start-up and parse alone; a dry run."""
+def dag(work: Path, cfg: str, batches: list[int], dry: bool = True) -> dict:
+    """The rule graph (every job built) with one job per sweep and with each of ``batches``
+    sweeps per job (``sweeps_per_job``), wall and CPU; start-up and parse alone; a dry run."""
     out = {}
-    for k in (1, batch):
+    for k in (1, *batches):
         out[f"rulegraph{k}"], out[f"rulegraph{k}_cpu"], _ = timed(
             f"{sys.executable} -m snakemake --rulegraph dot {cfg} "
             f"--config sweeps_per_job={k} -- all", work)
@@ -152,15 +153,19 @@ STAGES = ("ingest", "headcorrect", "lipwidth", "segments", "parameters", "target
 
 
 def standin_snakefile(speakers: int, sweeps: int, batch: int = 1) -> str:
-    """A workflow shaped like ``process_sweep``: per job three raw inputs per sweep, the
-    reference and the model; seven outputs per sweep; one aggregate per speaker."""
+    """A workflow shaped like ours: per speaker a consistency-like job that reads every
+    sweep's two raw files; with one job per sweep (``process_sweep``) a job of three raw
+    inputs, the reference and the model, and seven outputs; in batches (rules/batches.smk) a
+    job of its sweeps' labels files, the reference and the model, that declares a manifest
+    and one QA plot a sweep; one aggregate per speaker over the sweeps' jobs."""
     text = (f"SPK = [f's{{k}}' for k in range({speakers})]\n"
             f"SW = [f'w{{k:05d}}' for k in range({sweeps})]\n"
             f"B = {batch}\n"
             f"STAGES = {list(STAGES)!r}\n"
             "BATCHES = [SW[i:i + B] for i in range(0, len(SW), B)]\n"
             "rule all:\n    input: expand('o/{spk}/report.txt', spk=SPK)\n"
-            "rule ref:\n    output: 'o/{spk}/reference.json'\n    shell: 'touch {output}'\n"
+            "rule ref:\n    input: expand('raw/{{spk}}/{w}.{e}', w=SW, e=('0', '1'))\n"
+            "    output: 'o/{spk}/reference.json'\n    shell: 'touch {output}'\n"
             "rule model:\n    output: 'o/model'\n    shell: 'touch {output}'\n")
     if batch == 1:
         text += ("rule sweep:\n"
@@ -169,23 +174,24 @@ def standin_snakefile(speakers: int, sweeps: int, batch: int = 1) -> str:
                  "    output: [f'o/{{spk}}/{s}/{{w}}.h5' for s in STAGES]\n"
                  "    log: 'logs/{spk}/{w}.log'\n"
                  "    threads: 1\n    resources: mem_mb=1000, runtime=10\n"
-                 "    shell: 'touch {output} > {log}'\n")
+                 "    shell: 'touch {output} > {log}'\n"
+                 "rule report:\n    input: expand('o/{{spk}}/targets/{w}.h5', w=SW)\n"
+                 "    output: 'o/{spk}/report.txt'\n    shell: 'touch {output}'\n")
     else:
-        text += ("def batch_inputs(wc):\n"
-                 "    return [f'raw/{wc.spk}/{w}{e}' for w in BATCHES[int(wc.b)]"
-                 " for e in ('.0', '.1', '.TextGrid')]\n"
-                 "def batch_outputs(wc=None):\n    pass\n"
-                 "for _b, _ws in enumerate(BATCHES):\n"
+        text += ("for _spk in SPK:\n"
+                 "  for _b, _ws in enumerate(BATCHES):\n"
                  "    rule:\n"
-                 "        name: f'batch{_b}'\n"
-                 "        input: [f'raw/{{spk}}/{w}{e}' for w in _ws for e in "
-                 "('.0', '.1', '.TextGrid')], ref='o/{spk}/reference.json', model='o/model'\n"
-                 "        output: [f'o/{{spk}}/{s}/{w}.h5' for w in _ws for s in STAGES]\n"
-                 "        log: f'logs/{{spk}}/batch{_b}.log'\n"
+                 "        name: f'batch_{_spk}_{_b}'\n"
+                 "        input: [f'raw/{_spk}/{w}.TextGrid' for w in _ws],"
+                 " ref=f'o/{_spk}/reference.json', model='o/model'\n"
+                 "        output: f'o/{_spk}/batches/{_b}.json',"
+                 " [f'o/{_spk}/qa/{w}.png' for w in _ws]\n"
+                 "        log: f'logs/{_spk}/batch{_b}.log'\n"
                  "        threads: 1\n        resources: mem_mb=1000, runtime=10\n"
-                 "        shell: 'touch {output} > {log}'\n")
-    text += ("rule report:\n    input: expand('o/{{spk}}/targets/{w}.h5', w=SW)\n"
-             "    output: 'o/{spk}/report.txt'\n    shell: 'touch {output}'\n")
+                 "        shell: 'touch {output} > {log}'\n"
+                 "rule report:\n"
+                 "    input: expand('o/{{spk}}/batches/{b}.json', b=range(len(BATCHES)))\n"
+                 "    output: 'o/{spk}/report.txt'\n    shell: 'touch {output}'\n")
     return text
 
 
@@ -207,12 +213,13 @@ def run_standin(speakers: int, sweeps: int, batch: int) -> dict:
         c0 = children_cpu_s()
         dt, _ = sh(f"{sys.executable} -m snakemake --cores 2 --quiet rules", tmp)
         cpu = children_cpu_s() - c0
-        n_out = sum(1 for _ in (tmp / "o").rglob("*.h5"))
-        # an incremental rerun: one raw file of one sweep changes
-        outs = sorted((tmp / "o" / "s0" / "ingest").iterdir())
+        n_out = sum(1 for p in (tmp / "o").rglob("*") if p.is_file())
+        # an incremental rerun: one sweep's labels file changes; the sweeps' files that a
+        # job declares, one a sweep (the targets, or in batches the QA plots)
+        outs = sorted((tmp / "o" / "s0" / ("targets" if batch == 1 else "qa")).iterdir())
         before = [p.stat().st_mtime_ns for p in outs]
         time.sleep(1.0)
-        (tmp / "raw" / "s0" / "w00000.0").write_text("x")
+        (tmp / "raw" / "s0" / "w00000.TextGrid").write_text("x")
         c1 = children_cpu_s()
         dt1, _ = sh(f"{sys.executable} -m snakemake --cores 2 --quiet rules", tmp)
         cpu1 = children_cpu_s() - c1
@@ -248,10 +255,16 @@ def per_rule(jobs: list[dict]) -> dict:
     return out
 
 
+def batch_sweeps(job: dict) -> list[str]:
+    """The sweeps of a per-sweep or batch job, by their lip-width QA plots (``process_sweep``
+    and each batch declare one a sweep)."""
+    return [m.group(1) for o in job["output"]
+            if (m := re.search(r"/lipwidth/([^/]+)\.png$", o))]
+
+
 def chains(jobs: list[dict]) -> int:
-    """Sweeps whose per-sweep chain these jobs run (one ``targets`` output each)."""
-    return sum(1 for j in jobs if j["rule"].startswith("process_sweep")
-               for o in j["output"] if "/targets/" in o)
+    """Sweeps whose per-sweep chain these jobs run."""
+    return sum(len(batch_sweeps(j)) for j in jobs if j["rule"].startswith("process_sweep"))
 
 
 def served_cpu(cmds: list[str], work: Path, sessions: list[str]) -> list[float]:
@@ -283,15 +296,17 @@ def served_cpu(cmds: list[str], work: Path, sessions: list[str]) -> list[float]:
     return out
 
 
-def incremental(src: Path, cfg: str, batch: int) -> dict:
-    """What one changed file of one sweep re-runs, with one job per sweep and with ``batch``
-    sweeps a job. In a scratch copy of the project whose raw folder links to ``src``'s corpus
-    (which is left as it is; the first speaker's folder is a copy, so that one of its files can
-    change): every job's outputs present, as empty files, except the first speaker's
-    consistency verdicts, reference and calibration and the chosen sweep's and its batch's
-    chains, computed for real by the jobs' own commands, each one alone and with the fork
-    server (their CPU is the work a re-run repeats). Then the sweep's raw AG100 file, and separately its labels file, gets new
-    content: the jobs of ``snakemake -n`` per rule (rerun trigger: modification times)."""
+def incremental(src: Path, cfg: str, batches: list[int]) -> dict:
+    """What one changed file of one sweep re-runs, with one job per sweep and with each of
+    ``batches`` sweeps a job. In a scratch copy of the project whose raw folder links to
+    ``src``'s corpus (which is left as it is; the first speaker's folder is a copy, so that
+    one of its files can change): every job's outputs present, as empty files, except the
+    first speaker's consistency verdicts, reference and calibration and the chosen sweep's
+    chain and its batches, computed for real by the jobs' own commands (their CPU is the work
+    a re-run repeats): the sweep's job and the smallest batch alone and with the fork server,
+    the larger batches with the fork server only (as the workflow runs them by default). Then
+    the sweep's raw AG100 file, and separately its labels file, gets new content: the jobs of
+    ``snakemake -n`` per rule (rerun trigger: modification times)."""
     out = {}
     with tempfile.TemporaryDirectory(prefix="massy-rerun-") as tmp:
         work = Path(tmp)
@@ -309,25 +324,31 @@ def incremental(src: Path, cfg: str, batch: int) -> dict:
         # copied with their times (a session's files must resolve inside its folder)
         shutil.copytree((src / "raw" / "demo" / spk).resolve(), raw / spk)
         base = f"{sys.executable} -m snakemake {cfg} --rerun-triggers mtime --config"
+        modes = (1, *batches)
         jobs = {k: dry_jobs(sh(f"{base} sweeps_per_job={k} -n -p -- all", work)[1])
-                for k in (1, batch)}
-        # the changed sweep: in the middle of the first speaker's second batch
-        batches = sorted((j for j in jobs[batch] if j["rule"].startswith("process_sweeps_")
-                          and f"/{spk}/" in j["output"][0]),
-                         key=lambda j: int(j["rule"].rsplit("_", 1)[1]))
-        job_n = batches[min(1, len(batches) - 1)]
-        ids = [re.search(r"/targets/(.+)\.h5$", o).group(1) for o in job_n["output"]
-               if "/targets/" in o]
+                for k in modes}
+        # the changed sweep: in the middle of the first speaker's second batch of the first
+        # size (the larger batches hold it too, wherever it falls in them)
+        def speaker_batches(k):
+            return sorted((j for j in jobs[k] if j["rule"].startswith("process_sweeps_")
+                           and f"/{spk}/" in j["output"][0]),
+                          key=lambda j: int(j["rule"].rsplit("_", 1)[1]))
+
+        first = speaker_batches(batches[0])
+        ids = batch_sweeps(first[min(1, len(first) - 1)])
         sweep = ids[len(ids) // 2]
         job_1 = next(j for j in jobs[1] if j["rule"] == "process_sweep"
-                     and any(o.endswith(f"/{spk}/targets/{sweep}.h5") for o in j["output"]))
+                     and batch_sweeps(j) == [sweep])
+        job_k = {k: next(j for j in speaker_batches(k) if sweep in batch_sweeps(j))
+                 for k in batches}
         raw_in = [f for f in job_1["input"] if f.startswith(f"raw/demo/{spk}/")]
         changed = {"raw AG100 file": next(f for f in raw_in if not f.endswith(
                        (".TextGrid", ".yaml"))),
                    "labels file": next(f for f in raw_in if f.endswith(".TextGrid"))}
-        for j in jobs[1] + jobs[batch]:
-            for f in j["output"] + j["log"]:
-                (work / f).parent.mkdir(parents=True, exist_ok=True)
+        for k in modes:
+            for j in jobs[k]:
+                for f in j["output"] + j["log"]:
+                    (work / f).parent.mkdir(parents=True, exist_ok=True)
         upstream = {r: next(j for j in jobs[1] if j["rule"] == r
                             and f"/{spk}/" in j["output"][0])
                     for r in ("consistency", "reference_frame", "calibrate")}
@@ -335,19 +356,23 @@ def incremental(src: Path, cfg: str, batch: int) -> dict:
         for j in upstream.values():
             sh(j["shell"], work)
         out["upstream_cpu_s"] = children_cpu_s() - c0
-        out["sweep"], out["speaker"], out["batch_sweeps"] = sweep, spk, len(ids)
+        out["sweep"], out["speaker"] = sweep, spk
+        out["batch_sweeps"] = {k: len(batch_sweeps(job_k[k])) for k in batches}
         _, out["chain_cpu_s"], _ = timed(job_1["shell"], work)
-        _, out["batch_cpu_s"], _ = timed(job_n["shell"], work)
-        out["served_chain_cpu_s"], out["served_batch_cpu_s"] = served_cpu(
-            [job_1["shell"], job_n["shell"]], work, [str(raw / spk / "session.yaml")])
+        _, out["batch_cpu_s"], _ = timed(job_k[batches[0]]["shell"], work)
+        served = served_cpu([job_1["shell"]] + [job_k[k]["shell"] for k in batches], work,
+                            [str(raw / spk / "session.yaml")])
+        out["served_chain_cpu_s"] = served[0]
+        out["served_batch_cpu_s"] = dict(zip(batches, served[1:]))
         t0 = time.time()
-        for j in jobs[1] + jobs[batch]:
-            for f in j["output"]:
-                p = work / f
-                if p.is_relative_to(raw):
-                    continue  # the corpus's own files: never touched
-                p.touch()
-                os.utime(p, (t0, t0), follow_symlinks=False)
+        for k in modes:
+            for j in jobs[k]:
+                for f in j["output"]:
+                    p = work / f
+                    if p.is_relative_to(raw):
+                        continue  # the corpus's own files: never touched
+                    p.touch()
+                    os.utime(p, (t0, t0), follow_symlinks=False)
         out["cases"] = {}
         for what, f in {"nothing": None, **changed}.items():
             path = work / f if f else None
@@ -356,7 +381,7 @@ def incremental(src: Path, cfg: str, batch: int) -> dict:
                 path.write_bytes(keep[0] + b"\n")  # new content
                 os.utime(path, (t0 + 10, t0 + 10))
             case = out["cases"][what] = {}
-            for k in (1, batch):
+            for k in modes:
                 dt, cpu, log = timed(f"{base} sweeps_per_job={k} -n -- all", work)
                 rerun = dry_jobs(log)
                 case[k] = {"wall_s": dt, "cpu_s": cpu, "jobs": len(rerun),
@@ -415,13 +440,17 @@ def main() -> int:
                     help="with --keep: use a raw corpus written there by an earlier run")
     ap.add_argument("--run-jobs", action="store_true",
                     help="also run the stand-in workflow for Snakemake's cost per job")
-    ap.add_argument("--batch", type=int, default=10,
-                    help="sweeps per job of the batched DAG (config sweeps_per_job)")
+    ap.add_argument("--batch", default="10,50",
+                    help="sweeps per job of the batched DAGs, comma-separated (config "
+                         "sweeps_per_job)")
     ap.add_argument("--no-rerun", action="store_true",
                     help="skip the incremental-rerun measurement (small size)")
     args = ap.parse_args()
     if args.reuse and not args.keep:
         ap.error("--reuse needs --keep DIR")
+    batches = sorted({int(b) for b in args.batch.split(",")} - {1})
+    if not batches:
+        ap.error("--batch needs a size > 1")
     top = args.keep or Path(tempfile.mkdtemp(prefix="massy-scale-"))
     speed0 = machine_speed_s()
     print(f"machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}; speed loop "
@@ -445,21 +474,24 @@ def main() -> int:
             stamp.write_text(corpus_key(work, cfg))
             print(f"[{n} sweeps] raw corpus written: {r['gen_wall']:.1f} s wall, "
                   f"{r['gen_cpu']:.1f} s CPU", flush=True)
+        r["load_dag"] = os.getloadavg()[0]
         r["speed_dag"], r["speed_dag_cpu"] = sp, spc = speed()
-        r.update(dag(work, cfg, args.batch))
-        n_batches = -(-(m + 2) // args.batch)  # batches a speaker
-        r["floor"], r["floor_cpu"] = floor_dag(baseline_snakefile(args.speakers, m + 2, 1))
-        r[f"floor{args.batch}"], r[f"floor{args.batch}_cpu"] = floor_dag(
-            baseline_snakefile(args.speakers, n_batches, 1))
-        for k in (1, args.batch):
+        r.update(dag(work, cfg, batches))
+        r["load_dag_end"] = os.getloadavg()[0]
+        jobs_of = {1: m + 2, **{k: -(-(m + 2) // k) for k in batches}}  # jobs a speaker
+        for k in (1, *batches):
+            r[f"floor{k}"], r[f"floor{k}_cpu"] = floor_dag(
+                baseline_snakefile(args.speakers, jobs_of[k], 1))
             r[f"shape{k}"], r[f"shape{k}_cpu"] = floor_dag(
                 standin_snakefile(args.speakers, m + 2, k), raw=(args.speakers, m + 2))
-        print(f"[{n} sweeps] speed loop {sp:.2f} s wall, {spc:.2f} s CPU; parse "
+        r["floor"], r["floor_cpu"] = r["floor1"], r["floor1_cpu"]
+        print(f"[{n} sweeps] load {r['load_dag']:.1f} (after the DAGs {r['load_dag_end']:.1f})"
+              f"; speed loop {sp:.2f} s wall, {spc:.2f} s CPU; parse "
               f"{r['parse']:.1f} s wall, {r['parse_cpu']:.1f} s CPU; dry run {r['dry']:.1f} s "
               f"wall, {r['dry_cpu']:.1f} s CPU", flush=True)
-        for k, fl in ((1, "floor"), (args.batch, f"floor{args.batch}")):
-            w, c = r[f"rulegraph{k}"], r[f"rulegraph{k}_cpu"]
-            jobs = args.speakers * ((m + 2) if k == 1 else n_batches)
+        for k in (1, *batches):
+            w, c, fl = r[f"rulegraph{k}"], r[f"rulegraph{k}_cpu"], f"floor{k}"
+            jobs = args.speakers * jobs_of[k]
             print(f"[{n} sweeps]   {k:>3} sweep(s) a job: DAG (--rulegraph) {w:.1f} s wall "
                   f"({at_usual_pace(w, sp):.1f} s at the usual pace), {c:.1f} s CPU "
                   f"({at_usual_pace(c, spc):.1f} s); trivial workflow of the same job count "
@@ -468,20 +500,24 @@ def main() -> int:
                   f"the same jobs and files {r[f'shape{k}']:.1f} s wall, "
                   f"{r[f'shape{k}_cpu']:.1f} s CPU: ratio {w / r[f'shape{k}']:.2f} wall, "
                   f"{c / r[f'shape{k}_cpu']:.2f} CPU", flush=True)
-        k = args.batch
-        print(f"[{n} sweeps]   batches of {k} / one job per sweep: DAG "
-              f"{r[f'rulegraph{k}'] / r['rulegraph1']:.2f} wall, "
-              f"{r[f'rulegraph{k}_cpu'] / r['rulegraph1_cpu']:.2f} CPU", flush=True)
+        for k in batches:
+            print(f"[{n} sweeps]   batches of {k} / one job per sweep: DAG "
+                  f"{r[f'rulegraph{k}'] / r['rulegraph1']:.2f} wall, "
+                  f"{r[f'rulegraph{k}_cpu'] / r['rulegraph1_cpu']:.2f} CPU", flush=True)
         if m == args.small and not args.no_rerun:
-            r["rerun"] = inc = incremental(work, cfg, args.batch)
+            r["rerun"] = inc = incremental(work, cfg, batches)
+            k0 = batches[0]
             print(f"[{n} sweeps] incremental rerun (speaker {inc['speaker']}, sweep "
-                  f"{inc['sweep']}, its batch {inc['batch_sweeps']} sweeps): the sweep's chain "
-                  f"{inc['chain_cpu_s']:.2f} s CPU, its batch's job {inc['batch_cpu_s']:.2f} s "
-                  f"CPU ({inc['batch_cpu_s'] / inc['batch_sweeps']:.2f} s a sweep); with the "
-                  f"fork server {inc['served_chain_cpu_s']:.2f} s and "
-                  f"{inc['served_batch_cpu_s']:.2f} s; the "
-                  f"speaker's consistency + reference + calibration {inc['upstream_cpu_s']:.1f}"
-                  f" s CPU", flush=True)
+                  f"{inc['sweep']}): the sweep's chain {inc['chain_cpu_s']:.2f} s CPU, its "
+                  f"batch of {k0} {inc['batch_cpu_s']:.2f} s CPU "
+                  f"({inc['batch_cpu_s'] / inc['batch_sweeps'][k0]:.2f} s a sweep); with the "
+                  f"fork server (the default) the chain {inc['served_chain_cpu_s']:.2f} s, "
+                  + ", ".join(f"its batch of {k} ({inc['batch_sweeps'][k]} sweeps) "
+                              f"{inc['served_batch_cpu_s'][k]:.2f} s (the {k - 1} other "
+                              f"chains {inc['served_batch_cpu_s'][k] - inc['served_chain_cpu_s']:.2f}"
+                              f" s more)" for k in batches)
+                  + f"; the speaker's consistency + reference + calibration "
+                  f"{inc['upstream_cpu_s']:.1f} s CPU", flush=True)
             for what, case in inc["cases"].items():
                 for kk, c in case.items():
                     rules = ", ".join(f"{r_} {c_}" for r_, c_ in sorted(c["per_rule"].items()))
@@ -498,11 +534,11 @@ def main() -> int:
               f"the HDF5 files ({e['io_n']} sweeps of one speaker) "
               f"{e['io_rec_s'] / e['io_cpu_s']:.0f}x", flush=True)
         if args.run_jobs:
-            for b in (1, args.batch):
+            for b in (1, *batches):
                 r[f"jobs{b}"] = run_standin(args.speakers, m + 2, b)
                 j = r[f"jobs{b}"]
                 print(f"[{n} sweeps] stand-in run, {b} sweep(s) per job: {j['wall_s']:.1f} s "
-                      f"wall, {j['cpu_s']:.1f} s CPU ({j['outputs']} outputs); one raw file "
+                      f"wall, {j['cpu_s']:.1f} s CPU ({j['outputs']} outputs); one labels file "
                       f"changed: {j['rerun_wall_s']:.1f} s wall, {j['rerun_cpu_s']:.1f} s CPU, "
                       f"{j['rerun_sweeps']} sweep(s) re-run", flush=True)
 
@@ -511,26 +547,26 @@ def main() -> int:
     print(f"\nper sweep: {na} sweeps ({args.speakers} x {args.small}) and {nb} sweeps "
           f"({args.speakers} x {args.utterances}); ratio 1.00 = linear; speed loop before "
           f"the DAG {a['speed_dag']:.2f} s / {b['speed_dag']:.2f} s, before the EMA stages "
-          f"{a['speed_ema']:.2f} s / {b['speed_ema']:.2f} s of CPU")
-    rows = [("raw corpus (CPU)", a["gen_cpu"], b["gen_cpu"], "ms"),
-            ("parse (wall)", a["parse"], b["parse"], "ms"),
-            ("parse (CPU)", a["parse_cpu"], b["parse_cpu"], "ms"),
-            ("DAG, --rulegraph (wall)", a["rulegraph"], b["rulegraph"], "ms"),
-            ("DAG, --rulegraph (CPU)", a["rulegraph1_cpu"], b["rulegraph1_cpu"], "ms"),
-            (f"DAG, batches of {args.batch} (wall)", a[f"rulegraph{args.batch}"],
-             b[f"rulegraph{args.batch}"], "ms"),
-            (f"DAG, batches of {args.batch} (CPU)", a[f"rulegraph{args.batch}_cpu"],
-             b[f"rulegraph{args.batch}_cpu"], "ms"),
-            ("DAG without parse (wall)", a["rulegraph"] - a["parse"],
-             b["rulegraph"] - b["parse"], "ms"),
-            ("dry run (wall)", a["dry"], b["dry"], "ms"),
-            ("dry run (CPU)", a["dry_cpu"], b["dry_cpu"], "ms"),
-            ("trivial workflow DAG (wall)", a["floor"], b["floor"], "ms"),
-            ("trivial, batched job count (wall)", a[f"floor{args.batch}"],
-             b[f"floor{args.batch}"], "ms"),
-            ("ingest + head correction (CPU)", a["ema"]["cpu_s"], b["ema"]["cpu_s"], "ms")]
+          f"{a['speed_ema']:.2f} s / {b['speed_ema']:.2f} s of CPU; load {a['load_dag']:.1f} / "
+          f"{b['load_dag']:.1f}")
+    rows = [("raw corpus (CPU)", a["gen_cpu"], b["gen_cpu"]),
+            ("parse (wall)", a["parse"], b["parse"]),
+            ("parse (CPU)", a["parse_cpu"], b["parse_cpu"]),
+            ("DAG, --rulegraph (wall)", a["rulegraph"], b["rulegraph"]),
+            ("DAG, --rulegraph (CPU)", a["rulegraph1_cpu"], b["rulegraph1_cpu"])]
+    for k in batches:
+        rows += [(f"DAG, batches of {k} (wall)", a[f"rulegraph{k}"], b[f"rulegraph{k}"]),
+                 (f"DAG, batches of {k} (CPU)", a[f"rulegraph{k}_cpu"], b[f"rulegraph{k}_cpu"])]
+    rows += [("DAG without parse (wall)", a["rulegraph"] - a["parse"],
+              b["rulegraph"] - b["parse"]),
+             ("dry run (wall)", a["dry"], b["dry"]),
+             ("dry run (CPU)", a["dry_cpu"], b["dry_cpu"]),
+             ("trivial workflow DAG (wall)", a["floor"], b["floor"])]
+    for k in batches:
+        rows.append((f"trivial, job count of {k}/job (wall)", a[f"floor{k}"], b[f"floor{k}"]))
+    rows.append(("ingest + head correction (CPU)", a["ema"]["cpu_s"], b["ema"]["cpu_s"]))
     print(f"  {'step':<34}{'per sweep':>12}{'per sweep':>12}{'ratio':>8}")
-    for name, x, y, _ in rows:
+    for name, x, y in rows:
         if x is None or y is None:
             print(f"  {name:<34}{'(reused)':>12}")
             continue
@@ -541,27 +577,31 @@ def main() -> int:
     print(f"  {'+ HDF5 files, one speaker (CPU)':<34}{1000 * ia:>10.2f}ms{1000 * ib:>10.2f}ms"
           f"{ib / ia:>8.2f}")
     if args.run_jobs:
-        for k in (1, args.batch):
+        for k in (1, *batches):
             ja, jb = a[f"jobs{k}"], b[f"jobs{k}"]
             print(f"  {f'stand-in run, {k}/job (CPU)':<34}{1000 * ja['cpu_s'] / na:>10.2f}ms"
                   f"{1000 * jb['cpu_s'] / nb:>10.2f}ms"
                   f"{(jb['cpu_s'] / nb) / (ja['cpu_s'] / na):>8.2f}")
-    print("\ngoals:")
-    dag_usual = at_usual_pace(b["rulegraph"], b["speed_dag"])
-    print(f"  DAG built at {nb} sweeps: {b['rulegraph']:.1f} s with the speed loop at "
-          f"{b['speed_dag']:.2f} s, {dag_usual:.1f} s at the usual pace, goal 15 s, ratio "
-          f"{dag_usual / 15:.2f}; against Snakemake's floor of the same job count "
-          f"({b['floor']:.1f} s) {b['rulegraph'] / b['floor']:.2f}x (at {na} sweeps "
-          f"{a['rulegraph'] / a['floor']:.2f}x)")
-    k = args.batch
-    w, c = b[f"rulegraph{k}"], b[f"rulegraph{k}_cpu"]
-    print(f"  DAG built at {nb} sweeps in batches of {k}: {w:.1f} s wall, "
-          f"{at_usual_pace(w, b['speed_dag']):.1f} s at the usual pace, goal 15 s, ratio "
-          f"{at_usual_pace(w, b['speed_dag']) / 15:.2f}; {c:.1f} s CPU "
-          f"({at_usual_pace(c, b['speed_dag_cpu']):.1f} s at the usual pace); against one job "
-          f"per sweep {w / b['rulegraph1']:.2f} wall, {c / b['rulegraph1_cpu']:.2f} CPU "
-          f"(at {na} sweeps {a[f'rulegraph{k}'] / a['rulegraph1']:.2f}, "
-          f"{a[f'rulegraph{k}_cpu'] / a['rulegraph1_cpu']:.2f})")
+    print("\ngoals (as measured; the usual pace for orientation):")
+    for k in (1, *batches):
+        w, c = b[f"rulegraph{k}"], b[f"rulegraph{k}_cpu"]
+        what = "one job per sweep" if k == 1 else f"batches of {k}"
+        print(f"  DAG built at {nb} sweeps, {what}: {w:.1f} s wall, {c:.1f} s CPU (goal 15 s: "
+              f"{'met' if w <= 15 else 'NOT met'}, ratio {w / 15:.2f}); at {na} sweeps "
+              f"{a[f'rulegraph{k}']:.1f} s wall, {a[f'rulegraph{k}_cpu']:.1f} s CPU; load "
+              f"{b['load_dag']:.1f}, speed loop {b['speed_dag']:.2f} s wall "
+              f"({at_usual_pace(w, b['speed_dag']):.1f} s at the usual pace); against "
+              f"Snakemake's floor of the same job count ({b[f'floor{k}']:.1f} s) "
+              f"{w / b[f'floor{k}']:.2f}x")
+    if "rerun" in a:
+        inc = a["rerun"]
+        lab = inc["cases"]["labels file"]
+        for k in batches:
+            extra = inc["served_batch_cpu_s"][k] - inc["served_chain_cpu_s"]
+            print(f"  an incremental rerun in batches of {k}: a changed labels file re-runs "
+                  f"{lab[k]['chains']} sweep chains instead of {lab[1]['chains']} "
+                  f"({extra:.1f} s of CPU more with the fork server); a changed raw AG100 "
+                  f"file {inc['cases']['raw AG100 file'][k]['chains']} chains either way")
     xrt = b["ema"]["rec_s"] / b["ema"]["cpu_s"]
     xrt_usual = xrt / at_usual_pace(1.0, b["speed_ema"])
     print(f"  EMA stages at {nb} sweeps: {xrt:.0f}x real time per core with the speed loop at "
