@@ -194,7 +194,7 @@ def test_batched_run_gives_the_same_outputs_and_report(tmp_path):
     assert jobs4.pop("process_sweeps_2") == 1 and not [r for r in jobs4 if "sweep" in r]
     assert jobs1 == jobs4  # the same aggregates after them
     before = _mtimes(four, sweeps)
-    run_fixture(one, targets=["all"], extra=MTIME)
+    run_fixture(one, targets=["all"], extra=[*MTIME, "--"])
     run_fixture(four, targets=["all"], extra=[*MTIME, "--config", "sweeps_per_job=4", "--"])
     after = _mtimes(four, sweeps)
     rerun = sorted(sw for sw in sweeps if after[sw] != before[sw])
