@@ -338,7 +338,7 @@ def incremental(src: Path, cfg: str, batches: list[int]) -> dict:
         ids = batch_sweeps(first[min(1, len(first) - 1)])
         sweep = ids[len(ids) // 2]
         job_1 = next(j for j in jobs[1] if j["rule"] == "process_sweep"
-                     and batch_sweeps(j) == [sweep])
+                     and f"/{spk}/" in j["output"][0] and batch_sweeps(j) == [sweep])
         job_k = {k: next(j for j in speaker_batches(k) if sweep in batch_sweeps(j))
                  for k in batches}
         raw_in = [f for f in job_1["input"] if f.startswith(f"raw/demo/{spk}/")]

@@ -201,11 +201,11 @@ PHONESET_FILES = {spk: _phoneset_files(sess) for spk, (_, sess, _) in SESSIONS.i
 
 @input_function
 def sweep_jobs(wc):
-    """What a rule that reads per-sweep files waits for: one file of each job that makes
+    """What the steps that read per-sweep files wait for: one file of each job that makes
     them, for the pattern's sweeps (a ``pattern`` wildcard) or else all the speaker's. With
     one job per sweep that is each sweep's targets file (its job writes the other stages'
-    files too); in batches, each batch's manifest, the one file a batch declares. The rule
-    gets the per-sweep paths themselves as params (``per_sweep``, ``qa_files``): a string
+    files too); in batches, each batch's manifest, the one file a batch declares. The steps
+    get the per-sweep paths themselves as params (``per_sweep``, ``qa_files``): a string
     costs the DAG nothing, a file costs it a lookup of its producer (docs/WORKFLOW.md)."""
     pattern = getattr(wc, "pattern", None)
     sweeps = sweeps_of_pattern(wc.speaker, pattern) if pattern else SWEEPS[wc.speaker]
