@@ -108,7 +108,9 @@ if SWEEPS_PER_JOB > 1:
             # files only
             _dirs = sorted({os.path.dirname(f) for p in _parts
                             for f in [p[3]] + [str(v) for v in p[1].values()]})
-            _commands = "\n".join(p[2] for p in _parts)
+            # one after the other, each only if the ones before succeeded (whatever the shell's
+            # options)
+            _commands = " &&\n".join(p[2] for p in _parts)
             if len(_commands) > _MAX_COMMAND:
                 raise ValueError(
                     f"sweeps_per_job {SWEEPS_PER_JOB}: the command of the batch "
@@ -144,9 +146,8 @@ if SWEEPS_PER_JOB > 1:
                     runtime=10 * len(_batch),
                 shell:
                     # each sweep's command writes its own log, as with one job per sweep
-                    "set -euo pipefail\n"
-                    "mkdir -p {params.dirs:q}\n"
-                    "{params.commands}\n"
+                    "mkdir -p {params.dirs:q} &&\n"
+                    "{params.commands} &&\n"
                     "python -m pipeline batch-manifest --speaker {params.speaker:q}"
                     " --sweeps {params.sweeps:q} --layout {params.layout:q}"
                     " --out {output.manifest:q} > {log:q} 2>&1"
