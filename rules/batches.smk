@@ -3,9 +3,9 @@
 # with that sweep's files, one after the other, then writes the batch's manifest
 # (`batch-manifest`); `process_sweep` itself then matches no file. Fewer jobs and far fewer
 # files: Snakemake pays per job and per declared file in the DAG, in every scheduling round
-# and at each job start, so a batch declares its manifest and its sweeps' lip-width QA plots
-# (for Snakemake's --report), not every sweep's stage files, and the rules that read those
-# wait for the manifests (`sweep_jobs`, rules/common.smk). The price: a changed sweep re-runs
+# and at each job start, so a batch declares its manifest and a folder of links to its
+# sweeps' lip-width QA plots (for Snakemake's --report), not every sweep's files, and the
+# rules that read those wait for the manifests (`sweep_jobs`, rules/common.smk). The price: a changed sweep re-runs
 # its whole batch, and Snakemake no longer sees the per-sweep files (docs/WORKFLOW.md,
 # "Batches of sweeps").
 
@@ -84,10 +84,11 @@ if SWEEPS_PER_JOB > 1:
         return ([f for f in inputs if f not in upstream], {k: put(v) for k, v in outputs.items()},
                 cmd.replace(_SWEEP, sweep), log.replace(_SWEEP, sweep))
 
-    #: the outputs of process_sweep a batch declares itself: the lip-width QA plots, whose
-    #: report() flag puts them into Snakemake's --report (one file a sweep; the stage files
-    #: are the manifest's)
-    _DECLARED = ("lipwidth_qa",)
+    #: the lip-width QA plots' entry in Snakemake's --report: process_sweep's, on a folder of
+    #: the batch's own that holds a hard link to each of its sweeps' plots (one output a
+    #: batch instead of one a sweep)
+    _QA_REPORT = dict(rules.process_sweep.rule.output.items())["lipwidth_qa"].flags["report"]
+
     #: a batch's command is one argument of bash (Linux: at most 128 KiB)
     _MAX_COMMAND = 120_000
 
@@ -128,7 +129,14 @@ if SWEEPS_PER_JOB > 1:
                     # matching the rule's outputs in order, and the manifest is the file
                     # every other rule asks for
                     manifest=batch_manifest(_spk, _batch),
-                    **{f"{k}_{i}": p[1][k] for k in _DECLARED for i, p in enumerate(_parts)},
+                    plots=report(
+                        directory(f"{REPORTS}/qa/{_spk}/lipwidth/batches/"
+                                  f"{_batch[0]}-{_batch[-1]}"),
+                        patterns=["{sweep}.png"],
+                        caption=_BATCH_CAPTION,
+                        category=_QA_REPORT.category,
+                        subcategory=_apply_wildcards(_QA_REPORT.subcategory, {"speaker": _spk}),
+                    ),
                 params:
                     # bound now (the shell line is evaluated when the job runs, after the loop)
                     dirs=_dirs,
@@ -150,4 +158,4 @@ if SWEEPS_PER_JOB > 1:
                     "{params.commands} &&\n"
                     "python -m pipeline batch-manifest --speaker {params.speaker:q}"
                     " --sweeps {params.sweeps:q} --layout {params.layout:q}"
-                    " --out {output.manifest:q} > {log:q} 2>&1"
+                    " --plots {output.plots:q} --out {output.manifest:q} > {log:q} 2>&1"

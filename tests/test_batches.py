@@ -80,7 +80,8 @@ def test_batches_replace_the_per_sweep_jobs(tmp_path):
         (inputs, outputs), = jobs4[rule]
         assert outputs[0].startswith("derived/demo/batches/") and outputs[0].endswith(".json")
         manifests.append(outputs[0])
-        assert all(o.startswith("reports/qa/demo/lipwidth/") for o in outputs[1:])
+        # and the folder of its sweeps' lip-width QA plots for Snakemake's report
+        assert outputs[1:] == ["reports/qa/demo/lipwidth/batches/" + Path(outputs[0]).stem]
     assert manifests == ["derived/demo/batches/rest1-t-i.json",
                          "derived/demo/batches/k-u-s003.json",
                          "derived/demo/batches/s004-s004.json"]
@@ -147,8 +148,9 @@ def test_batched_run_gives_the_same_outputs_and_report(tmp_path):
         assert res["equal"], (bad, res["only_a"], res["only_b"])
         for tree in (one, four):
             assert (tree / "reports" / "index.html").stat().st_size > 0
-        assert sorted(p.name for p in (one / "reports" / "qa").rglob("*.png")) == \
-            sorted(p.name for p in (four / "reports" / "qa").rglob("*.png"))
+        assert sorted(p.relative_to(one) for p in (one / "reports" / "qa").rglob("*.png")) == \
+            sorted(p.relative_to(four) for p in (four / "reports" / "qa").rglob("*.png")
+                   if "batches" not in p.parts)
 
     same_outputs()
     sweeps = [p.stem for p in (one / "derived" / "demo" / "targets").glob("*.h5")]
@@ -164,6 +166,10 @@ def test_batched_run_gives_the_same_outputs_and_report(tmp_path):
             assert sorted(doc["files"][sw]) == sorted(STAGES + ("lipwidth_qa",))
             for st, path in doc["files"][sw].items():
                 assert (four / path).is_file() and path in doc["info"]["inputs"], (sw, st)
+        plots = four / "reports" / "qa" / "demo" / "lipwidth" / "batches" / f.stem
+        assert sorted(p.name for p in plots.iterdir()) == sorted(f"{s}.png" for s in doc["sweeps"])
+        for sw in doc["sweeps"]:  # the same file as the sweep's plot
+            assert (plots / f"{sw}.png").samefile(four / doc["files"][sw]["lipwidth_qa"])
     assert sorted(batches) == sorted(sweeps)
     assert sorted(set(batches.values())) == ["k-u-s003.json", "rest1-t-i.json",
                                              "s004-s004.json"]

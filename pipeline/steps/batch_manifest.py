@@ -20,6 +20,9 @@ def add_arguments(p):
     p.add_argument("--sweeps", required=True, nargs="+", help="the batch's sweep ids")
     p.add_argument("--layout", required=True,
                    help="JSON: stage -> path of a sweep's file with '{sweep}' for its id")
+    p.add_argument("--plots", type=Path, default=None,
+                   help="folder to hold a hard link to each sweep's lip-width QA plot (the "
+                        "batch's entry in Snakemake's report)")
     p.add_argument("--out", required=True, type=Path, help="the manifest (JSON)")
 
 
@@ -42,6 +45,22 @@ def manifest(speaker: str, sweeps: list[str], layout: dict[str, str]) -> dict:
                                                         for f in files[sw].values()])}
 
 
+def link_plots(folder: Path, plots: list[str]) -> None:
+    """A hard link to each plot in ``folder``, under its own name (a copy where the file
+    system has no hard links)."""
+    import os
+    import shutil
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for f in plots:
+        dst = folder / Path(f).name
+        dst.unlink(missing_ok=True)
+        try:
+            os.link(f, dst)
+        except OSError:
+            shutil.copy2(f, dst)
+
+
 def run(args) -> int:
     import sys
 
@@ -54,6 +73,8 @@ def run(args) -> int:
     except PipelineError as e:
         print(f"batch-manifest: {e}", file=sys.stderr)
         return 2
+    if args.plots is not None:
+        link_plots(args.plots, [doc["files"][sw]["lipwidth_qa"] for sw in args.sweeps])
     write_json(args.out, doc)
     log.info("batch of %d sweeps of %s complete: %s", len(args.sweeps), args.speaker, args.out)
     return 0
