@@ -167,7 +167,9 @@ def test_batched_run_gives_the_same_outputs_and_report(tmp_path):
             for st, path in doc["files"][sw].items():
                 assert (four / path).is_file() and path in doc["info"]["inputs"], (sw, st)
         plots = four / "reports" / "qa" / "demo" / "lipwidth" / "batches" / f.stem
-        assert sorted(p.name for p in plots.iterdir()) == sorted(f"{s}.png" for s in doc["sweeps"])
+        # (and Snakemake's time stamp of a folder output)
+        assert sorted(p.name for p in plots.iterdir() if p.name != ".snakemake_timestamp") == \
+            sorted(f"{s}.png" for s in doc["sweeps"])
         for sw in doc["sweeps"]:  # the same file as the sweep's plot
             assert (plots / f"{sw}.png").samefile(four / doc["files"][sw]["lipwidth_qa"])
     assert sorted(batches) == sorted(sweeps)
