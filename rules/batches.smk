@@ -5,18 +5,17 @@
 # files: Snakemake pays per job and per declared file in the DAG, in every scheduling round
 # and at each job start, so a batch declares its manifest and a folder of links to its
 # sweeps' lip-width QA plots (for Snakemake's --report), not every sweep's files, and the
-# rules that read those wait for the manifests (`sweep_jobs`, rules/common.smk). The price: a changed sweep re-runs
-# its whole batch, and Snakemake no longer sees the per-sweep files (docs/WORKFLOW.md,
-# "Batches of sweeps").
+# rules that read those wait for the manifests (`sweep_jobs`, rules/common.smk). The price:
+# a changed sweep re-runs its whole batch, and Snakemake no longer sees the per-sweep files
+# (docs/WORKFLOW.md, "Batches of sweeps").
 
 if SWEEPS_PER_JOB > 1:
     import types as _types
 
-    from snakemake.io import AnnotatedString as _AnnotatedString
     from snakemake.io import apply_wildcards as _apply_wildcards
     from snakemake.utils import format as _sm_format
 
-    #: the lip-width QA plot's caption in a batch (the per-sweep one names its wildcards)
+    #: the lip-width QA plots' caption in a batch (the per-sweep one names its wildcards)
     _BATCH_CAPTION = "../report/lipwidth_qa_batch.rst"
 
     #: stands for the sweep id while a speaker's commands are rendered: letters only, as
@@ -24,24 +23,11 @@ if SWEEPS_PER_JOB > 1:
     _SWEEP = "SWEEPIDOFTHISBATCH"
 
     def _fill(x, wc):
-        """One of process_sweep's inputs, outputs, params or log for the wildcards ``wc``."""
-        values = vars(wc)
+        """One of process_sweep's inputs, outputs, params or log for the wildcards ``wc``: a
+        plain string (nothing rendered here is declared by the batch as it is)."""
         if callable(x):
             return x(wc)
-        if getattr(x, "flags", None):  # a file pattern with flags (ancient(), ...): kept as
-            # an annotated string: a rule keeps the flags of those, not of a file object of
-            # another rule
-            f = _AnnotatedString(_apply_wildcards(str(x), values))
-            f.flags = dict(x.flags)
-            rep = f.flags.get("report")
-            if rep is not None:  # a batch has no wildcards: its own caption, and the
-                # report's category filled here
-                f.flags["report"] = rep._replace(caption=_BATCH_CAPTION, **{
-                    k: _apply_wildcards(getattr(rep, k), values)
-                    for k in ("category", "subcategory") if getattr(rep, k)})
-            return f
-        # a plain pattern or string: the string alone (a new IOFile per file is dear)
-        return _apply_wildcards(x, values) if isinstance(x, str) else x
+        return _apply_wildcards(str(x), vars(wc)) if isinstance(x, str) else x
 
     def _speaker_template(speaker):
         """process_sweep's outputs, log and command for a sweep of ``speaker``, with _SWEEP
@@ -50,13 +36,12 @@ if SWEEPS_PER_JOB > 1:
         r = rules.process_sweep
         wc = _types.SimpleNamespace(speaker=speaker, sweep=_SWEEP)
         named_in = {k: _fill(v, wc) for k, v in r.input.items()}
-        # the rule's own outputs: the proxy's (rules.x.output) have lost their flags (report())
-        outputs = {k: _fill(v, wc) for k, v in r.rule.output.items()}
+        outputs = {k: _fill(v, wc) for k, v in r.output.items()}
         params = {k: _fill(v, wc) for k, v in r.params.items()}
         log = str(_fill(r.log[0], wc))
         cmd = _sm_format(r.rule.shellcmd, wildcards=wc,
                          input=_types.SimpleNamespace(**named_in),
-                         output=_types.SimpleNamespace(**{k: str(v) for k, v in outputs.items()}),
+                         output=_types.SimpleNamespace(**outputs),
                          params=_types.SimpleNamespace(**params), log=log, threads=1)
         # the sweeps' raw files and videos are the consistency job's inputs, upstream of every
         # batch of the speaker through the reference: a change re-runs them all that way, and
@@ -73,15 +58,8 @@ if SWEEPS_PER_JOB > 1:
         for x in rules.process_sweep.input:
             v = _fill(x, wc)
             inputs += [str(p) for p in v] if isinstance(v, (list, tuple)) else [str(v)]
-
-        def put(f):
-            if isinstance(f, _AnnotatedString):
-                g = _AnnotatedString(str(f).replace(_SWEEP, sweep))
-                g.flags = f.flags
-                return g
-            return f.replace(_SWEEP, sweep)
-
-        return ([f for f in inputs if f not in upstream], {k: put(v) for k, v in outputs.items()},
+        return ([f for f in inputs if f not in upstream],
+                {k: v.replace(_SWEEP, sweep) for k, v in outputs.items()},
                 cmd.replace(_SWEEP, sweep), log.replace(_SWEEP, sweep))
 
     #: the lip-width QA plots' entry in Snakemake's --report: process_sweep's, on a folder of
