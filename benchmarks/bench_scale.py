@@ -256,15 +256,19 @@ def per_rule(jobs: list[dict]) -> dict:
 
 
 def batch_sweeps(job: dict) -> list[str]:
-    """The sweeps of a per-sweep or batch job, by their lip-width QA plots (``process_sweep``
-    and each batch declare one a sweep)."""
-    return [m.group(1) for o in job["output"]
-            if (m := re.search(r"/lipwidth/([^/]+)\.png$", o))]
+    """The sweeps of a per-sweep job (its lip-width QA plot) or of a batch (its manifest
+    step's ``--sweeps``, in the command that ``-p`` prints)."""
+    if job["rule"] == "process_sweep":
+        return [m.group(1) for o in job["output"]
+                if (m := re.search(r"/lipwidth/([^/]+)\.png$", o))]
+    m = re.search(r"batch-manifest .*?--sweeps (.+?) --layout", job["shell"])
+    return m.group(1).split() if m else []
 
 
-def chains(jobs: list[dict]) -> int:
-    """Sweeps whose per-sweep chain these jobs run."""
-    return sum(len(batch_sweeps(j)) for j in jobs if j["rule"].startswith("process_sweep"))
+def chains(jobs: list[dict], batch_of: dict) -> int:
+    """Sweeps whose per-sweep chain these jobs run (``batch_of``: batch rule -> its sweeps)."""
+    return sum(len(batch_of[j["rule"]]) if j["rule"] in batch_of else len(batch_sweeps(j))
+               for j in jobs if j["rule"].startswith("process_sweep"))
 
 
 def served_cpu(cmds: list[str], work: Path, sessions: list[str]) -> list[float]:
@@ -345,6 +349,8 @@ def incremental(src: Path, cfg: str, batches: list[int]) -> dict:
         changed = {"raw AG100 file": next(f for f in raw_in if not f.endswith(
                        (".TextGrid", ".yaml"))),
                    "labels file": next(f for f in raw_in if f.endswith(".TextGrid"))}
+        batch_of = {k: {j["rule"]: batch_sweeps(j) for j in jobs[k]
+                        if j["rule"].startswith("process_sweeps_")} for k in batches}
         for k in modes:
             for j in jobs[k]:
                 for f in j["output"] + j["log"]:
@@ -371,7 +377,10 @@ def incremental(src: Path, cfg: str, batches: list[int]) -> dict:
                     p = work / f
                     if p.is_relative_to(raw):
                         continue  # the corpus's own files: never touched
-                    p.touch()
+                    if j["rule"].startswith("process_sweeps_") and f != j["output"][0]:
+                        p.mkdir(parents=True, exist_ok=True)  # a batch's plots' folder
+                    else:
+                        p.touch()
                     os.utime(p, (t0, t0), follow_symlinks=False)
         out["cases"] = {}
         for what, f in {"nothing": None, **changed}.items():
@@ -385,7 +394,8 @@ def incremental(src: Path, cfg: str, batches: list[int]) -> dict:
                 dt, cpu, log = timed(f"{base} sweeps_per_job={k} -n -- all", work)
                 rerun = dry_jobs(log)
                 case[k] = {"wall_s": dt, "cpu_s": cpu, "jobs": len(rerun),
-                           "per_rule": per_rule(rerun), "chains": chains(rerun)}
+                           "per_rule": per_rule(rerun),
+                           "chains": chains(rerun, batch_of.get(k, {}))}
             if path:
                 path.write_bytes(keep[0])
                 os.utime(path, (keep[1], keep[1]))
