@@ -280,7 +280,12 @@ def served_cpu(cmds: list[str], work: Path, sessions: list[str]) -> list[float]:
 
     times = work / "job_times.jsonl"
     os.environ[TIMES_ENV] = str(times)
-    proc, path = start(sessions=sessions)
+    here = os.getcwd()
+    os.chdir(work)  # the server runs `python -m pipeline`: the scratch copy's package
+    try:
+        proc, path = start(sessions=sessions)
+    finally:
+        os.chdir(here)
     t_end = time.monotonic() + 300  # its imports take a while on a loaded machine
     while not os.path.exists(path) and proc.poll() is None and time.monotonic() < t_end:
         time.sleep(0.1)
