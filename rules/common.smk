@@ -78,6 +78,20 @@ def _alternation(values):
 
 SWEEPS_PER_JOB = int(config["sweeps_per_job"])
 BATCH_NAMES = []  # the batch rules (rules/batches.smk) when SWEEPS_PER_JOB > 1
+#: speaker -> its batches of sweeps in sheet order, when SWEEPS_PER_JOB > 1
+BATCHES = {spk: [ids[i:i + SWEEPS_PER_JOB] for i in range(0, len(ids), SWEEPS_PER_JOB)]
+           for spk, ids in SWEEPS.items()} if SWEEPS_PER_JOB > 1 else {}
+
+
+def batch_manifest(speaker, batch):
+    """The one file a batch job declares (rules/batches.smk), written once all its sweeps'
+    files are."""
+    return f"{DERIVED}/{speaker}/batches/{batch[0]}-{batch[-1]}.json"
+
+
+#: (speaker, sweep) -> its batch's manifest
+BATCH_OF = {(spk, sw): batch_manifest(spk, b) for spk, bs in BATCHES.items() for b in bs
+            for sw in b}
 #: the sweeps process_sweep makes: all of them, or none when batches make them
 PER_SWEEP_JOB_IDS = _alternation([s for v in SWEEPS.values() for s in v]) \
     if SWEEPS_PER_JOB == 1 else "(?!)"
@@ -143,15 +157,28 @@ def session_file(wc):
     return str(SESSIONS[wc.speaker][0])
 
 
+_RAW_FILES = {}
+
+
+def sweep_raw_files(speaker, sweep):
+    """A sweep's raw files that exist (``pipeline.session.sweep_inputs``), looked up once: its
+    job, the consistency job and the calibration all list them (a few stat calls each)."""
+    key = (speaker, sweep)
+    if key not in _RAW_FILES:
+        _, sess, _ = SESSIONS[speaker]
+        _RAW_FILES[key] = [str(p) for p in raw_files(sess, sess.sweep_entry(sweep),
+                                                     existing_only=True)]
+    return _RAW_FILES[key]
+
+
 @input_function
 def sweep_inputs(wc):
     """A sweep's raw files, video and labels file that exist, and the session's phone-set
     file (the labels' mapping to visemes: an edited one re-segments). Missing ones are the
     steps' to report: the reader rejects the sweep, the lip-width step records it without
     LipW, the segment step rejects it or uses the annotations."""
-    path, sess, _ = SESSIONS[wc.speaker]
     row = ROWS[(wc.speaker, wc.sweep)]
-    files = [str(p) for p in raw_files(sess, sess.sweep_entry(wc.sweep), existing_only=True)]
+    files = list(sweep_raw_files(wc.speaker, wc.sweep))
     files += [row[k] for k in ("video", "labels") if row[k] and os.path.exists(row[k])]
     return files + PHONESET_FILES[wc.speaker]
 
@@ -170,6 +197,21 @@ def _phoneset_files(sess):
 
 
 PHONESET_FILES = {spk: _phoneset_files(sess) for spk, (_, sess, _) in SESSIONS.items()}
+
+
+@input_function
+def sweep_jobs(wc):
+    """What the steps that read per-sweep files wait for: one file of each job that makes
+    them, for the pattern's sweeps (a ``pattern`` wildcard) or else all the speaker's. With
+    one job per sweep that is each sweep's targets file (its job writes the other stages'
+    files too); in batches, each batch's manifest, the one file a batch declares. The steps
+    get the per-sweep paths themselves as params (``per_sweep``, ``qa_files``): a string
+    costs the DAG nothing, a file costs it a lookup of its producer (docs/WORKFLOW.md)."""
+    pattern = getattr(wc, "pattern", None)
+    sweeps = sweeps_of_pattern(wc.speaker, pattern) if pattern else SWEEPS[wc.speaker]
+    if SWEEPS_PER_JOB == 1:
+        return [f"{DERIVED}/{wc.speaker}/targets/{s}.h5" for s in sweeps]
+    return list(dict.fromkeys(BATCH_OF[(wc.speaker, s)] for s in sweeps))
 
 
 def per_sweep(template, speaker, kinds=None):
@@ -215,7 +257,7 @@ def session_inputs(wc):
     path, sess, rows = SESSIONS[wc.speaker]
     files = [str(path)]
     for r in rows:
-        files += [str(p) for p in raw_files(sess, sess.sweep_entry(r["sweep"]), existing_only=True)]
+        files += sweep_raw_files(wc.speaker, r["sweep"])
         if r["video"] and os.path.exists(r["video"]):
             files.append(r["video"])
     return list(dict.fromkeys(files))
@@ -248,7 +290,7 @@ def reference_inputs(wc):
     files = [str(path)]
     for s in reference_sweeps(wc):
         if (wc.speaker, s) in ROWS:  # else the step records it as skipped
-            files += [str(p) for p in raw_files(sess, sess.sweep_entry(s), existing_only=True)]
+            files += sweep_raw_files(wc.speaker, s)
     return files
 
 
@@ -278,8 +320,7 @@ def calibration_inputs(wc):
         return files
     for r in rows:
         if r["kind"] == "pattern":
-            files += [str(p) for p in raw_files(sess, sess.sweep_entry(r["sweep"]),
-                                                 existing_only=True)]
+            files += sweep_raw_files(wc.speaker, r["sweep"])
             if r["labels"] and os.path.exists(r["labels"]):
                 files.append(r["labels"])
     return files
@@ -289,8 +330,8 @@ def calibration_inputs(wc):
 def qa_inputs(wc):
     d = f"{DERIVED}/{wc.speaker}"
     return {
-        # a sweep's last stage: its earlier stages' files come with it (qa_files)
-        "targets": [f"{d}/targets/{s}.h5" for s in sweeps_of_pattern(wc.speaker, wc.pattern)],
+        # the jobs of the pattern's sweeps, one file each; the files themselves are qa_files
+        "sweeps": sweep_jobs(wc),
         # ancient: a plot is redrawn when its own sweep changes, not every time another sweep
         # moves the corpus normalisation (docs/WORKFLOW.md; --forcerun qa_pattern redraws all)
         "normalisation": ancient(f"{d}/normalisation.json"),
@@ -299,13 +340,13 @@ def qa_inputs(wc):
 
 @input_function
 def qa_files(wc):
-    """The pattern's sweeps' files of the earlier stages, and their videos (params). The
-    files are not listed as inputs: each comes from the same job as a listed one, and every
+    """The pattern's sweeps' files of every stage, and their videos (params). The files are
+    not listed as inputs: each comes from the job of a listed one (sweep_jobs), and every
     input costs the DAG a lookup."""
     sweeps = sweeps_of_pattern(wc.speaker, wc.pattern)
     d = f"{DERIVED}/{wc.speaker}"
     out = {st: [f"{d}/{st}/{s}.h5" for s in sweeps]
-           for st in ("headcorrect", "parameters", "segments", "lipwidth")}
+           for st in ("headcorrect", "parameters", "segments", "lipwidth", "targets")}
     out["video"] = [ROWS[(wc.speaker, s)]["video"] or "" for s in sweeps]
     return out
 
