@@ -122,25 +122,42 @@ def filtfilt_sos(sos, zi, x: np.ndarray, padlen: int, pivot_n: int = 1) -> np.nd
     """Forward-backward filtering along axis 0 with odd extension, as scipy's sosfiltfilt but
     with the initial state precomputed and the extension pivoting on a line fitted to the
     first/last ``pivot_n`` samples (edge values less noisy). x: (n, k) finite."""
-    from scipy.signal import sosfilt
-
-    n = x.shape[0]
+    n, k = x.shape
     padlen = min(padlen, n - 1)
+    # built in the layout the filter runs in, (columns, samples) C-ordered: no moving of axes
+    # and no copies between the passes beyond the reversal
+    y = np.empty((k, n + 2 * max(padlen, 0)))
     if padlen > 0:
-        a = _end_value(x, pivot_n)[None, :]
-        b = _end_value(x[::-1], pivot_n)[None, :]
-        ext = np.concatenate([2 * a - x[padlen:0:-1], x, 2 * b - x[-2:-padlen - 2:-1]])
+        a = _end_value(x, pivot_n)[:, None]
+        b = _end_value(x[::-1], pivot_n)[:, None]
+        y[:, :padlen] = 2 * a - x[padlen:0:-1].T
+        y[:, padlen:padlen + n] = x.T
+        y[:, padlen + n:] = 2 * b - x[-2:-padlen - 2:-1].T
     else:
-        ext = x
-    # along the last axis of a C-ordered (columns, samples) copy: the layout sosfilt filters
-    # in, so it does not move axes and copy again on each of the two passes
-    z = zi[:, None, :]  # (sections, 1, 2) broadcast over columns
-    y = np.array(ext.T, dtype=np.float64, order="C")
-    y, _ = sosfilt(sos, y, axis=-1, zi=z * y[None, :, :1])
-    y = y[:, ::-1]
-    y, _ = sosfilt(sos, y, axis=-1, zi=z * y[None, :, :1])
+        y[:] = x.T
+    _sosfilt_rows(sos, y, zi[None, :, :] * y[:, None, :1])
+    y = y[:, ::-1].copy()
+    _sosfilt_rows(sos, y, zi[None, :, :] * y[:, None, :1])
     y = y[:, ::-1].T  # (samples, columns)
     return y[padlen:padlen + n] if padlen > 0 else y
+
+
+try:  # the compiled cascade behind scipy.signal.sosfilt: its checks, axis moves and copies
+    # cost more than filtering a sweep's few thousand samples, four times per sweep
+    from scipy.signal._sosfilt import _sosfilt as _sos_kernel
+except ImportError:  # pragma: no cover - a SciPy that moved it: the public function
+    _sos_kernel = None
+
+
+def _sosfilt_rows(sos, y: np.ndarray, zi: np.ndarray) -> None:
+    """Filter every row of ``y`` (k, m), C-ordered float64, in place with the cascade ``sos``
+    from the initial state ``zi`` (k, sections, 2), which it overwrites."""
+    if _sos_kernel is not None:
+        _sos_kernel(sos, y, zi)
+        return
+    from scipy.signal import sosfilt
+
+    y[...], _ = sosfilt(sos, y, axis=-1, zi=zi.transpose(1, 0, 2))
 
 
 def lowpass(x: np.ndarray, fs_hz: float, cutoff_hz: float, order: int = 4) -> np.ndarray:
