@@ -66,28 +66,70 @@ def fill_gaps(pos_mm: np.ndarray, fs_hz: float, max_gap_s: float, context: int =
     max_n = int(np.floor(max_gap_s * fs_hz + 1e-9))
     filled, left = [], []
     missing_all = ~finite_xy(out)
-    coils = np.flatnonzero(missing_all.any(axis=0))
-    if coils.size == 0:
+    if not missing_all.any():
         return out, {"filled": filled, "left": left}
-    from scipy.interpolate import PchipInterpolator
-
+    coils = np.flatnonzero(missing_all.any(axis=0))
     for c in coils:
         miss = missing_all[:, c]
         out[miss, c, :] = np.nan
-        for a, b in nan_runs(miss):
+        for a, b in nan_runs(miss).tolist():
             if a == 0 or b == n or b - a > max_n:
-                left.append((int(c), int(a), int(b)))
+                left.append((int(c), a, b))
                 continue
             lo, hi = max(0, a - context), min(n, b + context)
-            idx = np.arange(lo, hi)
-            ok = ~miss[lo:hi]
-            if ok.sum() < 2:
-                left.append((int(c), int(a), int(b)))
+            at = np.flatnonzero(~miss[lo:hi]) + lo  # the valid samples around the gap
+            if at.size < 2:
+                left.append((int(c), a, b))
                 continue
-            f = PchipInterpolator(idx[ok], out[idx[ok], c, :], axis=0, extrapolate=False)
-            out[a:b, c, :] = f(np.arange(a, b))
-            filled.append((int(c), int(a), int(b)))
+            xs = at.tolist()
+            q = np.arange(a, b, dtype=float)
+            for axis in (0, 1):
+                out[a:b, c, axis] = _pchip_inside(xs, out[at, c, axis].tolist(),
+                                                  xs.index(a - 1), q)
+            filled.append((int(c), a, b))
     return out, {"filled": filled, "left": left}
+
+
+def _sign(v: float) -> float:
+    return (v > 0) - (v < 0)
+
+
+def _pchip_slope(h, m, j: int) -> float:
+    """The pchip derivative at knot j from the knot spacings ``h`` and secant slopes ``m``
+    (Fritsch-Carlson: zero at a local extremum, else the weighted harmonic mean; the
+    one-sided three-point estimate at the ends), the arithmetic of SciPy's
+    PchipInterpolator operation for operation."""
+    if len(m) == 1:  # two knots: the line through them
+        return m[0]
+    if j == 0 or j == len(m):
+        h0, h1, m0, m1 = (h[0], h[1], m[0], m[1]) if j == 0 else (h[-1], h[-2], m[-1], m[-2])
+        d = ((2 * h0 + h1) * m0 - h0 * m1) / (h0 + h1)
+        if _sign(d) != _sign(m0):
+            return 0.0
+        if _sign(m0) != _sign(m1) and abs(d) > 3.0 * abs(m0):
+            return 3.0 * m0
+        return d
+    if _sign(m[j]) != _sign(m[j - 1]) or m[j] == 0 or m[j - 1] == 0:
+        return 0.0
+    w1 = 2 * h[j] + h[j - 1]
+    w2 = h[j] + 2 * h[j - 1]
+    return 1.0 / ((w1 / m[j - 1] + w2 / m[j]) / (w1 + w2))
+
+
+def _pchip_inside(xs: list, ys: list, i: int, q: np.ndarray) -> np.ndarray:
+    """Piecewise cubic Hermite (pchip) interpolant through knots ``xs``, ``ys`` at the points
+    ``q``, which all lie between knots i and i + 1 (a gap between two valid samples). As
+    SciPy's PchipInterpolator evaluates it (same coefficients, same order of operations), at
+    a fraction of its set-up cost for one interval."""
+    h = [x1 - x0 for x0, x1 in zip(xs[:-1], xs[1:])]
+    m = [(y1 - y0) / hk for y0, y1, hk in zip(ys[:-1], ys[1:], h)]
+    d0, d1 = _pchip_slope(h, m, i), _pchip_slope(h, m, i + 1)
+    dx, slope = h[i], m[i]
+    t = (d0 + d1 - 2 * slope) / dx
+    c0, c1, c2, c3 = t / dx, (slope - d0) / dx - t, d0, ys[i]
+    s = q - xs[i]
+    s2 = s * s
+    return c3 + c2 * s + c1 * s2 + c0 * (s2 * s)
 
 
 @functools.lru_cache(maxsize=32)

@@ -199,6 +199,44 @@ def test_lowpass_filters_runs_separately():
     np.testing.assert_allclose(H.lowpass(line, 200.0, 5.0, 4), line, atol=0.005)
 
 
+def test_gap_pchip_equals_scipy_pchip():
+    """fill_gaps interpolates a gap as SciPy's PchipInterpolator through the same knots does,
+    bit for bit: flat runs, extrema, knots missing nearby, two knots, gaps at the window ends."""
+    from scipy.interpolate import PchipInterpolator
+
+    rng = np.random.default_rng(11)
+    for trial in range(300):
+        n = 60
+        y = np.round(rng.standard_normal((n, 1, 2)).cumsum(axis=0) * 4) / 4  # ties: m == 0
+        if trial % 5 == 0:
+            y[:, :, 1] = 1.5  # a flat axis
+        miss = np.zeros(n, bool)
+        a = int(rng.integers(1, n - 12))
+        b = a + int(rng.integers(1, 10))
+        miss[a:b] = True
+        miss[rng.random(n) < 0.15] = True  # other holes among the knots
+        miss[a - 1] = miss[b] = False
+        if trial % 7 == 0:  # only one valid sample on the left
+            miss[max(0, a - 9):a - 1] = True
+        x = y.copy()
+        x[miss] = np.nan
+        out, rep = H.fill_gaps(x, 200.0, 1.0)
+        lo, hi = max(0, a - 8), min(n, b + 8)
+        at = np.flatnonzero(~miss[lo:hi]) + lo
+        want = PchipInterpolator(at, y[at, 0, :], axis=0)(np.arange(a, b))
+        assert (0, a, b) in rep["filled"]
+        assert np.array_equal(out[a:b, 0], want), trial
+
+
+def test_filter_kernel_equals_public_sosfilt(monkeypatch):
+    """The compiled cascade called directly gives what scipy.signal.sosfilt gives."""
+    rng = np.random.default_rng(3)
+    x = rng.standard_normal((400, 5)).cumsum(axis=0)
+    fast = H.lowpass(x, 200.0, 5.0, 4)
+    monkeypatch.setattr(H, "_sos_kernel", None)
+    assert np.array_equal(fast, H.lowpass(x, 200.0, 5.0, 4))
+
+
 def test_spike_medians_equal_nanmedian():
     """find_spikes takes NaN-free windows' medians from a sort: the same spikes as nanmedian."""
     rng = np.random.default_rng(4)
