@@ -12,6 +12,7 @@ the upper-incisor reference.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -368,15 +369,26 @@ def read_sweep(path) -> tuple[Sweep | None, dict]:
     return sweep, status
 
 
-def source_record(path, root=None) -> dict:
-    """Provenance entry for one source file: path (relative to ``root`` when given) and SHA-256."""
-    from pipeline.atomic import sha256_file
+def source_record(path, root=None, sha256: str | None = None, size: int | None = None) -> dict:
+    """Provenance entry for one source file: path (relative to ``root`` when given) and SHA-256.
 
+    sha256, size: the digest and byte count of the file's content when the caller has read
+    it already (a reader hashes the bytes it parsed instead of reading the file again)."""
     p = path if isinstance(path, Path) else Path(path)
     shown = str(p)
     if root is not None:
-        try:  # what is_relative_to tests, done once
-            shown = str(p.relative_to(root))
-        except ValueError:
-            pass
-    return {"path": shown, "sha256": sha256_file(p), "bytes": p.stat().st_size}
+        base = str(root)
+        # below root: the rest of the string (pathlib's relative_to parses both paths; a
+        # normalised path that starts with "root/" has root's parts as its first parts)
+        if shown.startswith(base) and shown[len(base):len(base) + 1] == os.sep:
+            shown = shown[len(base) + 1:]
+        else:
+            try:  # what is_relative_to tests, done once
+                shown = str(p.relative_to(root))
+            except ValueError:
+                pass
+    if sha256 is None:
+        from pipeline.atomic import sha256_file
+
+        sha256, size = sha256_file(p), p.stat().st_size
+    return {"path": shown, "sha256": sha256, "bytes": int(size)}

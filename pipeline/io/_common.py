@@ -117,14 +117,36 @@ def as_path(p) -> Path:
     return p if isinstance(p, Path) else Path(p)
 
 
-def sources(paths, root=None) -> list[dict]:
-    return [source_record(p, root) for p in map(as_path, paths) if p.is_file()]
+def sources(paths, root=None, known: dict | None = None) -> list[dict]:
+    """A provenance record per existing file of ``paths``; ``known``: {path: (sha256, bytes)}
+    of files whose content the caller has read (not read again)."""
+    out = []
+    for p in map(as_path, paths):
+        k = known.get(p) if known else None
+        if k is not None:
+            out.append(source_record(p, root, *k))
+        elif p.is_file():
+            out.append(source_record(p, root))
+    return out
 
 
-def provenance(reader: str, paths, options: dict, root=None, **more) -> dict:
-    rec = {"reader": reader, "sources": sources(paths, root), "options": dict(options or {})}
+def provenance(reader: str, paths, options: dict, root=None, known: dict | None = None,
+               **more) -> dict:
+    rec = {"reader": reader, "sources": sources(paths, root, known),
+           "options": dict(options or {})}
     rec.update(more)
     return rec
+
+
+def read_bytes(path: Path, known: dict | None = None) -> bytes:
+    """The file's content; with ``known``, its SHA-256 and size recorded there for the
+    provenance (:func:`sources`), so the file is read once."""
+    data = path.read_bytes()
+    if known is not None:
+        import hashlib
+
+        known[path] = (hashlib.sha256(data).hexdigest(), len(data))
+    return data
 
 
 def require_file(path, what: str) -> Path:

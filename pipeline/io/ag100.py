@@ -17,7 +17,7 @@ import numpy as np
 
 from pipeline.errors import InputError, not_a_file
 from pipeline.io._common import (agree_rate, as_path, opt_choice, opt_float, provenance,
-                                 require_file, roles_for)
+                                 read_bytes, require_file, roles_for)
 from pipeline.sweep import Sweep
 
 READER = "ag100"
@@ -49,16 +49,19 @@ def _layout(options: dict | None, where) -> dict:
             "int_min": int(info.min), "int_max": int(info.max)}
 
 
-def _read_block(path: Path, values_per_sample: int, lay: dict) -> np.ndarray:
-    """(n_samples, values_per_sample) float with NaN at the sentinel; size checked."""
-    size = path.stat().st_size
+def _read_block(path: Path, values_per_sample: int, lay: dict,
+                known: dict | None = None) -> np.ndarray:
+    """(n_samples, values_per_sample) float with NaN at the sentinel; size checked.
+    ``known``: the file's digest and size recorded there (:func:`read_bytes`)."""
+    data = read_bytes(path, known)
+    size = len(data)
     rec = values_per_sample * lay["dtype"].itemsize
     if size % rec:
         raise InputError(path, "file size",
                          f"a whole number of {rec}-byte records ({values_per_sample} x "
                          f"{lay['dtype'].itemsize}-byte integers per sample)",
                          f"{size} bytes ({size // rec} records and {size % rec} bytes left over)")
-    raw = np.fromfile(path, dtype=lay["dtype"])
+    raw = np.frombuffer(data, dtype=lay["dtype"])
     n = raw.size // values_per_sample
     if lay["interleave"] == "sample_major":
         raw = raw.reshape(n, values_per_sample)
@@ -161,13 +164,16 @@ def read_ag100_protocol(path) -> dict:
             "unparsed": p["unparsed"]}
 
 
-def _protocol_cached(path) -> dict:
-    """The parsed protocol, shared between calls: callers must not change it."""
+def _protocol_cached(path, known: dict | None = None) -> dict:
+    """The parsed protocol, shared between calls: callers must not change it. ``known``: the
+    file's digest and size recorded there (:func:`read_bytes`)."""
     path = as_path(path)
     try:
-        text = path.read_text(encoding="utf-8", errors="replace")
+        data = read_bytes(path, known)
     except OSError as e:
         raise InputError(path, "file", "a readable protocol file", str(e)) from None
+    # as read_text decodes it: UTF-8 with replacement, universal newlines
+    text = data.decode("utf-8", errors="replace").replace("\r\n", "\n").replace("\r", "\n")
     # one study's sweeps share the protocol: parse each content once per process
     return _parse_protocol(str(path), text)
 
@@ -230,17 +236,18 @@ def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None
         number = int(m.group(1)) if m else None
 
     proto = None
+    known: dict = {}  # digest and size of each file read, for the provenance
     prt = files.get("protocol")
     if prt is not None and as_path(prt).is_file():
-        proto = _protocol_cached(prt)
+        proto = _protocol_cached(prt, known)
 
     c2 = as_path(files["coords_6_10"]) if files.get("coords_6_10") is not None else None
     mapped = {str(k).strip() for k in (channel_map or {})}
     need_6_10 = any(str(n) in mapped for n in range(6, 11))
-    blocks = [_read_block(c1, 10, lay)]
+    blocks = [_read_block(c1, 10, lay, known)]
     used = [c1]
     if c2 is not None and c2.is_file():
-        b2 = _read_block(c2, 10, lay)
+        b2 = _read_block(c2, 10, lay, known)
         if len(b2) != len(blocks[0]):
             raise InputError(c2, "sample count", f"{len(blocks[0])} samples (as in {c1.name})",
                              f"{len(b2)} samples")
@@ -269,7 +276,7 @@ def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None
     if len(tilt_paths) == len(blocks):
         tilts = []
         for p in tilt_paths:
-            tb = _read_block(Path(p), 5, lay)
+            tb = _read_block(Path(p), 5, lay, known)
             if len(tb) != n:
                 raise InputError(p, "sample count", f"{n} samples (as in {c1.name})",
                                  f"{len(tb)} samples")
@@ -309,7 +316,7 @@ def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None
     roles = roles_for(names, numbers, channel_map, where, aliases=False)
     return Sweep(pos_mm=pos, coil_names=names, roles=roles, fs_hz=fs_hz, t0_s=t0_s, name=name,
                  speaker=speaker, extra=extra, attrs=attrs,
-                 provenance=provenance(READER, used, opts, root=root,
+                 provenance=provenance(READER, used, opts, root=root, known=known,
                                        layout={"dtype": lay["dtype"].str,
                                                "interleave": lay["interleave"],
                                                "sentinel": lay["sentinel"],
