@@ -241,16 +241,29 @@ def find_spikes(pos_mm: np.ndarray, threshold_mm: float, width: int = 5) -> np.n
     ``width`` samples around them (a median/velocity criterion: a real articulator cannot
     leave and come back within two samples). NaN samples are never spikes."""
     x = np.asarray(pos_mm, float)
+    if threshold_mm <= 0 or x.shape[0] < width:
+        return np.zeros(x.shape[:2], bool)
+    dx, dy = _steps_xy(x)
+    return _spikes(x, dx, dy, threshold_mm, width)
+
+
+def _steps_xy(x: np.ndarray):
+    """Sample-to-sample steps of x (n, coils, 2), ``(dx, dy)`` each (n - 1, coils): the x and
+    y parts apart (an operation over a last axis of 2 pays NumPy's set-up per element)."""
+    xs, ys = x[..., 0], x[..., 1]
+    return xs[1:] - xs[:-1], ys[1:] - ys[:-1]
+
+
+def _spikes(x: np.ndarray, dx: np.ndarray, dy: np.ndarray, threshold_mm: float,
+            width: int) -> np.ndarray:
+    """:func:`find_spikes` from the steps ``dx``, ``dy`` of x (:func:`_steps_xy`)."""
     n = x.shape[0]
     out = np.zeros(x.shape[:2], bool)
-    if threshold_mm <= 0 or n < width:
-        return out
     # only a sample that jumps more than half the threshold from a neighbour can be one: with
     # both neighbours nearer, three of the five lie within that half and so does the median
     with np.errstate(invalid="ignore"):
-        d = np.diff(x, axis=0)
-        step = np.hypot(d[..., 0], d[..., 1])  # not linalg.norm: slow over an axis of 2
-    step = np.where(np.isfinite(step), step, 0.0)
+        step = np.hypot(dx, dy)  # not linalg.norm: slow over an axis of 2
+    step[~np.isfinite(step)] = 0.0
     near = np.zeros(x.shape[:2], bool)
     near[1:] |= step > 0.5 * threshold_mm
     near[:-1] |= step > 0.5 * threshold_mm
@@ -259,7 +272,7 @@ def find_spikes(pos_mm: np.ndarray, threshold_mm: float, width: int = 5) -> np.n
         return out
     h = width // 2
     # the window around each candidate, the end samples repeated beyond the sweep's ends
-    rows = np.clip(ks[:, None] + np.arange(-h, width - h), 0, n - 1)
+    rows = np.minimum(np.maximum(ks[:, None] + np.arange(-h, width - h), 0), n - 1)
     win = x[rows, cs[:, None]].transpose(0, 2, 1)  # (m, 2, width)
     # a window without NaN has its median in the middle of its sorted values (NaN sorts last);
     # only windows with a NaN need nanmedian, whose masked-array path costs per call
@@ -285,16 +298,21 @@ def find_frozen(pos_mm: np.ndarray, jump_mm: float) -> list[tuple[int, int, int]
     samples. A coil frozen at its last true position has no jump and is not found
     (docs/HARDENING.md)."""
     x = np.asarray(pos_mm, float)
+    if x.shape[0] < 2 or jump_mm <= 0:
+        return []
+    dx, dy = _steps_xy(x)
+    return _frozen(x, dx, dy, jump_mm)
+
+
+def _frozen(x: np.ndarray, dx: np.ndarray, dy: np.ndarray, jump_mm: float) -> list:
+    """:func:`find_frozen` from the steps ``dx``, ``dy`` of x (:func:`_steps_xy`)."""
     n = x.shape[0]
     out = []
-    if n < 2 or jump_mm <= 0:
-        return out
-    d = np.diff(x, axis=0)
-    step = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)  # NaN next to NaN
+    step = np.sqrt(dx ** 2 + dy ** 2)  # NaN next to NaN
     with np.errstate(invalid="ignore"):
         if not (step > jump_mm).any():  # no jump at all: nothing to find (the usual case)
             return out
-    same = (d[..., 0] == 0.0) & (d[..., 1] == 0.0)  # (n-1, c): sample k+1 repeats sample k
+    same = (dx == 0.0) & (dy == 0.0)  # (n-1, c): sample k+1 repeats sample k
     # all coils at once: columns laid end to end, a False row between them
     flat = np.vstack([same, np.zeros((1, same.shape[1]), bool)]).T.ravel()
     runs = nan_runs(flat)
@@ -320,7 +338,11 @@ def find_reference_slip(nose_mm, incisor_mm, fs_hz: float, tolerance_mm: float,
     median distance before and after that sample; else None. Short excursions (spikes, a
     loose sample) do not move a running median."""
     v = reference_vector_mm(nose_mm, incisor_mm)
-    d = np.hypot(v[:, 0], v[:, 1])
+    return _slip(np.hypot(v[:, 0], v[:, 1]), fs_hz, tolerance_mm, window_s)
+
+
+def _slip(d: np.ndarray, fs_hz: float, tolerance_mm: float, window_s: float = 0.25):
+    """:func:`find_reference_slip` from the nose-incisor distance ``d`` (n,) in mm."""
     ok = np.isfinite(d)
     w = max(3, int(round(window_s * fs_hz)) | 1)
     if tolerance_mm <= 0 or ok.sum() < 2 * w:
@@ -363,9 +385,23 @@ def rigidity(nose_mm, incisor_mm, tolerance_mm: float):
     """Deviation (mm) of the nose-incisor distance from its median, and the mask beyond
     ``tolerance_mm`` (NaN samples are not masked here: they are missing already)."""
     v = reference_vector_mm(nose_mm, incisor_mm)
-    dist = np.hypot(v[:, 0], v[:, 1])
+    return _rigidity(np.hypot(v[:, 0], v[:, 1]), tolerance_mm)
+
+
+def _median_1d(a: np.ndarray) -> float:
+    """``np.median`` of a 1-D array without NaN (its middle value, or the mean of the middle
+    two), from one partition without np.median's per-call set-up."""
+    k = a.size // 2
+    if a.size % 2:
+        return np.partition(a, k)[k]
+    p = np.partition(a, (k - 1, k))
+    return (p[k - 1] + p[k]) / 2
+
+
+def _rigidity(dist: np.ndarray, tolerance_mm: float):
+    """:func:`rigidity` from the nose-incisor distance ``dist`` (n,) in mm."""
     # nanmedian's own 1-D path: the median of the non-NaN values
-    med = np.median(dist[~np.isnan(dist)]) if np.isfinite(dist).any() else np.nan
+    med = _median_1d(dist[~np.isnan(dist)]) if np.isfinite(dist).any() else np.nan
     dev = dist - med
     with np.errstate(invalid="ignore"):
         bad = np.abs(dev) > tolerance_mm
@@ -559,9 +595,15 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
     session's angle; None uses this sweep's own circular mean. Raises DataError for a missing
     or all-NaN reference coil, or when no sample has both references.
     """
-    o = options_with_defaults(options)
+    return _correct_positions(np.array(pos_mm, dtype=float, copy=True), roles, fs_hz,
+                              reference_angle_deg, options_with_defaults(options), name)
+
+
+def _correct_positions(pos: np.ndarray, roles, fs_hz: float, reference_angle_deg, o: dict,
+                       name: str):
+    """:func:`correct_positions` on ``pos``, a float array of its own (changed in place), with
+    the options ``o`` complete (:func:`options_with_defaults`)."""
     roles = list(roles)
-    pos = np.array(pos_mm, dtype=float, copy=True)
     n = pos.shape[0]
     i_n, i_i = _check_references(roles, pos, name)
 
@@ -570,19 +612,32 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
     # plate coils only matter in the bite-plate trial (the reference); elsewhere they read zeros
     used = [j for j, r in enumerate(roles) if r != "other" and r not in PLATE_ROLES]
     repairs = []
-    for c, a, b in find_frozen(pos[:, used], float(o["spike_mm"])):
+    spike_mm = float(o["spike_mm"])
+    sub = pos[:, used]
+    # the steps once for both tests; again only when a lost-coil run changed the samples
+    dx, dy = _steps_xy(sub) if n >= 2 else (None, None)
+    frozen = _frozen(sub, dx, dy, spike_mm) if n >= 2 and spike_mm > 0 else []
+    for c, a, b in frozen:
         c = used[c]
         kind = "zeros" if np.all(pos[a, c] == 0.0) else "constant"
         pos[a:b, c] = np.nan
         repairs.append({"coil": c, "role": roles[c], "kind": kind, "start_s": a / fs_hz,
                         "end_s": b / fs_hz})
-    spikes = find_spikes(pos[:, used], float(o["spike_mm"]))
+    if frozen:
+        sub = pos[:, used]
+        dx, dy = _steps_xy(sub)
+    if spike_mm > 0 and n >= 5:
+        spikes = _spikes(sub, dx, dy, spike_mm, 5)
+    else:
+        spikes = np.zeros(sub.shape[:2], bool)
     for k, j in zip(*np.nonzero(spikes)):
         c = used[j]
         pos[k, c] = np.nan
         repairs.append({"coil": int(c), "role": roles[c], "kind": "spike",
                         "start_s": k / fs_hz, "end_s": (k + 1) / fs_hz})
-    slip = find_reference_slip(pos[:, i_n], pos[:, i_i], fs_hz, float(o["slip_tolerance_mm"]))
+    v = reference_vector_mm(pos[:, i_n], pos[:, i_i])
+    dist = np.hypot(v[:, 0], v[:, 1])  # the nose-incisor distance: slip and rigidity
+    slip = _slip(dist, fs_hz, float(o["slip_tolerance_mm"]))
     if slip is not None:
         k, step, span, before, after = slip
         raise DataError(f"sweep {name!r}: reference coil slipped at {k / fs_hz:.3f} s "
@@ -592,9 +647,11 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
                         f"{after:.2f} mm after, a step of {step:+.2f} mm there")
 
     # rigidity on the raw references: a loose coil shows as a changing distance
-    dev, bad, med = rigidity(pos[:, i_n], pos[:, i_i], o["rigidity_tolerance_mm"])
-    pos[bad, i_n, :] = np.nan
-    pos[bad, i_i, :] = np.nan
+    dev, bad, med = _rigidity(dist, o["rigidity_tolerance_mm"])
+    any_bad = bool(bad.any())
+    if any_bad:
+        pos[bad, i_n, :] = np.nan
+        pos[bad, i_i, :] = np.nan
 
     pos, gaps = fill_gaps(pos, fs_hz, o["max_gap_s"])
     order = int(o["filter_order"])
@@ -605,19 +662,27 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
         raise DataError(f"sweep {name!r}: no sample has both reference coils valid after "
                         f"rigidity masking and gap filling")
     v = reference_vector_mm(nose, inc)
-    own_angle = circular_mean_deg(np.arctan2(v[ok_ref, 1], v[ok_ref, 0]))
+    ang = np.arctan2(v[:, 1], v[:, 0])
+    own_angle = circular_mean_deg(ang[ok_ref])
     angle_deg = own_angle if reference_angle_deg is None else float(reference_angle_deg)
 
-    head, phi = rigid_transform(pos, nose, inc, np.radians(angle_deg))
-    # the references define the frame: they come out as their own filtered positions (incisor
-    # at the origin, nose on the reference direction); only the other coils get the
-    # articulator filter
-    head[:, [i_n, i_i]] = _rotate(refs, inc, np.cos(phi)[:, None], np.sin(phi)[:, None])
+    # as rigid_transform, each coil turned once: the references define the frame and come out
+    # as their own filtered positions (incisor at the origin, nose on the reference
+    # direction); only the other coils get the articulator filter
+    phi = np.radians(angle_deg) - ang
+    cos, sin = np.cos(phi)[:, None], np.sin(phi)[:, None]
+    head = np.empty_like(pos)
+    head[:, [i_n, i_i]] = _rotate(refs, inc, cos, sin)
     others = [j for j in range(pos.shape[1]) if j not in (i_n, i_i)]
     if others:
-        head[:, others] = lowpass(head[:, others], fs_hz, o["articulator_lowpass_hz"], order)
-    valid = finite_xy(head) & ~bad[:, None]
-    head[~valid] = np.nan
+        head[:, others] = lowpass(_rotate(pos[:, others], inc, cos, sin), fs_hz,
+                                  o["articulator_lowpass_hz"], order)
+    valid = finite_xy(head)
+    if any_bad:
+        valid &= ~bad[:, None]
+    invalid = ~valid
+    if invalid.any():
+        head[invalid] = np.nan
 
     absdev = np.sort(np.abs(dev[np.isfinite(dev)]))
     if absdev.size:  # linear-interpolated percentiles (np.percentile's default), cheaper
@@ -628,6 +693,9 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
     turn = np.degrees(-phi)  # head angle relative to the reference pose
     fill_n = sum(b - a for _, a, b in gaps["filled"])
     left_n = sum(b - a for _, a, b in gaps["left"])
+    # np.nanmin/nanmax of a float array are these reductions (NaN skipped), minus the set-up
+    turn_range = [float(np.fmin.reduce(turn)), float(np.fmax.reduce(turn))] \
+        if np.isfinite(turn).any() else [None, None]
     qc = {
         "n_samples": int(n),
         "reference_angle_deg": angle_deg,
@@ -637,7 +705,7 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
         "deviation_from_reference_deg": float((own_angle - angle_deg + 180.0) % 360.0 - 180.0),
         "reference_distance_median_mm": med,
         "rigidity_tolerance_mm": float(o["rigidity_tolerance_mm"]),
-        "n_masked_rigidity": int(bad.sum()),
+        "n_masked_rigidity": int(bad.sum()) if any_bad else 0,
         "rigidity_dev_max_mm": float(absdev[-1]) if absdev.size else float("nan"),
         "rigidity_dev_p50_mm": float(p50),
         "rigidity_dev_p95_mm": float(p95),
@@ -648,11 +716,10 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
         "gap_samples_left": int(left_n),
         "gaps_left_list": [{"coil": c, "role": roles[c], "start_s": a / fs_hz,
                             "end_s": b / fs_hz} for c, a, b in gaps["left"]],
-        "n_invalid_samples": int((~valid).any(axis=1).sum()),
+        "n_invalid_samples": int(invalid.any(axis=1).sum()),
         "repairs": repairs,  # lost-coil codes and spikes made gaps (then filled or left)
         "n_spikes": int(spikes.sum()),
-        "head_angle_range_deg": [float(np.nanmin(turn)), float(np.nanmax(turn))]
-        if np.isfinite(turn).any() else [None, None],
+        "head_angle_range_deg": turn_range,
         "filters": {"reference_lowpass_hz": float(o["reference_lowpass_hz"]),
                     "articulator_lowpass_hz": float(o["articulator_lowpass_hz"]),
                     "order": order, "max_gap_s": float(o["max_gap_s"])},
@@ -702,8 +769,8 @@ def correct_sweep(sweep, reference: dict | None = None, options: dict | None = N
         angle = None
         if reference and method != PER_SWEEP and reference.get("angle_deg") is not None:
             angle = float(reference["angle_deg"])
-        head, valid, qc = correct_positions(_masked_positions(sweep), sweep.roles, sweep.fs_hz,
-                                            angle, o, sweep.name)
+        head, valid, qc = _correct_positions(_masked_positions(sweep), sweep.roles,
+                                             sweep.fs_hz, angle, o, sweep.name)
         qc["reference_method"] = method
         prov["headcorrect"] = {"filters": qc["filters"],
                                "rigidity_tolerance_mm": qc["rigidity_tolerance_mm"]}
