@@ -36,21 +36,31 @@ MARGIN_MM = 0.5
 def _median_positions(pos_mm, valid, roles, wanted=None) -> dict:
     """Per role (those in ``wanted``, default all) the median position (mm) of the coil's
     valid samples (at least 3), the first coil of a role that has them; every coil's median
-    from one sort, not a call per coil."""
+    from one sort (one partition when every sample is valid), not a call per coil."""
     pos = np.asarray(pos_mm, float)
     ok = np.asarray(valid, bool) & finite_xy(pos)
-    count = ok.sum(axis=0)  # (coils,)
     if wanted is not None:  # only the coils asked for are sorted
         keep = [j for j, r in enumerate(roles) if r in wanted]
-        pos, ok, count, roles = pos[:, keep], ok[:, keep], count[keep], [roles[j] for j in keep]
-    # invalid samples sort to the end as NaN; the median is then the middle of the first count.
-    # Sorted as (coil, axis, sample): NumPy is slow over a last axis of 2
-    s = np.where(ok.T[:, None, :], pos.transpose(1, 2, 0), np.nan)
-    s.sort(axis=-1)
-    lo = np.clip((count - 1) // 2, 0, None)
-    hi = np.clip(count // 2, 0, max(len(pos) - 1, 0))
-    cols = np.arange(pos.shape[1])
-    med = 0.5 * (s[cols, :, lo] + s[cols, :, hi]) if len(pos) else np.full(pos.shape[1:], np.nan)
+        pos, ok, roles = pos[:, keep], ok[:, keep], [roles[j] for j in keep]
+    count = ok.sum(axis=0)  # (coils,)
+    n = len(pos)
+    if n and ok.all():
+        # every sample valid (the usual case): the two middle order statistics of each coil
+        # and axis from one partition, no sort
+        lo, hi = (n - 1) // 2, n // 2
+        s = np.partition(pos.transpose(1, 2, 0), (lo, hi), axis=-1)
+        med = 0.5 * (s[..., lo] + s[..., hi])
+    elif n:
+        # invalid samples sort to the end as NaN; the median is then the middle of the first
+        # count. Sorted as (coil, axis, sample): NumPy is slow over a last axis of 2
+        s = np.where(ok.T[:, None, :], pos.transpose(1, 2, 0), np.nan)
+        s.sort(axis=-1)
+        lo = np.maximum((count - 1) // 2, 0)
+        hi = np.minimum(count // 2, n - 1)
+        cols = np.arange(pos.shape[1])
+        med = 0.5 * (s[cols, :, lo] + s[cols, :, hi])
+    else:
+        med = np.full(pos.shape[1:], np.nan)
     out = {}
     for j, r in enumerate(roles):
         if r in out or r == "other":
@@ -69,14 +79,15 @@ def _rest_lips(pos_mm, valid, roles, fs_hz: float):
     lips = pos_mm[:, [iu, il]]
     ok = valid[:, iu] & valid[:, il] & finite_xy(lips[:, 0]) & finite_xy(lips[:, 1])
     n_min = max(3, int(0.1 * fs_hz))
-    if ok.sum() < 2 * n_min:
+    n_ok = int(np.count_nonzero(ok))
+    if n_ok < 2 * n_min:
         return None
     d = np.full(len(lips), np.inf)
     step = np.diff(lips, axis=0)  # (n - 1, lip, axis)
     dist = np.sqrt(step[..., 0] * step[..., 0] + step[..., 1] * step[..., 1])  # as linalg.norm
     speed = dist[:, 0] + dist[:, 1]
     d[1:] = np.where(ok[1:] & ok[:-1], speed, np.inf)
-    k = max(n_min, int(ok.sum() // 10))
+    k = max(n_min, n_ok // 10)
     quiet = np.argsort(d)[:k]
     # np.median's result (middle value, or the mean of the middle two; NaN where a NaN is)
     # from one sort, without its per-call set-up

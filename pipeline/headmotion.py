@@ -345,12 +345,13 @@ def _slip(d: np.ndarray, fs_hz: float, tolerance_mm: float, window_s: float = 0.
     """:func:`find_reference_slip` from the nose-incisor distance ``d`` (n,) in mm."""
     ok = np.isfinite(d)
     w = max(3, int(round(window_s * fs_hz)) | 1)
-    if tolerance_mm <= 0 or ok.sum() < 2 * w:
+    n_ok = int(np.count_nonzero(ok))
+    if tolerance_mm <= 0 or n_ok < 2 * w:
         return None
-    idx = np.flatnonzero(ok)
-    dd = d[ok]
+    dd = d if n_ok == d.size else d[ok]
     if float(dd.max() - dd.min()) <= tolerance_mm:  # a running median stays within the range
         return None
+    idx = np.flatnonzero(ok)
     h = w // 2
     padded = np.concatenate([np.full(h, dd[0]), dd, np.full(h, dd[-1])])
     m = np.median(np.lib.stride_tricks.sliding_window_view(padded, w), axis=1)
@@ -599,6 +600,14 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
                               reference_angle_deg, options_with_defaults(options), name)
 
 
+def _as_slice(idx: list):
+    """``idx`` (ascending indices) as a slice when they are adjacent (indexing then gives a
+    view, not a copy), else the list itself."""
+    if idx and idx[-1] - idx[0] == len(idx) - 1:
+        return slice(idx[0], idx[-1] + 1)
+    return idx
+
+
 def _correct_positions(pos: np.ndarray, roles, fs_hz: float, reference_angle_deg, o: dict,
                        name: str):
     """:func:`correct_positions` on ``pos``, a float array of its own (changed in place), with
@@ -613,7 +622,7 @@ def _correct_positions(pos: np.ndarray, roles, fs_hz: float, reference_angle_deg
     used = [j for j, r in enumerate(roles) if r != "other" and r not in PLATE_ROLES]
     repairs = []
     spike_mm = float(o["spike_mm"])
-    sub = pos[:, used]
+    sub = pos[:, _as_slice(used)]  # a view, no copy, when the coils are adjacent
     # the steps once for both tests; again only when a lost-coil run changed the samples
     dx, dy = _steps_xy(sub) if n >= 2 else (None, None)
     frozen = _frozen(sub, dx, dy, spike_mm) if n >= 2 and spike_mm > 0 else []
@@ -624,7 +633,7 @@ def _correct_positions(pos: np.ndarray, roles, fs_hz: float, reference_angle_deg
         repairs.append({"coil": c, "role": roles[c], "kind": kind, "start_s": a / fs_hz,
                         "end_s": b / fs_hz})
     if frozen:
-        sub = pos[:, used]
+        sub = pos[:, _as_slice(used)]
         dx, dy = _steps_xy(sub)
     if spike_mm > 0 and n >= 5:
         spikes = _spikes(sub, dx, dy, spike_mm, 5)
@@ -675,8 +684,9 @@ def _correct_positions(pos: np.ndarray, roles, fs_hz: float, reference_angle_deg
     head[:, [i_n, i_i]] = _rotate(refs, inc, cos, sin)
     others = [j for j in range(pos.shape[1]) if j not in (i_n, i_i)]
     if others:
-        head[:, others] = lowpass(_rotate(pos[:, others], inc, cos, sin), fs_hz,
-                                  o["articulator_lowpass_hz"], order)
+        sel = _as_slice(others)
+        head[:, sel] = lowpass(_rotate(pos[:, sel], inc, cos, sin), fs_hz,
+                               o["articulator_lowpass_hz"], order)
     valid = finite_xy(head)
     if any_bad:
         valid &= ~bad[:, None]
