@@ -209,6 +209,13 @@ def check_patterns(doc: dict, source) -> None:
                               f"{', '.join(VOWEL_IDS)}; e.g. p-a, k-uh)")
 
 
+@functools.lru_cache(maxsize=256)
+def _study_base(folder: str, study: str, source: str) -> Path:
+    """:func:`resolve_inside` of an AG100 study name, once per session folder (every sweep of
+    a study shares it; its check of links is cached as well)."""
+    return resolve_inside(Path(folder), study, "study", source)
+
+
 def ag100_files(session: Session, entry: dict) -> dict[str, Path]:
     """The AG100 files of one sweep: coords 0NN/1NN, tilt TNN/UNN, protocol PRT (docs/FORMATS.md).
 
@@ -216,7 +223,8 @@ def ag100_files(session: Session, entry: dict) -> dict[str, Path]:
     """
     study = entry.get("study") or session.doc.get("format_options", {}).get("study")
     nn = f"{int(entry['number']):02d}"
-    base = resolve_inside(session.folder, study, "study", session.path)
+    base = _study_base(str(session.folder), study, str(session.path)) \
+        if isinstance(study, str) else resolve_inside(session.folder, study, "study", session.path)
     return {
         "coords_1_5": base.with_name(f"{base.name}.0{nn}"),
         "coords_6_10": base.with_name(f"{base.name}.1{nn}"),

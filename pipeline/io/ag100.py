@@ -10,6 +10,7 @@ Tilt files use the same integer layout with one value per channel and sample, 0.
 from __future__ import annotations
 
 import functools
+import os
 import re
 from pathlib import Path
 
@@ -24,9 +25,24 @@ READER = "ag100"
 CHANNELS_PER_FILE = 5
 
 
+#: layouts already built, by the options' repr: a session's sweeps share their options
+_LAYOUTS: dict = {}
+
+
 def _layout(options: dict | None, where) -> dict:
     """The record layout from ``format_options``; defaults from the session schema
-    (``$defs/ag100_options``, docs/FORMATS.md)."""
+    (``$defs/ag100_options``, docs/FORMATS.md). Shared between calls with equal options
+    (callers must not change it); options in error name ``where``."""
+    key = repr(sorted((options or {}).items()))
+    lay = _LAYOUTS.get(key)
+    if lay is None:
+        if len(_LAYOUTS) > 64:
+            _LAYOUTS.clear()
+        lay = _LAYOUTS[key] = _build_layout(options, where)
+    return lay
+
+
+def _build_layout(options: dict | None, where) -> dict:
     from pipeline.config import format_defaults
 
     o = {**format_defaults(READER), **(options or {})}
@@ -164,18 +180,42 @@ def read_ag100_protocol(path) -> dict:
             "unparsed": p["unparsed"]}
 
 
+#: protocols read, by path and file identity (size, modification and change times, inode):
+#: (sha256, size, parsed); every sweep of a study reads the same protocol
+_PROTOCOLS: dict = {}
+
+
 def _protocol_cached(path, known: dict | None = None) -> dict:
     """The parsed protocol, shared between calls: callers must not change it. ``known``: the
-    file's digest and size recorded there (:func:`read_bytes`)."""
+    file's digest and size recorded there (:func:`read_bytes`). A protocol whose file has not
+    changed since it was last read here (same size, times and inode) is not read again."""
     path = as_path(path)
     try:
-        data = read_bytes(path, known)
+        st = os.stat(path)
+        sig = (str(path), st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino, st.st_dev)
+    except OSError:
+        sig = None
+    hit = _PROTOCOLS.get(sig) if sig is not None else None
+    if hit is not None:
+        if known is not None:
+            known[path] = hit[:2]
+        return hit[2]
+    mine: dict = {}
+    try:
+        data = read_bytes(path, mine)
     except OSError as e:
         raise InputError(path, "file", "a readable protocol file", str(e)) from None
     # as read_text decodes it: UTF-8 with replacement, universal newlines
     text = data.decode("utf-8", errors="replace").replace("\r\n", "\n").replace("\r", "\n")
     # one study's sweeps share the protocol: parse each content once per process
-    return _parse_protocol(str(path), text)
+    parsed = _parse_protocol(str(path), text)
+    if known is not None:
+        known.update(mine)
+    if sig is not None and sig[1] == len(data):  # not changed while read
+        if len(_PROTOCOLS) > 16:
+            _PROTOCOLS.clear()
+        _PROTOCOLS[sig] = (*mine[path], parsed)
+    return parsed
 
 
 @functools.lru_cache(maxsize=8)
@@ -260,7 +300,8 @@ def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None
     n_coils = 5 * len(blocks)
     pos = np.concatenate([b.reshape(n, 5, 2) for b in blocks], axis=1) * lay["unit_mm"]
     for axis, sign in enumerate(lay["signs"]):  # per axis: broadcasting over 2 is slow
-        pos[..., axis] *= float(sign)
+        if sign != 1:  # times 1.0 changes no value
+            pos[..., axis] *= float(sign)
 
     extra = {}
     t1, t2 = files.get("tilt_1_5"), files.get("tilt_6_10")
