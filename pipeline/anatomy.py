@@ -48,7 +48,8 @@ def _median_positions(pos_mm, valid, roles, wanted=None) -> dict:
         # every sample valid (the usual case): the two middle order statistics of each coil
         # and axis from one partition, no sort
         lo, hi = (n - 1) // 2, n // 2
-        s = np.partition(pos.transpose(1, 2, 0), (lo, hi), axis=-1)
+        s = np.ascontiguousarray(pos.transpose(1, 2, 0))  # (coil, axis, sample)
+        s.partition((lo, hi), axis=-1)
         med = 0.5 * (s[..., lo] + s[..., hi])
     elif n:
         # invalid samples sort to the end as NaN; the median is then the middle of the first
@@ -83,7 +84,7 @@ def _rest_lips(pos_mm, valid, roles, fs_hz: float):
     if n_ok < 2 * n_min:
         return None
     d = np.full(len(lips), np.inf)
-    step = np.diff(lips, axis=0)  # (n - 1, lip, axis)
+    step = lips[1:] - lips[:-1]  # (n - 1, lip, axis)
     dist = np.sqrt(step[..., 0] * step[..., 0] + step[..., 1] * step[..., 1])  # as linalg.norm
     speed = dist[:, 0] + dist[:, 1]
     d[1:] = np.where(ok[1:] & ok[:-1], speed, np.inf)

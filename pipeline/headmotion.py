@@ -19,6 +19,7 @@ Angles in degrees in the public API (radians inside), positions in mm.
 from __future__ import annotations
 
 import functools
+import json
 import warnings
 
 import numpy as np
@@ -36,9 +37,18 @@ REFERENCE_METHODS = ("two_point", "rigid_3d", "none")
 def options_with_defaults(opts: dict | None) -> dict:
     """The ``headmotion`` options with the config schema's defaults filled in (the schema is
     their one source: schemas/config.schema.yaml)."""
+    if not opts:  # the usual call: the defaults, validated once per process
+        return json.loads(_default_options_json())
     from pipeline.config import section_options
 
     return section_options("headmotion", opts, "headmotion options")
+
+
+@functools.lru_cache(maxsize=1)
+def _default_options_json() -> str:
+    from pipeline.config import section_options
+
+    return json.dumps(section_options("headmotion", None, "headmotion options"))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -424,7 +434,8 @@ def _check_references(roles, pos_mm, name: str):
 
 def _masked_positions(sweep) -> np.ndarray:
     pos = np.array(sweep.pos_mm, dtype=float, copy=True)
-    pos[~sweep.valid] = np.nan
+    if not sweep.valid.all():
+        pos[~sweep.valid] = np.nan
     return pos
 
 
