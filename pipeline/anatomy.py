@@ -78,7 +78,8 @@ def _rest_lips(pos_mm, valid, roles, fs_hz: float):
         return None
     iu, il = roles.index("upper_lip"), roles.index("lower_lip")
     lips = pos_mm[:, [iu, il]]
-    ok = valid[:, iu] & valid[:, il] & finite_xy(lips[:, 0]) & finite_xy(lips[:, 1])
+    fin = finite_xy(lips)  # (n, lip)
+    ok = valid[:, iu] & valid[:, il] & fin[:, 0] & fin[:, 1]
     n_min = max(3, int(0.1 * fs_hz))
     n_ok = int(np.count_nonzero(ok))
     if n_ok < 2 * n_min:

@@ -274,9 +274,10 @@ def _spikes(x: np.ndarray, dx: np.ndarray, dy: np.ndarray, threshold_mm: float,
     with np.errstate(invalid="ignore"):
         step = np.hypot(dx, dy)  # not linalg.norm: slow over an axis of 2
     step[~np.isfinite(step)] = 0.0
+    big = step > 0.5 * threshold_mm
     near = np.zeros(x.shape[:2], bool)
-    near[1:] |= step > 0.5 * threshold_mm
-    near[:-1] |= step > 0.5 * threshold_mm
+    near[1:] |= big
+    near[:-1] |= big
     ks, cs = np.nonzero(near)
     if ks.size == 0:
         return out

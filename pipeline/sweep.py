@@ -43,7 +43,11 @@ PLATE_ROLES = ("occlusal_front", "occlusal_back")
 
 def finite_xy(a: np.ndarray) -> np.ndarray:
     """``np.isfinite(a).all(axis=-1)`` for a last axis of (x, y); ten times faster, because a
-    NumPy reduction over an axis of length 2 pays its set-up cost per element."""
+    NumPy reduction over an axis of length 2 pays its set-up cost per element. A float64
+    (x, y) pair stored side by side is read as one complex number, finite when both parts are:
+    one pass instead of three."""
+    if a.dtype == np.float64 and a.shape[-1:] == (2,) and a.strides[-1] == 8:
+        return np.isfinite(a.view(np.complex128)[..., 0])
     return np.isfinite(a[..., 0]) & np.isfinite(a[..., 1])
 
 
