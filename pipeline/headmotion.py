@@ -321,9 +321,14 @@ def _frozen(x: np.ndarray, dx: np.ndarray, dy: np.ndarray, jump_mm: float) -> li
     out = []
     step = np.sqrt(dx ** 2 + dy ** 2)  # NaN next to NaN
     with np.errstate(invalid="ignore"):
-        if not (step > jump_mm).any():  # no jump at all: nothing to find (the usual case)
-            return out
+        big = step > jump_mm
+    if not big.any():  # no jump at all: nothing to find (the usual case)
+        return out
     same = (dx == 0.0) & (dy == 0.0)  # (n-1, c): sample k+1 repeats sample k
+    # a run is entered by a jump and repeats at once, or repeats up to a jump out: without
+    # such a neighbour pair no run can be found
+    if not ((big[:-1] & same[1:]).any() or (big[1:] & same[:-1]).any()):
+        return out
     # all coils at once: columns laid end to end, a False row between them
     flat = np.vstack([same, np.zeros((1, same.shape[1]), bool)]).T.ravel()
     runs = nan_runs(flat)
@@ -651,7 +656,9 @@ def _correct_positions(pos: np.ndarray, roles, fs_hz: float, reference_angle_deg
         spikes = _spikes(sub, dx, dy, spike_mm, 5)
     else:
         spikes = np.zeros(sub.shape[:2], bool)
-    for k, j in zip(*np.nonzero(spikes)):
+    ks, js = np.nonzero(spikes)
+    n_spikes = int(ks.size)
+    for k, j in zip(ks, js):
         c = used[j]
         pos[k, c] = np.nan
         repairs.append({"coil": int(c), "role": roles[c], "kind": "spike",
@@ -693,7 +700,8 @@ def _correct_positions(pos: np.ndarray, roles, fs_hz: float, reference_angle_deg
     phi = np.radians(angle_deg) - ang
     cos, sin = np.cos(phi)[:, None], np.sin(phi)[:, None]
     head = np.empty_like(pos)
-    head[:, [i_n, i_i]] = _rotate(refs, inc, cos, sin)
+    head[:, slice(i_n, i_n + 2) if i_i == i_n + 1 else [i_n, i_i]] = _rotate(refs, inc, cos,
+                                                                              sin)
     others = [j for j in range(pos.shape[1]) if j not in (i_n, i_i)]
     if others:
         sel = _as_slice(others)
@@ -740,7 +748,7 @@ def _correct_positions(pos: np.ndarray, roles, fs_hz: float, reference_angle_deg
                             "end_s": b / fs_hz} for c, a, b in gaps["left"]],
         "n_invalid_samples": int(invalid.any(axis=1).sum()),
         "repairs": repairs,  # lost-coil codes and spikes made gaps (then filled or left)
-        "n_spikes": int(spikes.sum()),
+        "n_spikes": n_spikes,
         "head_angle_range_deg": turn_range,
         "filters": {"reference_lowpass_hz": float(o["reference_lowpass_hz"]),
                     "articulator_lowpass_hz": float(o["articulator_lowpass_hz"]),

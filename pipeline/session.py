@@ -89,10 +89,14 @@ class Session:
     path: Path
     doc: dict
     _index: tuple | None = field(default=None, init=False, repr=False, compare=False)
+    _folder: tuple | None = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def folder(self) -> Path:
-        return self.path.parent
+        # kept while ``path`` is the same object: readers ask for it several times a sweep
+        if self._folder is None or self._folder[0] is not self.path:
+            self._folder = (self.path, self.path.parent)
+        return self._folder[1]
 
     @property
     def speaker(self) -> str:

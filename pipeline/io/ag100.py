@@ -84,7 +84,9 @@ def _read_block(path: Path, values_per_sample: int, lay: dict,
     else:
         raw = raw.reshape(values_per_sample, n).T
     out = raw.astype(np.float64)
-    out[raw == lay["sentinel"]] = np.nan
+    lost = raw == lay["sentinel"]
+    if lost.any():
+        out[lost] = np.nan
     return out
 
 
