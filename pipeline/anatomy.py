@@ -38,13 +38,15 @@ def _median_positions(pos_mm, valid, roles, wanted=None) -> dict:
     valid samples (at least 3), the first coil of a role that has them; every coil's median
     from one sort (one partition when every sample is valid), not a call per coil."""
     pos = np.asarray(pos_mm, float)
-    ok = np.asarray(valid, bool) & finite_xy(pos)
+    valid = np.asarray(valid, bool)
     if wanted is not None:  # only the coils asked for are sorted
         keep = [j for j, r in enumerate(roles) if r in wanted]
-        pos, ok, roles = pos[:, keep], ok[:, keep], [roles[j] for j in keep]
-    count = ok.sum(axis=0)  # (coils,)
+        pos, valid, roles = pos[:, keep], valid[:, keep], [roles[j] for j in keep]
+    ok = valid & finite_xy(pos)
     n = len(pos)
-    if n and ok.all():
+    all_ok = bool(ok.all())
+    count = np.full(pos.shape[1], n) if all_ok else ok.sum(axis=0)  # (coils,)
+    if n and all_ok:
         # every sample valid (the usual case): the two middle order statistics of each coil
         # and axis from one partition, no sort
         lo, hi = (n - 1) // 2, n // 2

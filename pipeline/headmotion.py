@@ -71,7 +71,11 @@ def fill_gaps(pos_mm: np.ndarray, fs_hz: float, max_gap_s: float, context: int =
     interpolated and stay. Returns ``(filled, report)``, report:
     ``{"filled": [(coil, start, stop)], "left": [(coil, start, stop)]}`` in samples.
     """
-    out = np.array(pos_mm, dtype=float, copy=True)
+    return _fill_gaps(np.array(pos_mm, dtype=float, copy=True), fs_hz, max_gap_s, context)
+
+
+def _fill_gaps(out: np.ndarray, fs_hz: float, max_gap_s: float, context: int = 8):
+    """:func:`fill_gaps` in place on ``out``, a float array of the caller's own."""
     n = out.shape[0]
     max_n = int(np.floor(max_gap_s * fs_hz + 1e-9))
     filled, left = [], []
@@ -681,7 +685,7 @@ def _correct_positions(pos: np.ndarray, roles, fs_hz: float, reference_angle_deg
         pos[bad, i_n, :] = np.nan
         pos[bad, i_i, :] = np.nan
 
-    pos, gaps = fill_gaps(pos, fs_hz, o["max_gap_s"])
+    pos, gaps = _fill_gaps(pos, fs_hz, o["max_gap_s"])
     order = int(o["filter_order"])
     refs = lowpass(pos[:, [i_n, i_i], :], fs_hz, o["reference_lowpass_hz"], order)
     nose, inc = refs[:, 0], refs[:, 1]

@@ -53,6 +53,21 @@ def roles_for(names: list[str], numbers: list[int], channel_map: dict | None, wh
     A map key that names no channel of the file is an InputError (a map for another device or
     a file with fewer channels than the session expects).
     """
+    # a session's sweeps share their channels: the roles worked out once per combination
+    key = (tuple(names), tuple(numbers), repr(list((channel_map or {}).items())), aliases)
+    hit = _ROLES.get(key)
+    if hit is None:
+        if len(_ROLES) > 64:
+            _ROLES.clear()
+        hit = _ROLES[key] = tuple(_roles_for(names, numbers, channel_map, where, aliases))
+    return list(hit)
+
+
+_ROLES: dict = {}
+
+
+def _roles_for(names, numbers, channel_map, where, aliases) -> list[str]:
+    """:func:`roles_for`, worked out."""
     m = role_map(channel_map, where)
     keys = {str(x) for x in names} | {str(x) for x in numbers}
     unknown = [k for k in m if k not in keys]
