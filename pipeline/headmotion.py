@@ -178,24 +178,32 @@ def filtfilt_sos(sos, zi, x: np.ndarray, padlen: int, pivot_n: int = 1) -> np.nd
     """Forward-backward filtering along axis 0 with odd extension, as scipy's sosfiltfilt but
     with the initial state precomputed and the extension pivoting on a line fitted to the
     first/last ``pivot_n`` samples (edge values less noisy). x: (n, k) finite."""
-    n, k = x.shape
+    n = x.shape[0]
     padlen = min(padlen, n - 1)
-    # built in the layout the filter runs in, (columns, samples) C-ordered: no moving of axes
-    # and no copies between the passes beyond the reversal
+    a = b = None
+    if padlen > 0:
+        a, b = _end_value(x, pivot_n), _end_value(x[::-1], pivot_n)
+    return _filtfilt_rows(sos, zi, x.T, padlen, a, b).T  # (samples, columns)
+
+
+def _filtfilt_rows(sos, zi, xt: np.ndarray, padlen: int, a, b) -> np.ndarray:
+    """:func:`filtfilt_sos` of ``xt.T`` in the layout the filter runs in: xt (k, n), the odd
+    extension's pivots a, b (k,) at the start and end (padlen > 0); (k, n) out."""
+    k, n = xt.shape
+    # built (columns, samples) C-ordered: no moving of axes and no copies between the passes
+    # beyond the reversal
     y = np.empty((k, n + 2 * max(padlen, 0)))
     if padlen > 0:
-        a = _end_value(x, pivot_n)[:, None]
-        b = _end_value(x[::-1], pivot_n)[:, None]
-        y[:, :padlen] = 2 * a - x[padlen:0:-1].T
-        y[:, padlen:padlen + n] = x.T
-        y[:, padlen + n:] = 2 * b - x[-2:-padlen - 2:-1].T
+        y[:, :padlen] = 2 * a[:, None] - xt[:, padlen:0:-1]
+        y[:, padlen:padlen + n] = xt
+        y[:, padlen + n:] = 2 * b[:, None] - xt[:, -2:-padlen - 2:-1]
     else:
-        y[:] = x.T
+        y[:] = xt
     _sosfilt_rows(sos, y, zi[None, :, :] * y[:, None, :1])
     y = y[:, ::-1].copy()
     _sosfilt_rows(sos, y, zi[None, :, :] * y[:, None, :1])
-    y = y[:, ::-1].T  # (samples, columns)
-    return y[padlen:padlen + n] if padlen > 0 else y
+    y = y[:, ::-1]
+    return y[:, padlen:padlen + n] if padlen > 0 else y
 
 
 try:  # the compiled cascade behind scipy.signal.sosfilt: its checks, axis moves and copies
@@ -226,11 +234,7 @@ def lowpass(x: np.ndarray, fs_hz: float, cutoff_hz: float, order: int = 4) -> np
     x = np.asarray(x, dtype=float)
     if cutoff_hz >= 0.5 * fs_hz or x.shape[0] < 2:
         return x.copy()
-    sos, zi = butter_sos(int(order), float(cutoff_hz), float(fs_hz))
-    # pad over two periods of the cut-off (scipy's default of 15 samples is short for a 5 Hz
-    # filter at 200 Hz), pivot on a line over half a period
-    pad = max(3 * (2 * len(sos) + 1), int(round(2 * fs_hz / cutoff_hz)))
-    piv = max(1, int(round(0.5 * fs_hz / cutoff_hz)))
+    sos, zi, pad, piv = _lowpass_design(order, cutoff_hz, fs_hz)
     flat = x.reshape(x.shape[0], -1)
     fin = np.isfinite(flat)
     if fin.all():
@@ -244,6 +248,38 @@ def lowpass(x: np.ndarray, fs_hz: float, cutoff_hz: float, order: int = 4) -> np
             seg = flat[a:b][:, cols]
             out[a:b, cols] = seg if b - a < 2 else filtfilt_sos(sos, zi, seg, pad, piv)
     return out.reshape(x.shape)
+
+
+def _lowpass_design(order, cutoff_hz, fs_hz):
+    """The sections, their initial state, the padding and the pivot length of :func:`lowpass`."""
+    sos, zi = butter_sos(int(order), float(cutoff_hz), float(fs_hz))
+    # pad over two periods of the cut-off (scipy's default of 15 samples is short for a 5 Hz
+    # filter at 200 Hz), pivot on a line over half a period
+    pad = max(3 * (2 * len(sos) + 1), int(round(2 * fs_hz / cutoff_hz)))
+    piv = max(1, int(round(0.5 * fs_hz / cutoff_hz)))
+    return sos, zi, pad, piv
+
+
+def _lowpass_rows(xt: np.ndarray, fs_hz: float, cutoff_hz: float, order: int = 4):
+    """:func:`lowpass` of ``xt.T`` for xt (columns, samples) C-ordered, in that layout, the
+    same numbers; None when a sample is missing (then :func:`lowpass` filters the runs)."""
+    n = xt.shape[1]
+    if cutoff_hz >= 0.5 * fs_hz or n < 2:
+        return xt.copy()
+    if not np.isfinite(xt).all():
+        return None
+    sos, zi, pad, piv = _lowpass_design(order, cutoff_hz, fs_hz)
+    padlen = min(pad, n - 1)
+    a = b = None
+    if padlen > 0:
+        m = min(piv, n)
+        if m < 3:
+            a, b = xt[:, 0], xt[:, n - 1]
+        else:  # as _end_value on the (samples, columns) array, rows in the same layout
+            w = _end_weights(m)
+            a = w @ np.ascontiguousarray(xt[:, :m].T)
+            b = w @ np.ascontiguousarray(xt[:, n - m:].T)[::-1]
+    return _filtfilt_rows(sos, zi, xt, padlen, a, b)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -600,25 +636,16 @@ def rigid_transform(pos_mm: np.ndarray, nose_mm: np.ndarray, incisor_mm: np.ndar
 
 def _rotate(pos_mm, incisor_mm, c, s):
     """R(phi) (p - incisor) with c, s (n, 1) the cosine and sine of phi."""
-    # x and y apart: broadcasting over a last axis of 2 pays NumPy's loop set-up per sample
-    dx = pos_mm[..., 0] - incisor_mm[:, None, 0]
-    dy = pos_mm[..., 1] - incisor_mm[:, None, 1]
-    out = np.empty(dx.shape + (2,), dtype=dx.dtype)
-    out[..., 0] = c * dx - s * dy
-    out[..., 1] = s * dx + c * dy
+    # per coil and axis along the samples: broadcasting the per-sample values over a few
+    # coils (or over a last axis of 2) pays NumPy's loop set-up per sample
+    c, s = c[:, 0], s[:, 0]
+    dx = pos_mm[..., 0].T - incisor_mm[:, 0]  # (coils, n)
+    dy = pos_mm[..., 1].T - incisor_mm[:, 1]
+    out = np.empty(pos_mm.shape[:-1] + (2,), dtype=dx.dtype)
+    o = out.T  # (2, coils, n) view
+    o[0] = c * dx - s * dy
+    o[1] = s * dx + c * dy
     return out
-
-
-def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_deg=None,
-                      options: dict | None = None, name: str = ""):
-    """Head-motion removal on arrays: ``(head_pos_mm, valid, qc)``.
-
-    pos_mm: (n, coils, 2) device-frame mm, NaN where missing. reference_angle_deg: the
-    session's angle; None uses this sweep's own circular mean. Raises DataError for a missing
-    or all-NaN reference coil, or when no sample has both references.
-    """
-    return _correct_positions(np.array(pos_mm, dtype=float, copy=True), roles, fs_hz,
-                              reference_angle_deg, options_with_defaults(options), name)
 
 
 def _as_slice(idx: list):
@@ -709,8 +736,21 @@ def _correct_positions(pos: np.ndarray, roles, fs_hz: float, reference_angle_deg
     others = [j for j in range(pos.shape[1]) if j not in (i_n, i_i)]
     if others:
         sel = _as_slice(others)
-        head[:, sel] = lowpass(_rotate(pos[:, sel], inc, cos, sin), fs_hz,
-                               o["articulator_lowpass_hz"], order)
+        # turned and filtered as (coil, axis, sample) rows: the layout the filter runs in,
+        # the same numbers as _rotate and lowpass on (sample, coil, axis)
+        p = np.ascontiguousarray(pos[:, sel].transpose(1, 2, 0))
+        c1, s1 = cos[:, 0], sin[:, 0]
+        dx, dy = p[:, 0] - inc[:, 0], p[:, 1] - inc[:, 1]
+        rot = np.empty_like(p)
+        rot[:, 0] = c1 * dx - s1 * dy
+        rot[:, 1] = s1 * dx + c1 * dy
+        k = rot.shape[0]
+        filt = _lowpass_rows(rot.reshape(2 * k, n), fs_hz, o["articulator_lowpass_hz"], order)
+        if filt is None:  # gaps left: each run of finite samples on its own
+            head[:, sel] = lowpass(np.ascontiguousarray(rot.transpose(2, 0, 1)), fs_hz,
+                                   o["articulator_lowpass_hz"], order)
+        else:
+            head[:, sel] = filt.reshape(k, 2, n).transpose(2, 0, 1)
     valid = finite_xy(head)
     if any_bad:
         valid &= ~bad[:, None]

@@ -237,6 +237,31 @@ def test_filter_kernel_equals_public_sosfilt(monkeypatch):
     assert np.array_equal(fast, H.lowpass(x, 200.0, 5.0, 4))
 
 
+def test_lowpass_in_filter_layout_equals_lowpass():
+    """The head correction filters the articulators as (column, sample) rows: bit for bit what
+    lowpass gives on (sample, column), short sweeps and both cut-offs included."""
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 3, 7, 30, 200, 757):
+        x = rng.standard_normal((n, 6)).cumsum(axis=0)
+        for cut in (5.0, 20.0, 150.0):
+            got = H._lowpass_rows(np.ascontiguousarray(x.T), 200.0, cut, 4)
+            assert np.array_equal(got.T, H.lowpass(x, 200.0, cut, 4)), (n, cut)
+    x[3, 2] = np.nan
+    assert H._lowpass_rows(np.ascontiguousarray(x.T), 200.0, 20.0, 4) is None
+
+
+def test_finite_xy_equals_isfinite_all():
+    from pipeline.sweep import finite_xy
+
+    rng = np.random.default_rng(2)
+    b = rng.random((60, 3))
+    b[rng.random((60, 3)) < 0.2] = np.nan
+    b[4, 1], b[9, 2] = np.inf, -np.inf
+    for x in (b[:, 1:3], b[:, :2], b[::2, 1:], b[:, ::2], np.zeros((0, 2)), b[0, :2],
+              b[:, 1:3].astype(np.float32), b.reshape(20, 3, 3)[:, :, :2]):
+        assert np.array_equal(finite_xy(x), np.isfinite(x).all(axis=-1))
+
+
 def test_spike_medians_equal_nanmedian():
     """find_spikes takes NaN-free windows' medians from a sort: the same spikes as nanmedian."""
     rng = np.random.default_rng(4)
