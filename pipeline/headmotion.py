@@ -206,16 +206,37 @@ def _filtfilt_rows(sos, zi, xt: np.ndarray, padlen: int, a, b) -> np.ndarray:
     return y[:, padlen:padlen + n] if padlen > 0 else y
 
 
-try:  # the compiled cascade behind scipy.signal.sosfilt: its checks, axis moves and copies
-    # cost more than filtering a sweep's few thousand samples, four times per sweep
-    from scipy.signal._sosfilt import _sosfilt as _sos_kernel
-except ImportError:  # pragma: no cover - a SciPy that moved it: the public function
-    _sos_kernel = None
+#: scipy.signal.sosfilt's compiled cascade, called directly (its checks, axis moves and copies
+#: cost more than filtering a sweep's few thousand samples, four times a sweep); None: the
+#: public function. Private to SciPy, so it is used only after it gave sosfilt's numbers on a
+#: probe (:func:`_checked_kernel`, first use in a process).
+_sos_kernel = "unchecked"
+
+
+def _checked_kernel():
+    """SciPy's compiled cascade when it exists and filters a probe bit for bit as the public
+    ``sosfilt`` does (rows in place, (rows, sections, 2) state); else None."""
+    try:
+        from scipy.signal import butter, sosfilt, sosfilt_zi
+        from scipy.signal._sosfilt import _sosfilt
+
+        sos = butter(4, 0.1, output="sos")
+        x = np.cos(np.arange(3 * 50).reshape(3, 50) * 0.3)
+        zi = sosfilt_zi(sos)[None, :, :] * x[:, None, :1]
+        want, _ = sosfilt(sos, x, axis=-1, zi=zi.transpose(1, 0, 2))
+        got = x.copy()
+        _sosfilt(sos, got, zi.copy())
+        return _sosfilt if np.array_equal(got, want) else None
+    except Exception:  # moved, renamed or changed: the public function
+        return None
 
 
 def _sosfilt_rows(sos, y: np.ndarray, zi: np.ndarray) -> None:
     """Filter every row of ``y`` (k, m), C-ordered float64, in place with the cascade ``sos``
     from the initial state ``zi`` (k, sections, 2), which it overwrites."""
+    global _sos_kernel
+    if isinstance(_sos_kernel, str):
+        _sos_kernel = _checked_kernel()
     if _sos_kernel is not None:
         _sos_kernel(sos, y, zi)
         return

@@ -229,10 +229,12 @@ def test_gap_pchip_equals_scipy_pchip():
 
 
 def test_filter_kernel_equals_public_sosfilt(monkeypatch):
-    """The compiled cascade called directly gives what scipy.signal.sosfilt gives."""
+    """The compiled cascade called directly (when it passed its probe) gives what
+    scipy.signal.sosfilt gives."""
     rng = np.random.default_rng(3)
     x = rng.standard_normal((400, 5)).cumsum(axis=0)
     fast = H.lowpass(x, 200.0, 5.0, 4)
+    assert H._checked_kernel() is not None  # this SciPy's kernel passes the probe
     monkeypatch.setattr(H, "_sos_kernel", None)
     assert np.array_equal(fast, H.lowpass(x, 200.0, 5.0, 4))
 
