@@ -39,31 +39,35 @@ def _median_positions(pos_mm, valid, roles, wanted=None) -> dict:
     from one sort (one partition when every sample is valid), not a call per coil."""
     pos = np.asarray(pos_mm, float)
     valid = np.asarray(valid, bool)
+    # as (coil, axis, sample): NumPy is slow over a last axis of 2; taking the coils from the
+    # transposed view gives that layout in one copy
+    pt, vt = pos.transpose(1, 2, 0), valid.T
     if wanted is not None:  # only the coils asked for are sorted
         keep = [j for j, r in enumerate(roles) if r in wanted]
-        pos, valid, roles = pos[:, keep], valid[:, keep], [roles[j] for j in keep]
-    ok = valid & finite_xy(pos)
-    n = len(pos)
+        pt, vt, roles = pt[keep], vt[keep], [roles[j] for j in keep]
+    else:
+        pt = pt.copy()
+    ok = vt & np.isfinite(pt[:, 0]) & np.isfinite(pt[:, 1])  # (coil, sample)
+    n = pt.shape[-1]
     all_ok = bool(ok.all())
-    count = np.full(pos.shape[1], n) if all_ok else ok.sum(axis=0)  # (coils,)
+    count = np.full(pt.shape[0], n) if all_ok else ok.sum(axis=1)  # (coils,)
     if n and all_ok:
         # every sample valid (the usual case): the two middle order statistics of each coil
         # and axis from one partition, no sort
         lo, hi = (n - 1) // 2, n // 2
-        s = np.ascontiguousarray(pos.transpose(1, 2, 0))  # (coil, axis, sample)
-        s.partition((lo, hi), axis=-1)
-        med = 0.5 * (s[..., lo] + s[..., hi])
+        pt.partition((lo, hi), axis=-1)
+        med = 0.5 * (pt[..., lo] + pt[..., hi])
     elif n:
         # invalid samples sort to the end as NaN; the median is then the middle of the first
-        # count. Sorted as (coil, axis, sample): NumPy is slow over a last axis of 2
-        s = np.where(ok.T[:, None, :], pos.transpose(1, 2, 0), np.nan)
+        # count
+        s = np.where(ok[:, None, :], pt, np.nan)
         s.sort(axis=-1)
         lo = np.maximum((count - 1) // 2, 0)
         hi = np.minimum(count // 2, n - 1)
-        cols = np.arange(pos.shape[1])
+        cols = np.arange(pt.shape[0])
         med = 0.5 * (s[cols, :, lo] + s[cols, :, hi])
     else:
-        med = np.full(pos.shape[1:], np.nan)
+        med = np.full(pt.shape[:2], np.nan)
     out = {}
     for j, r in enumerate(roles):
         if r in out or r == "other":
