@@ -325,6 +325,27 @@ def _steps_xy(x: np.ndarray):
     return xs[1:] - xs[:-1], ys[1:] - ys[:-1]
 
 
+def _longer_than(dx: np.ndarray, dy: np.ndarray, limit_mm: float, length,
+                 finite: bool = True) -> np.ndarray:
+    """``length(dx, dy) > limit_mm`` (with ``finite``: and the length finite), the length
+    computed only where |dx| + |dy|, which no length of the step exceeds, passes the limit
+    (with a margin far above rounding): most steps are short, and ``hypot`` costs ten simple
+    operations. NaN steps are never longer."""
+    with np.errstate(invalid="ignore"):
+        maybe = np.abs(dx) + np.abs(dy) > limit_mm * (1.0 - 1e-9)
+    out = np.zeros(dx.shape, bool)
+    if maybe.any():
+        with np.errstate(invalid="ignore", over="ignore"):
+            h = length(dx[maybe], dy[maybe])
+            out[maybe] = (h > limit_mm) & np.isfinite(h) if finite else h > limit_mm
+    return out
+
+
+def _step_sqrt(dx, dy):
+    """The step's length as :func:`find_frozen` measures it."""
+    return np.sqrt(dx ** 2 + dy ** 2)
+
+
 def _spikes(x: np.ndarray, dx: np.ndarray, dy: np.ndarray, threshold_mm: float,
             width: int) -> np.ndarray:
     """:func:`find_spikes` from the steps ``dx``, ``dy`` of x (:func:`_steps_xy`)."""
@@ -332,10 +353,7 @@ def _spikes(x: np.ndarray, dx: np.ndarray, dy: np.ndarray, threshold_mm: float,
     out = np.zeros(x.shape[:2], bool)
     # only a sample that jumps more than half the threshold from a neighbour can be one: with
     # both neighbours nearer, three of the five lie within that half and so does the median
-    with np.errstate(invalid="ignore"):
-        step = np.hypot(dx, dy)  # not linalg.norm: slow over an axis of 2
-    step[~np.isfinite(step)] = 0.0
-    big = step > 0.5 * threshold_mm
+    big = _longer_than(dx, dy, 0.5 * threshold_mm, np.hypot)
     near = np.zeros(x.shape[:2], bool)
     near[1:] |= big
     near[:-1] |= big
@@ -380,9 +398,7 @@ def _frozen(x: np.ndarray, dx: np.ndarray, dy: np.ndarray, jump_mm: float) -> li
     """:func:`find_frozen` from the steps ``dx``, ``dy`` of x (:func:`_steps_xy`)."""
     n = x.shape[0]
     out = []
-    step = np.sqrt(dx ** 2 + dy ** 2)  # NaN next to NaN
-    with np.errstate(invalid="ignore"):
-        big = step > jump_mm
+    big = _longer_than(dx, dy, jump_mm, _step_sqrt, finite=False)
     if not big.any():  # no jump at all: nothing to find (the usual case)
         return out
     same = (dx == 0.0) & (dy == 0.0)  # (n-1, c): sample k+1 repeats sample k
@@ -396,8 +412,10 @@ def _frozen(x: np.ndarray, dx: np.ndarray, dy: np.ndarray, jump_mm: float) -> li
     c, a = np.divmod(runs[:, 0], n)
     b = runs[:, 1] - c * n + 1  # the run covers samples a..b-1
     # a NaN neighbour (sentinel) neither confirms nor refutes a jump
-    jin = np.where(a > 0, step[np.maximum(a - 1, 0), c], np.nan)
-    jout = np.where(b < n, step[np.minimum(b - 1, n - 2), c], np.nan)
+    i_in, i_out = np.maximum(a - 1, 0), np.minimum(b - 1, n - 2)
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN next to NaN
+        jin = np.where(a > 0, _step_sqrt(dx[i_in, c], dy[i_in, c]), np.nan)
+        jout = np.where(b < n, _step_sqrt(dx[i_out, c], dy[i_out, c]), np.nan)
     known_in, known_out = np.isfinite(jin), np.isfinite(jout)
     with np.errstate(invalid="ignore"):
         ok = (known_in | known_out) & (~known_in | (jin > jump_mm)) & \

@@ -264,6 +264,25 @@ def test_finite_xy_equals_isfinite_all():
         assert np.array_equal(finite_xy(x), np.isfinite(x).all(axis=-1))
 
 
+def test_step_length_test_equals_full_computation():
+    """The spike and lost-coil tests compute a step's length only where it can pass the
+    limit: the same answers as computing every length, at the limit, infinite and NaN too."""
+    rng = np.random.default_rng(8)
+    lim = 2.5
+    dx = rng.standard_normal((400, 6)) * 2
+    dy = rng.standard_normal((400, 6)) * 2
+    dx[:20, 0], dy[:20, 0] = lim, 0.0
+    dx[20:40, 0] = dy[20:40, 0] = lim / np.sqrt(2)
+    dx[40:60, 0] = np.nextafter(lim, 0)
+    dx[60, 1], dy[61, 1], dx[62, 1], dy[63, 1] = np.inf, -np.inf, np.nan, np.nan
+    dx[64, 1] = 1e200
+    with np.errstate(invalid="ignore", over="ignore"):
+        h = np.hypot(dx, dy)
+        q = np.sqrt(dx ** 2 + dy ** 2)
+        assert np.array_equal(H._longer_than(dx, dy, lim, np.hypot), (h > lim) & np.isfinite(h))
+        assert np.array_equal(H._longer_than(dx, dy, lim, H._step_sqrt, finite=False), q > lim)
+
+
 def test_spike_medians_equal_nanmedian():
     """find_spikes takes NaN-free windows' medians from a sort: the same spikes as nanmedian."""
     rng = np.random.default_rng(4)
