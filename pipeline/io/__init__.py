@@ -6,6 +6,9 @@
 
 from __future__ import annotations
 
+import os
+import stat
+
 from pipeline.errors import InputError
 
 FORMATS = ("ag100", "est", "pos", "ndi_tsv", "mview", "ssff")
@@ -40,10 +43,17 @@ def read_session_sweep(session, entry: dict):
         from pipeline.io.ag100 import read_ag100_sweep
 
         files = ag100_files(session, entry)
+        stats = {}  # one lstat a file: the link check here, the reader's is_file checks
         for what, p in files.items():
-            refuse_link_out(session, p, what)
+            try:
+                st = os.lstat(p)
+            except (OSError, ValueError):
+                st = None
+            stats[p] = st
+            if st is not None and stat.S_ISLNK(st.st_mode):
+                refuse_link_out(session, p, what)
         sw = read_ag100_sweep(files, cmap, opts,
-                              number=int(entry["number"]), **kw)
+                              number=int(entry["number"]), stats=stats, **kw)
     else:
         path = resolve_inside(session.folder, entry["file"], "file", session.path)
         if fmt == "est":

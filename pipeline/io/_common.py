@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -164,9 +165,28 @@ def read_bytes(path: Path, known: dict | None = None) -> bytes:
     return data
 
 
-def require_file(path, what: str) -> Path:
+#: a path ``stats`` has no entry for
+_UNKNOWN = object()
+
+
+def is_file(path: Path, stats: dict | None = None) -> bool:
+    """``path.is_file()``, from ``stats`` ({path: os.lstat result, or None when missing})
+    when it has the path and the path is no symbolic link (a link is followed, as
+    is_file does): a reader told the caller's lstat results asks the system once a file."""
+    st = stats.get(path, _UNKNOWN) if stats else _UNKNOWN
+    if st is _UNKNOWN or (st is not None and stat.S_ISLNK(st.st_mode)):
+        return path.is_file()
+    return st is not None and stat.S_ISREG(st.st_mode)
+
+
+def is_file_stat(st) -> bool:
+    """An lstat result of a regular file (not a link, not missing)."""
+    return st is not None and stat.S_ISREG(st.st_mode)
+
+
+def require_file(path, what: str, stats: dict | None = None) -> Path:
     p = as_path(path)
-    if not p.is_file():
+    if not is_file(p, stats):
         raise InputError(p, "file", f"the {what} file", not_a_file(p))
     return p
 

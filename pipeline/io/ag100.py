@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import InputError, not_a_file
-from pipeline.io._common import (agree_rate, as_path, opt_choice, opt_float, provenance,
-                                 read_bytes, require_file, roles_for)
+from pipeline.io._common import (agree_rate, as_path, is_file, is_file_stat, opt_choice,
+                                 opt_float, provenance, read_bytes, require_file, roles_for)
 from pipeline.sweep import Sweep
 
 READER = "ag100"
@@ -187,13 +187,14 @@ def read_ag100_protocol(path) -> dict:
 _PROTOCOLS: dict = {}
 
 
-def _protocol_cached(path, known: dict | None = None) -> dict:
+def _protocol_cached(path, known: dict | None = None, st=None) -> dict:
     """The parsed protocol, shared between calls: callers must not change it. ``known``: the
     file's digest and size recorded there (:func:`read_bytes`). A protocol whose file has not
-    changed since it was last read here (same size, times and inode) is not read again."""
+    changed since it was last read here (same size, times and inode) is not read again.
+    ``st``: the file's stat result when the caller has it."""
     path = as_path(path)
     try:
-        st = os.stat(path)
+        st = st if st is not None else os.stat(path)
         sig = (str(path), st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino, st.st_dev)
     except OSError:
         sig = None
@@ -261,15 +262,16 @@ def _parse_protocol(path_str: str, text: str) -> dict:
 
 def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None = None,
                      name: str = "", speaker: str = "", number: int | None = None,
-                     root=None) -> Sweep:
+                     root=None, stats: dict | None = None) -> Sweep:
     """Read one AG100 sweep from the paths of ``pipeline.session.ag100_files``.
 
     The 0NN file is required; the 1NN file too unless no channel 6-10 is mapped (then the sweep
     has five coils). Tilt files are read when both exist (``extra["tilt"]``, (n, coils)). The
     protocol, when present, gives the sweep's comment, start time and a sample count that must
     match. The sample rate is ``options["sample_rate_hz"]``, else the protocol's, else 200 Hz.
+    stats: {path: os.lstat result or None} of the files, when the caller has them.
     """
-    c1 = require_file(files["coords_1_5"], "AG100 coordinates (channels 1-5)")
+    c1 = require_file(files["coords_1_5"], "AG100 coordinates (channels 1-5)", stats)
     where = c1
     opts = dict(options or {})
     lay = _layout(opts, where)
@@ -280,15 +282,16 @@ def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None
     proto = None
     known: dict = {}  # digest and size of each file read, for the provenance
     prt = files.get("protocol")
-    if prt is not None and as_path(prt).is_file():
-        proto = _protocol_cached(prt, known)
+    if prt is not None and is_file(as_path(prt), stats):
+        st = stats.get(as_path(prt)) if stats else None
+        proto = _protocol_cached(prt, known, st if is_file_stat(st) else None)
 
     c2 = as_path(files["coords_6_10"]) if files.get("coords_6_10") is not None else None
     mapped = {str(k).strip() for k in (channel_map or {})}
     need_6_10 = any(str(n) in mapped for n in range(6, 11))
     blocks = [_read_block(c1, 10, lay, known)]
     used = [c1]
-    if c2 is not None and c2.is_file():
+    if c2 is not None and is_file(c2, stats):
         b2 = _read_block(c2, 10, lay, known)
         if len(b2) != len(blocks[0]):
             raise InputError(c2, "sample count", f"{len(blocks[0])} samples (as in {c1.name})",
@@ -307,7 +310,8 @@ def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None
 
     extra = {}
     t1, t2 = files.get("tilt_1_5"), files.get("tilt_6_10")
-    tilt_paths = [p for p in (t1, t2)[:len(blocks)] if p is not None and as_path(p).is_file()]
+    tilt_paths = [p for p in (t1, t2)[:len(blocks)]
+                  if p is not None and is_file(as_path(p), stats)]
     if tilt_paths and len(tilt_paths) != len(blocks):  # tilt is optional, half of it is odd
         have = {Path(p).name for p in tilt_paths}
         lost = [Path(p).name for p in (t1, t2)[:len(blocks)] if p is not None
