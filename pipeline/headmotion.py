@@ -794,7 +794,8 @@ def _correct_positions(pos: np.ndarray, roles, fs_hz: float, reference_angle_deg
     if any_bad:
         valid &= ~bad[:, None]
     invalid = ~valid
-    if invalid.any():
+    any_invalid = bool(invalid.any())
+    if any_invalid:
         head[invalid] = np.nan
 
     absdev = np.sort(np.abs(dev[np.isfinite(dev)]))
@@ -829,7 +830,7 @@ def _correct_positions(pos: np.ndarray, roles, fs_hz: float, reference_angle_deg
         "gap_samples_left": int(left_n),
         "gaps_left_list": [{"coil": c, "role": roles[c], "start_s": a / fs_hz,
                             "end_s": b / fs_hz} for c, a, b in gaps["left"]],
-        "n_invalid_samples": int(invalid.any(axis=1).sum()),
+        "n_invalid_samples": int(invalid.any(axis=1).sum()) if any_invalid else 0,
         "repairs": repairs,  # lost-coil codes and spikes made gaps (then filled or left)
         "n_spikes": n_spikes,
         "head_angle_range_deg": turn_range,
