@@ -38,10 +38,20 @@ def options_with_defaults(opts: dict | None) -> dict:
     """The ``headmotion`` options with the config schema's defaults filled in (the schema is
     their one source: schemas/config.schema.yaml)."""
     if not opts:  # the usual call: the defaults, validated once per process
-        return json.loads(_default_options_json())
+        flat = _default_options()
+        # scalars only (the schema's types): a shallow copy is a copy of its own
+        return dict(flat) if flat is not None else json.loads(_default_options_json())
     from pipeline.config import section_options
 
     return section_options("headmotion", opts, "headmotion options")
+
+
+@functools.lru_cache(maxsize=1)
+def _default_options() -> dict | None:
+    """The defaults when every value is a scalar (else None)."""
+    d = json.loads(_default_options_json())
+    return d if all(isinstance(v, (str, int, float, bool)) or v is None
+                    for v in d.values()) else None
 
 
 @functools.lru_cache(maxsize=1)
