@@ -19,6 +19,7 @@ Angles in degrees in the public API (radians inside), positions in mm.
 from __future__ import annotations
 
 import functools
+import json
 import warnings
 
 import numpy as np
@@ -36,9 +37,28 @@ REFERENCE_METHODS = ("two_point", "rigid_3d", "none")
 def options_with_defaults(opts: dict | None) -> dict:
     """The ``headmotion`` options with the config schema's defaults filled in (the schema is
     their one source: schemas/config.schema.yaml)."""
+    if not opts:  # the usual call: the defaults, validated once per process
+        flat = _default_options()
+        # scalars only (the schema's types): a shallow copy is a copy of its own
+        return dict(flat) if flat is not None else json.loads(_default_options_json())
     from pipeline.config import section_options
 
     return section_options("headmotion", opts, "headmotion options")
+
+
+@functools.lru_cache(maxsize=1)
+def _default_options() -> dict | None:
+    """The defaults when every value is a scalar (else None)."""
+    d = json.loads(_default_options_json())
+    return d if all(isinstance(v, (str, int, float, bool)) or v is None
+                    for v in d.values()) else None
+
+
+@functools.lru_cache(maxsize=1)
+def _default_options_json() -> str:
+    from pipeline.config import section_options
+
+    return json.dumps(section_options("headmotion", None, "headmotion options"))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -61,33 +81,79 @@ def fill_gaps(pos_mm: np.ndarray, fs_hz: float, max_gap_s: float, context: int =
     interpolated and stay. Returns ``(filled, report)``, report:
     ``{"filled": [(coil, start, stop)], "left": [(coil, start, stop)]}`` in samples.
     """
-    out = np.array(pos_mm, dtype=float, copy=True)
+    return _fill_gaps(np.array(pos_mm, dtype=float, copy=True), fs_hz, max_gap_s, context)
+
+
+def _fill_gaps(out: np.ndarray, fs_hz: float, max_gap_s: float, context: int = 8):
+    """:func:`fill_gaps` in place on ``out``, a float array of the caller's own."""
     n = out.shape[0]
     max_n = int(np.floor(max_gap_s * fs_hz + 1e-9))
     filled, left = [], []
     missing_all = ~finite_xy(out)
-    coils = np.flatnonzero(missing_all.any(axis=0))
-    if coils.size == 0:
+    if not missing_all.any():
         return out, {"filled": filled, "left": left}
-    from scipy.interpolate import PchipInterpolator
-
+    coils = np.flatnonzero(missing_all.any(axis=0))
     for c in coils:
         miss = missing_all[:, c]
         out[miss, c, :] = np.nan
-        for a, b in nan_runs(miss):
+        for a, b in nan_runs(miss).tolist():
             if a == 0 or b == n or b - a > max_n:
-                left.append((int(c), int(a), int(b)))
+                left.append((int(c), a, b))
                 continue
             lo, hi = max(0, a - context), min(n, b + context)
-            idx = np.arange(lo, hi)
-            ok = ~miss[lo:hi]
-            if ok.sum() < 2:
-                left.append((int(c), int(a), int(b)))
+            at = np.flatnonzero(~miss[lo:hi]) + lo  # the valid samples around the gap
+            if at.size < 2:
+                left.append((int(c), a, b))
                 continue
-            f = PchipInterpolator(idx[ok], out[idx[ok], c, :], axis=0, extrapolate=False)
-            out[a:b, c, :] = f(np.arange(a, b))
-            filled.append((int(c), int(a), int(b)))
+            xs = at.tolist()
+            q = np.arange(a, b, dtype=float)
+            for axis in (0, 1):
+                out[a:b, c, axis] = _pchip_inside(xs, out[at, c, axis].tolist(),
+                                                  xs.index(a - 1), q)
+            filled.append((int(c), a, b))
     return out, {"filled": filled, "left": left}
+
+
+def _sign(v: float) -> float:
+    return (v > 0) - (v < 0)
+
+
+def _pchip_slope(h, m, j: int) -> float:
+    """The pchip derivative at knot j from the knot spacings ``h`` and secant slopes ``m``
+    (Fritsch-Carlson: zero at a local extremum, else the weighted harmonic mean; the
+    one-sided three-point estimate at the ends), the arithmetic of SciPy's
+    PchipInterpolator operation for operation."""
+    if len(m) == 1:  # two knots: the line through them
+        return m[0]
+    if j == 0 or j == len(m):
+        h0, h1, m0, m1 = (h[0], h[1], m[0], m[1]) if j == 0 else (h[-1], h[-2], m[-1], m[-2])
+        d = ((2 * h0 + h1) * m0 - h0 * m1) / (h0 + h1)
+        if _sign(d) != _sign(m0):
+            return 0.0
+        if _sign(m0) != _sign(m1) and abs(d) > 3.0 * abs(m0):
+            return 3.0 * m0
+        return d
+    if _sign(m[j]) != _sign(m[j - 1]) or m[j] == 0 or m[j - 1] == 0:
+        return 0.0
+    w1 = 2 * h[j] + h[j - 1]
+    w2 = h[j] + 2 * h[j - 1]
+    return 1.0 / ((w1 / m[j - 1] + w2 / m[j]) / (w1 + w2))
+
+
+def _pchip_inside(xs: list, ys: list, i: int, q: np.ndarray) -> np.ndarray:
+    """Piecewise cubic Hermite (pchip) interpolant through knots ``xs``, ``ys`` at the points
+    ``q``, which all lie between knots i and i + 1 (a gap between two valid samples). As
+    SciPy's PchipInterpolator evaluates it (same coefficients, same order of operations), at
+    a fraction of its set-up cost for one interval."""
+    h = [x1 - x0 for x0, x1 in zip(xs[:-1], xs[1:])]
+    m = [(y1 - y0) / hk for y0, y1, hk in zip(ys[:-1], ys[1:], h)]
+    d0, d1 = _pchip_slope(h, m, i), _pchip_slope(h, m, i + 1)
+    dx, slope = h[i], m[i]
+    t = (d0 + d1 - 2 * slope) / dx
+    c0, c1, c2, c3 = t / dx, (slope - d0) / dx - t, d0, ys[i]
+    s = q - xs[i]
+    s2 = s * s
+    return c3 + c2 * s + c1 * s2 + c0 * (s2 * s)
 
 
 @functools.lru_cache(maxsize=32)
@@ -122,25 +188,71 @@ def filtfilt_sos(sos, zi, x: np.ndarray, padlen: int, pivot_n: int = 1) -> np.nd
     """Forward-backward filtering along axis 0 with odd extension, as scipy's sosfiltfilt but
     with the initial state precomputed and the extension pivoting on a line fitted to the
     first/last ``pivot_n`` samples (edge values less noisy). x: (n, k) finite."""
-    from scipy.signal import sosfilt
-
     n = x.shape[0]
     padlen = min(padlen, n - 1)
+    a = b = None
     if padlen > 0:
-        a = _end_value(x, pivot_n)[None, :]
-        b = _end_value(x[::-1], pivot_n)[None, :]
-        ext = np.concatenate([2 * a - x[padlen:0:-1], x, 2 * b - x[-2:-padlen - 2:-1]])
+        a, b = _end_value(x, pivot_n), _end_value(x[::-1], pivot_n)
+    return _filtfilt_rows(sos, zi, x.T, padlen, a, b).T  # (samples, columns)
+
+
+def _filtfilt_rows(sos, zi, xt: np.ndarray, padlen: int, a, b) -> np.ndarray:
+    """:func:`filtfilt_sos` of ``xt.T`` in the layout the filter runs in: xt (k, n), the odd
+    extension's pivots a, b (k,) at the start and end (padlen > 0); (k, n) out."""
+    k, n = xt.shape
+    # built (columns, samples) C-ordered: no moving of axes and no copies between the passes
+    # beyond the reversal
+    y = np.empty((k, n + 2 * max(padlen, 0)))
+    if padlen > 0:
+        y[:, :padlen] = 2 * a[:, None] - xt[:, padlen:0:-1]
+        y[:, padlen:padlen + n] = xt
+        y[:, padlen + n:] = 2 * b[:, None] - xt[:, -2:-padlen - 2:-1]
     else:
-        ext = x
-    # along the last axis of a C-ordered (columns, samples) copy: the layout sosfilt filters
-    # in, so it does not move axes and copy again on each of the two passes
-    z = zi[:, None, :]  # (sections, 1, 2) broadcast over columns
-    y = np.array(ext.T, dtype=np.float64, order="C")
-    y, _ = sosfilt(sos, y, axis=-1, zi=z * y[None, :, :1])
+        y[:] = xt
+    _sosfilt_rows(sos, y, zi[None, :, :] * y[:, None, :1])
+    y = y[:, ::-1].copy()
+    _sosfilt_rows(sos, y, zi[None, :, :] * y[:, None, :1])
     y = y[:, ::-1]
-    y, _ = sosfilt(sos, y, axis=-1, zi=z * y[None, :, :1])
-    y = y[:, ::-1].T  # (samples, columns)
-    return y[padlen:padlen + n] if padlen > 0 else y
+    return y[:, padlen:padlen + n] if padlen > 0 else y
+
+
+#: scipy.signal.sosfilt's compiled cascade, called directly (its checks, axis moves and copies
+#: cost more than filtering a sweep's few thousand samples, four times a sweep); None: the
+#: public function. Private to SciPy, so it is used only after it gave sosfilt's numbers on a
+#: probe (:func:`_checked_kernel`, first use in a process).
+_sos_kernel = "unchecked"
+
+
+def _checked_kernel():
+    """SciPy's compiled cascade when it exists and filters a probe bit for bit as the public
+    ``sosfilt`` does (rows in place, (rows, sections, 2) state); else None."""
+    try:
+        from scipy.signal import butter, sosfilt, sosfilt_zi
+        from scipy.signal._sosfilt import _sosfilt
+
+        sos = butter(4, 0.1, output="sos")
+        x = np.cos(np.arange(3 * 50).reshape(3, 50) * 0.3)
+        zi = sosfilt_zi(sos)[None, :, :] * x[:, None, :1]
+        want, _ = sosfilt(sos, x, axis=-1, zi=zi.transpose(1, 0, 2))
+        got = x.copy()
+        _sosfilt(sos, got, zi.copy())
+        return _sosfilt if np.array_equal(got, want) else None
+    except Exception:  # moved, renamed or changed: the public function
+        return None
+
+
+def _sosfilt_rows(sos, y: np.ndarray, zi: np.ndarray) -> None:
+    """Filter every row of ``y`` (k, m), C-ordered float64, in place with the cascade ``sos``
+    from the initial state ``zi`` (k, sections, 2), which it overwrites."""
+    global _sos_kernel
+    if isinstance(_sos_kernel, str):
+        _sos_kernel = _checked_kernel()
+    if _sos_kernel is not None:
+        _sos_kernel(sos, y, zi)
+        return
+    from scipy.signal import sosfilt
+
+    y[...], _ = sosfilt(sos, y, axis=-1, zi=zi.transpose(1, 0, 2))
 
 
 def lowpass(x: np.ndarray, fs_hz: float, cutoff_hz: float, order: int = 4) -> np.ndarray:
@@ -153,11 +265,7 @@ def lowpass(x: np.ndarray, fs_hz: float, cutoff_hz: float, order: int = 4) -> np
     x = np.asarray(x, dtype=float)
     if cutoff_hz >= 0.5 * fs_hz or x.shape[0] < 2:
         return x.copy()
-    sos, zi = butter_sos(int(order), float(cutoff_hz), float(fs_hz))
-    # pad over two periods of the cut-off (scipy's default of 15 samples is short for a 5 Hz
-    # filter at 200 Hz), pivot on a line over half a period
-    pad = max(3 * (2 * len(sos) + 1), int(round(2 * fs_hz / cutoff_hz)))
-    piv = max(1, int(round(0.5 * fs_hz / cutoff_hz)))
+    sos, zi, pad, piv = _lowpass_design(order, cutoff_hz, fs_hz)
     flat = x.reshape(x.shape[0], -1)
     fin = np.isfinite(flat)
     if fin.all():
@@ -173,6 +281,38 @@ def lowpass(x: np.ndarray, fs_hz: float, cutoff_hz: float, order: int = 4) -> np
     return out.reshape(x.shape)
 
 
+def _lowpass_design(order, cutoff_hz, fs_hz):
+    """The sections, their initial state, the padding and the pivot length of :func:`lowpass`."""
+    sos, zi = butter_sos(int(order), float(cutoff_hz), float(fs_hz))
+    # pad over two periods of the cut-off (scipy's default of 15 samples is short for a 5 Hz
+    # filter at 200 Hz), pivot on a line over half a period
+    pad = max(3 * (2 * len(sos) + 1), int(round(2 * fs_hz / cutoff_hz)))
+    piv = max(1, int(round(0.5 * fs_hz / cutoff_hz)))
+    return sos, zi, pad, piv
+
+
+def _lowpass_rows(xt: np.ndarray, fs_hz: float, cutoff_hz: float, order: int = 4):
+    """:func:`lowpass` of ``xt.T`` for xt (columns, samples) C-ordered, in that layout, the
+    same numbers; None when a sample is missing (then :func:`lowpass` filters the runs)."""
+    n = xt.shape[1]
+    if cutoff_hz >= 0.5 * fs_hz or n < 2:
+        return xt.copy()
+    if not np.isfinite(xt).all():
+        return None
+    sos, zi, pad, piv = _lowpass_design(order, cutoff_hz, fs_hz)
+    padlen = min(pad, n - 1)
+    a = b = None
+    if padlen > 0:
+        m = min(piv, n)
+        if m < 3:
+            a, b = xt[:, 0], xt[:, n - 1]
+        else:  # as _end_value on the (samples, columns) array, rows in the same layout
+            w = _end_weights(m)
+            a = w @ np.ascontiguousarray(xt[:, :m].T)
+            b = w @ np.ascontiguousarray(xt[:, n - m:].T)[::-1]
+    return _filtfilt_rows(sos, zi, xt, padlen, a, b)
+
+
 # ---------------------------------------------------------------------------------------------
 # device faults: spikes, dropouts that read as values, reference slip (docs/HARDENING.md)
 
@@ -182,25 +322,57 @@ def find_spikes(pos_mm: np.ndarray, threshold_mm: float, width: int = 5) -> np.n
     ``width`` samples around them (a median/velocity criterion: a real articulator cannot
     leave and come back within two samples). NaN samples are never spikes."""
     x = np.asarray(pos_mm, float)
+    if threshold_mm <= 0 or x.shape[0] < width:
+        return np.zeros(x.shape[:2], bool)
+    dx, dy = _steps_xy(x)
+    return _spikes(x, dx, dy, threshold_mm, width)
+
+
+def _steps_xy(x: np.ndarray):
+    """Sample-to-sample steps of x (n, coils, 2), ``(dx, dy)`` each (n - 1, coils): the x and
+    y parts apart (an operation over a last axis of 2 pays NumPy's set-up per element)."""
+    xs, ys = x[..., 0], x[..., 1]
+    return xs[1:] - xs[:-1], ys[1:] - ys[:-1]
+
+
+def _longer_than(dx: np.ndarray, dy: np.ndarray, limit_mm: float, length,
+                 finite: bool = True) -> np.ndarray:
+    """``length(dx, dy) > limit_mm`` (with ``finite``: and the length finite), the length
+    computed only where |dx| + |dy|, which no length of the step exceeds, passes the limit
+    (with a margin far above rounding): most steps are short, and ``hypot`` costs ten simple
+    operations. NaN steps are never longer."""
+    with np.errstate(invalid="ignore"):
+        maybe = np.abs(dx) + np.abs(dy) > limit_mm * (1.0 - 1e-9)
+    out = np.zeros(dx.shape, bool)
+    if maybe.any():
+        with np.errstate(invalid="ignore", over="ignore"):
+            h = length(dx[maybe], dy[maybe])
+            out[maybe] = (h > limit_mm) & np.isfinite(h) if finite else h > limit_mm
+    return out
+
+
+def _step_sqrt(dx, dy):
+    """The step's length as :func:`find_frozen` measures it."""
+    return np.sqrt(dx ** 2 + dy ** 2)
+
+
+def _spikes(x: np.ndarray, dx: np.ndarray, dy: np.ndarray, threshold_mm: float,
+            width: int) -> np.ndarray:
+    """:func:`find_spikes` from the steps ``dx``, ``dy`` of x (:func:`_steps_xy`)."""
     n = x.shape[0]
     out = np.zeros(x.shape[:2], bool)
-    if threshold_mm <= 0 or n < width:
-        return out
     # only a sample that jumps more than half the threshold from a neighbour can be one: with
     # both neighbours nearer, three of the five lie within that half and so does the median
-    with np.errstate(invalid="ignore"):
-        d = np.diff(x, axis=0)
-        step = np.hypot(d[..., 0], d[..., 1])  # not linalg.norm: slow over an axis of 2
-    step = np.where(np.isfinite(step), step, 0.0)
+    big = _longer_than(dx, dy, 0.5 * threshold_mm, np.hypot)
     near = np.zeros(x.shape[:2], bool)
-    near[1:] |= step > 0.5 * threshold_mm
-    near[:-1] |= step > 0.5 * threshold_mm
+    near[1:] |= big
+    near[:-1] |= big
     ks, cs = np.nonzero(near)
     if ks.size == 0:
         return out
     h = width // 2
     # the window around each candidate, the end samples repeated beyond the sweep's ends
-    rows = np.clip(ks[:, None] + np.arange(-h, width - h), 0, n - 1)
+    rows = np.minimum(np.maximum(ks[:, None] + np.arange(-h, width - h), 0), n - 1)
     win = x[rows, cs[:, None]].transpose(0, 2, 1)  # (m, 2, width)
     # a window without NaN has its median in the middle of its sorted values (NaN sorts last);
     # only windows with a NaN need nanmedian, whose masked-array path costs per call
@@ -226,24 +398,34 @@ def find_frozen(pos_mm: np.ndarray, jump_mm: float) -> list[tuple[int, int, int]
     samples. A coil frozen at its last true position has no jump and is not found
     (docs/HARDENING.md)."""
     x = np.asarray(pos_mm, float)
+    if x.shape[0] < 2 or jump_mm <= 0:
+        return []
+    dx, dy = _steps_xy(x)
+    return _frozen(x, dx, dy, jump_mm)
+
+
+def _frozen(x: np.ndarray, dx: np.ndarray, dy: np.ndarray, jump_mm: float) -> list:
+    """:func:`find_frozen` from the steps ``dx``, ``dy`` of x (:func:`_steps_xy`)."""
     n = x.shape[0]
     out = []
-    if n < 2 or jump_mm <= 0:
+    big = _longer_than(dx, dy, jump_mm, _step_sqrt, finite=False)
+    if not big.any():  # no jump at all: nothing to find (the usual case)
         return out
-    d = np.diff(x, axis=0)
-    step = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)  # NaN next to NaN
-    with np.errstate(invalid="ignore"):
-        if not (step > jump_mm).any():  # no jump at all: nothing to find (the usual case)
-            return out
-    same = (d[..., 0] == 0.0) & (d[..., 1] == 0.0)  # (n-1, c): sample k+1 repeats sample k
+    same = (dx == 0.0) & (dy == 0.0)  # (n-1, c): sample k+1 repeats sample k
+    # a run is entered by a jump and repeats at once, or repeats up to a jump out: without
+    # such a neighbour pair no run can be found
+    if not ((big[:-1] & same[1:]).any() or (big[1:] & same[:-1]).any()):
+        return out
     # all coils at once: columns laid end to end, a False row between them
     flat = np.vstack([same, np.zeros((1, same.shape[1]), bool)]).T.ravel()
     runs = nan_runs(flat)
     c, a = np.divmod(runs[:, 0], n)
     b = runs[:, 1] - c * n + 1  # the run covers samples a..b-1
     # a NaN neighbour (sentinel) neither confirms nor refutes a jump
-    jin = np.where(a > 0, step[np.maximum(a - 1, 0), c], np.nan)
-    jout = np.where(b < n, step[np.minimum(b - 1, n - 2), c], np.nan)
+    i_in, i_out = np.maximum(a - 1, 0), np.minimum(b - 1, n - 2)
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN next to NaN
+        jin = np.where(a > 0, _step_sqrt(dx[i_in, c], dy[i_in, c]), np.nan)
+        jout = np.where(b < n, _step_sqrt(dx[i_out, c], dy[i_out, c]), np.nan)
     known_in, known_out = np.isfinite(jin), np.isfinite(jout)
     with np.errstate(invalid="ignore"):
         ok = (known_in | known_out) & (~known_in | (jin > jump_mm)) & \
@@ -261,15 +443,20 @@ def find_reference_slip(nose_mm, incisor_mm, fs_hz: float, tolerance_mm: float,
     median distance before and after that sample; else None. Short excursions (spikes, a
     loose sample) do not move a running median."""
     v = reference_vector_mm(nose_mm, incisor_mm)
-    d = np.hypot(v[:, 0], v[:, 1])
+    return _slip(np.hypot(v[:, 0], v[:, 1]), fs_hz, tolerance_mm, window_s)
+
+
+def _slip(d: np.ndarray, fs_hz: float, tolerance_mm: float, window_s: float = 0.25):
+    """:func:`find_reference_slip` from the nose-incisor distance ``d`` (n,) in mm."""
     ok = np.isfinite(d)
     w = max(3, int(round(window_s * fs_hz)) | 1)
-    if tolerance_mm <= 0 or ok.sum() < 2 * w:
+    n_ok = int(np.count_nonzero(ok))
+    if tolerance_mm <= 0 or n_ok < 2 * w:
         return None
-    idx = np.flatnonzero(ok)
-    dd = d[ok]
+    dd = d if n_ok == d.size else d[ok]
     if float(dd.max() - dd.min()) <= tolerance_mm:  # a running median stays within the range
         return None
+    idx = np.flatnonzero(ok)
     h = w // 2
     padded = np.concatenate([np.full(h, dd[0]), dd, np.full(h, dd[-1])])
     m = np.median(np.lib.stride_tricks.sliding_window_view(padded, w), axis=1)
@@ -304,9 +491,23 @@ def rigidity(nose_mm, incisor_mm, tolerance_mm: float):
     """Deviation (mm) of the nose-incisor distance from its median, and the mask beyond
     ``tolerance_mm`` (NaN samples are not masked here: they are missing already)."""
     v = reference_vector_mm(nose_mm, incisor_mm)
-    dist = np.hypot(v[:, 0], v[:, 1])
+    return _rigidity(np.hypot(v[:, 0], v[:, 1]), tolerance_mm)
+
+
+def _median_1d(a: np.ndarray) -> float:
+    """``np.median`` of a 1-D array without NaN (its middle value, or the mean of the middle
+    two), from one partition without np.median's per-call set-up."""
+    k = a.size // 2
+    if a.size % 2:
+        return np.partition(a, k)[k]
+    p = np.partition(a, (k - 1, k))
+    return (p[k - 1] + p[k]) / 2
+
+
+def _rigidity(dist: np.ndarray, tolerance_mm: float):
+    """:func:`rigidity` from the nose-incisor distance ``dist`` (n,) in mm."""
     # nanmedian's own 1-D path: the median of the non-NaN values
-    med = np.median(dist[~np.isnan(dist)]) if np.isfinite(dist).any() else np.nan
+    med = _median_1d(dist[~np.isnan(dist)]) if np.isfinite(dist).any() else np.nan
     dev = dist - med
     with np.errstate(invalid="ignore"):
         bad = np.abs(dev) > tolerance_mm
@@ -328,7 +529,8 @@ def _check_references(roles, pos_mm, name: str):
 
 def _masked_positions(sweep) -> np.ndarray:
     pos = np.array(sweep.pos_mm, dtype=float, copy=True)
-    pos[~sweep.valid] = np.nan
+    if not sweep.valid.all():
+        pos[~sweep.valid] = np.nan
     return pos
 
 
@@ -483,26 +685,31 @@ def rigid_transform(pos_mm: np.ndarray, nose_mm: np.ndarray, incisor_mm: np.ndar
 
 def _rotate(pos_mm, incisor_mm, c, s):
     """R(phi) (p - incisor) with c, s (n, 1) the cosine and sine of phi."""
-    # x and y apart: broadcasting over a last axis of 2 pays NumPy's loop set-up per sample
-    dx = pos_mm[..., 0] - incisor_mm[:, None, 0]
-    dy = pos_mm[..., 1] - incisor_mm[:, None, 1]
-    out = np.empty(dx.shape + (2,), dtype=dx.dtype)
-    out[..., 0] = c * dx - s * dy
-    out[..., 1] = s * dx + c * dy
+    # per coil and axis along the samples: broadcasting the per-sample values over a few
+    # coils (or over a last axis of 2) pays NumPy's loop set-up per sample
+    c, s = c[:, 0], s[:, 0]
+    dx = pos_mm[..., 0].T - incisor_mm[:, 0]  # (coils, n)
+    dy = pos_mm[..., 1].T - incisor_mm[:, 1]
+    out = np.empty(pos_mm.shape[:-1] + (2,), dtype=dx.dtype)
+    o = out.T  # (2, coils, n) view
+    o[0] = c * dx - s * dy
+    o[1] = s * dx + c * dy
     return out
 
 
-def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_deg=None,
-                      options: dict | None = None, name: str = ""):
-    """Head-motion removal on arrays: ``(head_pos_mm, valid, qc)``.
+def _as_slice(idx: list):
+    """``idx`` (ascending indices) as a slice when they are adjacent (indexing then gives a
+    view, not a copy), else the list itself."""
+    if idx and idx[-1] - idx[0] == len(idx) - 1:
+        return slice(idx[0], idx[-1] + 1)
+    return idx
 
-    pos_mm: (n, coils, 2) device-frame mm, NaN where missing. reference_angle_deg: the
-    session's angle; None uses this sweep's own circular mean. Raises DataError for a missing
-    or all-NaN reference coil, or when no sample has both references.
-    """
-    o = options_with_defaults(options)
+
+def _correct_positions(pos: np.ndarray, roles, fs_hz: float, reference_angle_deg, o: dict,
+                       name: str):
+    """:func:`correct_positions` on ``pos``, a float array of its own (changed in place), with
+    the options ``o`` complete (:func:`options_with_defaults`)."""
     roles = list(roles)
-    pos = np.array(pos_mm, dtype=float, copy=True)
     n = pos.shape[0]
     i_n, i_i = _check_references(roles, pos, name)
 
@@ -511,19 +718,34 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
     # plate coils only matter in the bite-plate trial (the reference); elsewhere they read zeros
     used = [j for j, r in enumerate(roles) if r != "other" and r not in PLATE_ROLES]
     repairs = []
-    for c, a, b in find_frozen(pos[:, used], float(o["spike_mm"])):
+    spike_mm = float(o["spike_mm"])
+    sub = pos[:, _as_slice(used)]  # a view, no copy, when the coils are adjacent
+    # the steps once for both tests; again only when a lost-coil run changed the samples
+    dx, dy = _steps_xy(sub) if n >= 2 else (None, None)
+    frozen = _frozen(sub, dx, dy, spike_mm) if n >= 2 and spike_mm > 0 else []
+    for c, a, b in frozen:
         c = used[c]
         kind = "zeros" if np.all(pos[a, c] == 0.0) else "constant"
         pos[a:b, c] = np.nan
         repairs.append({"coil": c, "role": roles[c], "kind": kind, "start_s": a / fs_hz,
                         "end_s": b / fs_hz})
-    spikes = find_spikes(pos[:, used], float(o["spike_mm"]))
-    for k, j in zip(*np.nonzero(spikes)):
+    if frozen:
+        sub = pos[:, _as_slice(used)]
+        dx, dy = _steps_xy(sub)
+    if spike_mm > 0 and n >= 5:
+        spikes = _spikes(sub, dx, dy, spike_mm, 5)
+    else:
+        spikes = np.zeros(sub.shape[:2], bool)
+    ks, js = np.nonzero(spikes)
+    n_spikes = int(ks.size)
+    for k, j in zip(ks, js):
         c = used[j]
         pos[k, c] = np.nan
         repairs.append({"coil": int(c), "role": roles[c], "kind": "spike",
                         "start_s": k / fs_hz, "end_s": (k + 1) / fs_hz})
-    slip = find_reference_slip(pos[:, i_n], pos[:, i_i], fs_hz, float(o["slip_tolerance_mm"]))
+    v = reference_vector_mm(pos[:, i_n], pos[:, i_i])
+    dist = np.hypot(v[:, 0], v[:, 1])  # the nose-incisor distance: slip and rigidity
+    slip = _slip(dist, fs_hz, float(o["slip_tolerance_mm"]))
     if slip is not None:
         k, step, span, before, after = slip
         raise DataError(f"sweep {name!r}: reference coil slipped at {k / fs_hz:.3f} s "
@@ -533,11 +755,13 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
                         f"{after:.2f} mm after, a step of {step:+.2f} mm there")
 
     # rigidity on the raw references: a loose coil shows as a changing distance
-    dev, bad, med = rigidity(pos[:, i_n], pos[:, i_i], o["rigidity_tolerance_mm"])
-    pos[bad, i_n, :] = np.nan
-    pos[bad, i_i, :] = np.nan
+    dev, bad, med = _rigidity(dist, o["rigidity_tolerance_mm"])
+    any_bad = bool(bad.any())
+    if any_bad:
+        pos[bad, i_n, :] = np.nan
+        pos[bad, i_i, :] = np.nan
 
-    pos, gaps = fill_gaps(pos, fs_hz, o["max_gap_s"])
+    pos, gaps = _fill_gaps(pos, fs_hz, o["max_gap_s"])
     order = int(o["filter_order"])
     refs = lowpass(pos[:, [i_n, i_i], :], fs_hz, o["reference_lowpass_hz"], order)
     nose, inc = refs[:, 0], refs[:, 1]
@@ -546,19 +770,43 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
         raise DataError(f"sweep {name!r}: no sample has both reference coils valid after "
                         f"rigidity masking and gap filling")
     v = reference_vector_mm(nose, inc)
-    own_angle = circular_mean_deg(np.arctan2(v[ok_ref, 1], v[ok_ref, 0]))
+    ang = np.arctan2(v[:, 1], v[:, 0])
+    own_angle = circular_mean_deg(ang[ok_ref])
     angle_deg = own_angle if reference_angle_deg is None else float(reference_angle_deg)
 
-    head, phi = rigid_transform(pos, nose, inc, np.radians(angle_deg))
-    # the references define the frame: they come out as their own filtered positions (incisor
-    # at the origin, nose on the reference direction); only the other coils get the
-    # articulator filter
-    head[:, [i_n, i_i]] = _rotate(refs, inc, np.cos(phi)[:, None], np.sin(phi)[:, None])
+    # as rigid_transform, each coil turned once: the references define the frame and come out
+    # as their own filtered positions (incisor at the origin, nose on the reference
+    # direction); only the other coils get the articulator filter
+    phi = np.radians(angle_deg) - ang
+    cos, sin = np.cos(phi)[:, None], np.sin(phi)[:, None]
+    head = np.empty_like(pos)
+    head[:, slice(i_n, i_n + 2) if i_i == i_n + 1 else [i_n, i_i]] = _rotate(refs, inc, cos,
+                                                                              sin)
     others = [j for j in range(pos.shape[1]) if j not in (i_n, i_i)]
     if others:
-        head[:, others] = lowpass(head[:, others], fs_hz, o["articulator_lowpass_hz"], order)
-    valid = finite_xy(head) & ~bad[:, None]
-    head[~valid] = np.nan
+        sel = _as_slice(others)
+        # turned and filtered as (coil, axis, sample) rows: the layout the filter runs in,
+        # the same numbers as _rotate and lowpass on (sample, coil, axis)
+        p = np.ascontiguousarray(pos[:, sel].transpose(1, 2, 0))
+        c1, s1 = cos[:, 0], sin[:, 0]
+        dx, dy = p[:, 0] - inc[:, 0], p[:, 1] - inc[:, 1]
+        rot = np.empty_like(p)
+        rot[:, 0] = c1 * dx - s1 * dy
+        rot[:, 1] = s1 * dx + c1 * dy
+        k = rot.shape[0]
+        filt = _lowpass_rows(rot.reshape(2 * k, n), fs_hz, o["articulator_lowpass_hz"], order)
+        if filt is None:  # gaps left: each run of finite samples on its own
+            head[:, sel] = lowpass(np.ascontiguousarray(rot.transpose(2, 0, 1)), fs_hz,
+                                   o["articulator_lowpass_hz"], order)
+        else:
+            head[:, sel] = filt.reshape(k, 2, n).transpose(2, 0, 1)
+    valid = finite_xy(head)
+    if any_bad:
+        valid &= ~bad[:, None]
+    invalid = ~valid
+    any_invalid = bool(invalid.any())
+    if any_invalid:
+        head[invalid] = np.nan
 
     absdev = np.sort(np.abs(dev[np.isfinite(dev)]))
     if absdev.size:  # linear-interpolated percentiles (np.percentile's default), cheaper
@@ -569,6 +817,9 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
     turn = np.degrees(-phi)  # head angle relative to the reference pose
     fill_n = sum(b - a for _, a, b in gaps["filled"])
     left_n = sum(b - a for _, a, b in gaps["left"])
+    # np.nanmin/nanmax of a float array are these reductions (NaN skipped), minus the set-up
+    turn_range = [float(np.fmin.reduce(turn)), float(np.fmax.reduce(turn))] \
+        if np.isfinite(turn).any() else [None, None]
     qc = {
         "n_samples": int(n),
         "reference_angle_deg": angle_deg,
@@ -578,7 +829,7 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
         "deviation_from_reference_deg": float((own_angle - angle_deg + 180.0) % 360.0 - 180.0),
         "reference_distance_median_mm": med,
         "rigidity_tolerance_mm": float(o["rigidity_tolerance_mm"]),
-        "n_masked_rigidity": int(bad.sum()),
+        "n_masked_rigidity": int(bad.sum()) if any_bad else 0,
         "rigidity_dev_max_mm": float(absdev[-1]) if absdev.size else float("nan"),
         "rigidity_dev_p50_mm": float(p50),
         "rigidity_dev_p95_mm": float(p95),
@@ -589,11 +840,10 @@ def correct_positions(pos_mm: np.ndarray, roles, fs_hz: float, reference_angle_d
         "gap_samples_left": int(left_n),
         "gaps_left_list": [{"coil": c, "role": roles[c], "start_s": a / fs_hz,
                             "end_s": b / fs_hz} for c, a, b in gaps["left"]],
-        "n_invalid_samples": int((~valid).any(axis=1).sum()),
+        "n_invalid_samples": int(invalid.any(axis=1).sum()) if any_invalid else 0,
         "repairs": repairs,  # lost-coil codes and spikes made gaps (then filled or left)
-        "n_spikes": int(spikes.sum()),
-        "head_angle_range_deg": [float(np.nanmin(turn)), float(np.nanmax(turn))]
-        if np.isfinite(turn).any() else [None, None],
+        "n_spikes": n_spikes,
+        "head_angle_range_deg": turn_range,
         "filters": {"reference_lowpass_hz": float(o["reference_lowpass_hz"]),
                     "articulator_lowpass_hz": float(o["articulator_lowpass_hz"]),
                     "order": order, "max_gap_s": float(o["max_gap_s"])},
@@ -643,8 +893,8 @@ def correct_sweep(sweep, reference: dict | None = None, options: dict | None = N
         angle = None
         if reference and method != PER_SWEEP and reference.get("angle_deg") is not None:
             angle = float(reference["angle_deg"])
-        head, valid, qc = correct_positions(_masked_positions(sweep), sweep.roles, sweep.fs_hz,
-                                            angle, o, sweep.name)
+        head, valid, qc = _correct_positions(_masked_positions(sweep), sweep.roles,
+                                             sweep.fs_hz, angle, o, sweep.name)
         qc["reference_method"] = method
         prov["headcorrect"] = {"filters": qc["filters"],
                                "rigidity_tolerance_mm": qc["rigidity_tolerance_mm"]}

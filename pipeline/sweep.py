@@ -12,6 +12,7 @@ the upper-incisor reference.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -42,7 +43,11 @@ PLATE_ROLES = ("occlusal_front", "occlusal_back")
 
 def finite_xy(a: np.ndarray) -> np.ndarray:
     """``np.isfinite(a).all(axis=-1)`` for a last axis of (x, y); ten times faster, because a
-    NumPy reduction over an axis of length 2 pays its set-up cost per element."""
+    NumPy reduction over an axis of length 2 pays its set-up cost per element. A float64
+    (x, y) pair stored side by side is read as one complex number, finite when both parts are:
+    one pass instead of three."""
+    if a.dtype == np.float64 and a.shape[-1:] == (2,) and a.strides[-1] == 8:
+        return np.isfinite(a.view(np.complex128)[..., 0])
     return np.isfinite(a[..., 0]) & np.isfinite(a[..., 1])
 
 
@@ -368,15 +373,26 @@ def read_sweep(path) -> tuple[Sweep | None, dict]:
     return sweep, status
 
 
-def source_record(path, root=None) -> dict:
-    """Provenance entry for one source file: path (relative to ``root`` when given) and SHA-256."""
-    from pipeline.atomic import sha256_file
+def source_record(path, root=None, sha256: str | None = None, size: int | None = None) -> dict:
+    """Provenance entry for one source file: path (relative to ``root`` when given) and SHA-256.
 
+    sha256, size: the digest and byte count of the file's content when the caller has read
+    it already (a reader hashes the bytes it parsed instead of reading the file again)."""
     p = path if isinstance(path, Path) else Path(path)
     shown = str(p)
     if root is not None:
-        try:  # what is_relative_to tests, done once
-            shown = str(p.relative_to(root))
-        except ValueError:
-            pass
-    return {"path": shown, "sha256": sha256_file(p), "bytes": p.stat().st_size}
+        base = str(root)
+        # below root: the rest of the string (pathlib's relative_to parses both paths; a
+        # normalised path that starts with "root/" has root's parts as its first parts)
+        if shown.startswith(base) and shown[len(base):len(base) + 1] == os.sep:
+            shown = shown[len(base) + 1:]
+        else:
+            try:  # what is_relative_to tests, done once
+                shown = str(p.relative_to(root))
+            except ValueError:
+                pass
+    if sha256 is None:
+        from pipeline.atomic import sha256_file
+
+        sha256, size = sha256_file(p), p.stat().st_size
+    return {"path": shown, "sha256": sha256, "bytes": int(size)}

@@ -199,6 +199,90 @@ def test_lowpass_filters_runs_separately():
     np.testing.assert_allclose(H.lowpass(line, 200.0, 5.0, 4), line, atol=0.005)
 
 
+def test_gap_pchip_equals_scipy_pchip():
+    """fill_gaps interpolates a gap as SciPy's PchipInterpolator through the same knots does,
+    bit for bit: flat runs, extrema, knots missing nearby, two knots, gaps at the window ends."""
+    from scipy.interpolate import PchipInterpolator
+
+    rng = np.random.default_rng(11)
+    for trial in range(300):
+        n = 60
+        y = np.round(rng.standard_normal((n, 1, 2)).cumsum(axis=0) * 4) / 4  # ties: m == 0
+        if trial % 5 == 0:
+            y[:, :, 1] = 1.5  # a flat axis
+        miss = np.zeros(n, bool)
+        a = int(rng.integers(1, n - 12))
+        b = a + int(rng.integers(1, 10))
+        miss[a:b] = True
+        miss[rng.random(n) < 0.15] = True  # other holes among the knots
+        miss[a - 1] = miss[b] = False
+        if trial % 7 == 0:  # only one valid sample on the left
+            miss[max(0, a - 9):a - 1] = True
+        x = y.copy()
+        x[miss] = np.nan
+        out, rep = H.fill_gaps(x, 200.0, 1.0)
+        lo, hi = max(0, a - 8), min(n, b + 8)
+        at = np.flatnonzero(~miss[lo:hi]) + lo
+        want = PchipInterpolator(at, y[at, 0, :], axis=0)(np.arange(a, b))
+        assert (0, a, b) in rep["filled"]
+        assert np.array_equal(out[a:b, 0], want), trial
+
+
+def test_filter_kernel_equals_public_sosfilt(monkeypatch):
+    """The compiled cascade called directly (when it passed its probe) gives what
+    scipy.signal.sosfilt gives."""
+    rng = np.random.default_rng(3)
+    x = rng.standard_normal((400, 5)).cumsum(axis=0)
+    fast = H.lowpass(x, 200.0, 5.0, 4)
+    assert H._checked_kernel() is not None  # this SciPy's kernel passes the probe
+    monkeypatch.setattr(H, "_sos_kernel", None)
+    assert np.array_equal(fast, H.lowpass(x, 200.0, 5.0, 4))
+
+
+def test_lowpass_in_filter_layout_equals_lowpass():
+    """The head correction filters the articulators as (column, sample) rows: bit for bit what
+    lowpass gives on (sample, column), short sweeps and both cut-offs included."""
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 3, 7, 30, 200, 757):
+        x = rng.standard_normal((n, 6)).cumsum(axis=0)
+        for cut in (5.0, 20.0, 150.0):
+            got = H._lowpass_rows(np.ascontiguousarray(x.T), 200.0, cut, 4)
+            assert np.array_equal(got.T, H.lowpass(x, 200.0, cut, 4)), (n, cut)
+    x[3, 2] = np.nan
+    assert H._lowpass_rows(np.ascontiguousarray(x.T), 200.0, 20.0, 4) is None
+
+
+def test_finite_xy_equals_isfinite_all():
+    from pipeline.sweep import finite_xy
+
+    rng = np.random.default_rng(2)
+    b = rng.random((60, 3))
+    b[rng.random((60, 3)) < 0.2] = np.nan
+    b[4, 1], b[9, 2] = np.inf, -np.inf
+    for x in (b[:, 1:3], b[:, :2], b[::2, 1:], b[:, ::2], np.zeros((0, 2)), b[0, :2],
+              b[:, 1:3].astype(np.float32), b.reshape(20, 3, 3)[:, :, :2]):
+        assert np.array_equal(finite_xy(x), np.isfinite(x).all(axis=-1))
+
+
+def test_step_length_test_equals_full_computation():
+    """The spike and lost-coil tests compute a step's length only where it can pass the
+    limit: the same answers as computing every length, at the limit, infinite and NaN too."""
+    rng = np.random.default_rng(8)
+    lim = 2.5
+    dx = rng.standard_normal((400, 6)) * 2
+    dy = rng.standard_normal((400, 6)) * 2
+    dx[:20, 0], dy[:20, 0] = lim, 0.0
+    dx[20:40, 0] = dy[20:40, 0] = lim / np.sqrt(2)
+    dx[40:60, 0] = np.nextafter(lim, 0)
+    dx[60, 1], dy[61, 1], dx[62, 1], dy[63, 1] = np.inf, -np.inf, np.nan, np.nan
+    dx[64, 1] = 1e200
+    with np.errstate(invalid="ignore", over="ignore"):
+        h = np.hypot(dx, dy)
+        q = np.sqrt(dx ** 2 + dy ** 2)
+        assert np.array_equal(H._longer_than(dx, dy, lim, np.hypot), (h > lim) & np.isfinite(h))
+        assert np.array_equal(H._longer_than(dx, dy, lim, H._step_sqrt, finite=False), q > lim)
+
+
 def test_spike_medians_equal_nanmedian():
     """find_spikes takes NaN-free windows' medians from a sort: the same spikes as nanmedian."""
     rng = np.random.default_rng(4)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -53,6 +54,21 @@ def roles_for(names: list[str], numbers: list[int], channel_map: dict | None, wh
     A map key that names no channel of the file is an InputError (a map for another device or
     a file with fewer channels than the session expects).
     """
+    # a session's sweeps share their channels: the roles worked out once per combination
+    key = (tuple(names), tuple(numbers), repr(list((channel_map or {}).items())), aliases)
+    hit = _ROLES.get(key)
+    if hit is None:
+        if len(_ROLES) > 64:
+            _ROLES.clear()
+        hit = _ROLES[key] = tuple(_roles_for(names, numbers, channel_map, where, aliases))
+    return list(hit)
+
+
+_ROLES: dict = {}
+
+
+def _roles_for(names, numbers, channel_map, where, aliases) -> list[str]:
+    """:func:`roles_for`, worked out."""
     m = role_map(channel_map, where)
     keys = {str(x) for x in names} | {str(x) for x in numbers}
     unknown = [k for k in m if k not in keys]
@@ -117,19 +133,60 @@ def as_path(p) -> Path:
     return p if isinstance(p, Path) else Path(p)
 
 
-def sources(paths, root=None) -> list[dict]:
-    return [source_record(p, root) for p in map(as_path, paths) if p.is_file()]
+def sources(paths, root=None, known: dict | None = None) -> list[dict]:
+    """A provenance record per existing file of ``paths``; ``known``: {path: (sha256, bytes)}
+    of files whose content the caller has read (not read again)."""
+    out = []
+    for p in map(as_path, paths):
+        k = known.get(p) if known else None
+        if k is not None:
+            out.append(source_record(p, root, *k))
+        elif p.is_file():
+            out.append(source_record(p, root))
+    return out
 
 
-def provenance(reader: str, paths, options: dict, root=None, **more) -> dict:
-    rec = {"reader": reader, "sources": sources(paths, root), "options": dict(options or {})}
+def provenance(reader: str, paths, options: dict, root=None, known: dict | None = None,
+               **more) -> dict:
+    rec = {"reader": reader, "sources": sources(paths, root, known),
+           "options": dict(options or {})}
     rec.update(more)
     return rec
 
 
-def require_file(path, what: str) -> Path:
+def read_bytes(path: Path, known: dict | None = None) -> bytes:
+    """The file's content; with ``known``, its SHA-256 and size recorded there for the
+    provenance (:func:`sources`), so the file is read once."""
+    data = path.read_bytes()
+    if known is not None:
+        import hashlib
+
+        known[path] = (hashlib.sha256(data).hexdigest(), len(data))
+    return data
+
+
+#: a path ``stats`` has no entry for
+_UNKNOWN = object()
+
+
+def is_file(path: Path, stats: dict | None = None) -> bool:
+    """``path.is_file()``, from ``stats`` ({path: os.lstat result, or None when missing})
+    when it has the path and the path is no symbolic link (a link is followed, as
+    is_file does): a reader told the caller's lstat results asks the system once a file."""
+    st = stats.get(path, _UNKNOWN) if stats else _UNKNOWN
+    if st is _UNKNOWN or (st is not None and stat.S_ISLNK(st.st_mode)):
+        return path.is_file()
+    return st is not None and stat.S_ISREG(st.st_mode)
+
+
+def is_file_stat(st) -> bool:
+    """An lstat result of a regular file (not a link, not missing)."""
+    return st is not None and stat.S_ISREG(st.st_mode)
+
+
+def require_file(path, what: str, stats: dict | None = None) -> Path:
     p = as_path(path)
-    if not p.is_file():
+    if not is_file(p, stats):
         raise InputError(p, "file", f"the {what} file", not_a_file(p))
     return p
 

@@ -10,23 +10,39 @@ Tilt files use the same integer layout with one value per channel and sample, 0.
 from __future__ import annotations
 
 import functools
+import os
 import re
 from pathlib import Path
 
 import numpy as np
 
 from pipeline.errors import InputError, not_a_file
-from pipeline.io._common import (agree_rate, as_path, opt_choice, opt_float, provenance,
-                                 require_file, roles_for)
+from pipeline.io._common import (agree_rate, as_path, is_file, is_file_stat, opt_choice,
+                                 opt_float, provenance, read_bytes, require_file, roles_for)
 from pipeline.sweep import Sweep
 
 READER = "ag100"
 CHANNELS_PER_FILE = 5
 
 
+#: layouts already built, by the options' repr: a session's sweeps share their options
+_LAYOUTS: dict = {}
+
+
 def _layout(options: dict | None, where) -> dict:
     """The record layout from ``format_options``; defaults from the session schema
-    (``$defs/ag100_options``, docs/FORMATS.md)."""
+    (``$defs/ag100_options``, docs/FORMATS.md). Shared between calls with equal options
+    (callers must not change it); options in error name ``where``."""
+    key = repr(sorted((options or {}).items()))
+    lay = _LAYOUTS.get(key)
+    if lay is None:
+        if len(_LAYOUTS) > 64:
+            _LAYOUTS.clear()
+        lay = _LAYOUTS[key] = _build_layout(options, where)
+    return lay
+
+
+def _build_layout(options: dict | None, where) -> dict:
     from pipeline.config import format_defaults
 
     o = {**format_defaults(READER), **(options or {})}
@@ -49,23 +65,28 @@ def _layout(options: dict | None, where) -> dict:
             "int_min": int(info.min), "int_max": int(info.max)}
 
 
-def _read_block(path: Path, values_per_sample: int, lay: dict) -> np.ndarray:
-    """(n_samples, values_per_sample) float with NaN at the sentinel; size checked."""
-    size = path.stat().st_size
+def _read_block(path: Path, values_per_sample: int, lay: dict,
+                known: dict | None = None) -> np.ndarray:
+    """(n_samples, values_per_sample) float with NaN at the sentinel; size checked.
+    ``known``: the file's digest and size recorded there (:func:`read_bytes`)."""
+    data = read_bytes(path, known)
+    size = len(data)
     rec = values_per_sample * lay["dtype"].itemsize
     if size % rec:
         raise InputError(path, "file size",
                          f"a whole number of {rec}-byte records ({values_per_sample} x "
                          f"{lay['dtype'].itemsize}-byte integers per sample)",
                          f"{size} bytes ({size // rec} records and {size % rec} bytes left over)")
-    raw = np.fromfile(path, dtype=lay["dtype"])
+    raw = np.frombuffer(data, dtype=lay["dtype"])
     n = raw.size // values_per_sample
     if lay["interleave"] == "sample_major":
         raw = raw.reshape(n, values_per_sample)
     else:
         raw = raw.reshape(values_per_sample, n).T
     out = raw.astype(np.float64)
-    out[raw == lay["sentinel"]] = np.nan
+    lost = raw == lay["sentinel"]
+    if lost.any():
+        out[lost] = np.nan
     return out
 
 
@@ -161,15 +182,43 @@ def read_ag100_protocol(path) -> dict:
             "unparsed": p["unparsed"]}
 
 
-def _protocol_cached(path) -> dict:
-    """The parsed protocol, shared between calls: callers must not change it."""
+#: protocols read, by path and file identity (size, modification and change times, inode):
+#: (sha256, size, parsed); every sweep of a study reads the same protocol
+_PROTOCOLS: dict = {}
+
+
+def _protocol_cached(path, known: dict | None = None, st=None) -> dict:
+    """The parsed protocol, shared between calls: callers must not change it. ``known``: the
+    file's digest and size recorded there (:func:`read_bytes`). A protocol whose file has not
+    changed since it was last read here (same size, times and inode) is not read again.
+    ``st``: the file's stat result when the caller has it."""
     path = as_path(path)
     try:
-        text = path.read_text(encoding="utf-8", errors="replace")
+        st = st if st is not None else os.stat(path)
+        sig = (str(path), st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino, st.st_dev)
+    except OSError:
+        sig = None
+    hit = _PROTOCOLS.get(sig) if sig is not None else None
+    if hit is not None:
+        if known is not None:
+            known[path] = hit[:2]
+        return hit[2]
+    mine: dict = {}
+    try:
+        data = read_bytes(path, mine)
     except OSError as e:
         raise InputError(path, "file", "a readable protocol file", str(e)) from None
+    # as read_text decodes it: UTF-8 with replacement, universal newlines
+    text = data.decode("utf-8", errors="replace").replace("\r\n", "\n").replace("\r", "\n")
     # one study's sweeps share the protocol: parse each content once per process
-    return _parse_protocol(str(path), text)
+    parsed = _parse_protocol(str(path), text)
+    if known is not None:
+        known.update(mine)
+    if sig is not None and sig[1] == len(data):  # not changed while read
+        if len(_PROTOCOLS) > 16:
+            _PROTOCOLS.clear()
+        _PROTOCOLS[sig] = (*mine[path], parsed)
+    return parsed
 
 
 @functools.lru_cache(maxsize=8)
@@ -213,15 +262,16 @@ def _parse_protocol(path_str: str, text: str) -> dict:
 
 def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None = None,
                      name: str = "", speaker: str = "", number: int | None = None,
-                     root=None) -> Sweep:
+                     root=None, stats: dict | None = None) -> Sweep:
     """Read one AG100 sweep from the paths of ``pipeline.session.ag100_files``.
 
     The 0NN file is required; the 1NN file too unless no channel 6-10 is mapped (then the sweep
     has five coils). Tilt files are read when both exist (``extra["tilt"]``, (n, coils)). The
     protocol, when present, gives the sweep's comment, start time and a sample count that must
     match. The sample rate is ``options["sample_rate_hz"]``, else the protocol's, else 200 Hz.
+    stats: {path: os.lstat result or None} of the files, when the caller has them.
     """
-    c1 = require_file(files["coords_1_5"], "AG100 coordinates (channels 1-5)")
+    c1 = require_file(files["coords_1_5"], "AG100 coordinates (channels 1-5)", stats)
     where = c1
     opts = dict(options or {})
     lay = _layout(opts, where)
@@ -230,17 +280,19 @@ def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None
         number = int(m.group(1)) if m else None
 
     proto = None
+    known: dict = {}  # digest and size of each file read, for the provenance
     prt = files.get("protocol")
-    if prt is not None and as_path(prt).is_file():
-        proto = _protocol_cached(prt)
+    if prt is not None and is_file(as_path(prt), stats):
+        st = stats.get(as_path(prt)) if stats else None
+        proto = _protocol_cached(prt, known, st if is_file_stat(st) else None)
 
     c2 = as_path(files["coords_6_10"]) if files.get("coords_6_10") is not None else None
     mapped = {str(k).strip() for k in (channel_map or {})}
     need_6_10 = any(str(n) in mapped for n in range(6, 11))
-    blocks = [_read_block(c1, 10, lay)]
+    blocks = [_read_block(c1, 10, lay, known)]
     used = [c1]
-    if c2 is not None and c2.is_file():
-        b2 = _read_block(c2, 10, lay)
+    if c2 is not None and is_file(c2, stats):
+        b2 = _read_block(c2, 10, lay, known)
         if len(b2) != len(blocks[0]):
             raise InputError(c2, "sample count", f"{len(blocks[0])} samples (as in {c1.name})",
                              f"{len(b2)} samples")
@@ -253,11 +305,13 @@ def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None
     n_coils = 5 * len(blocks)
     pos = np.concatenate([b.reshape(n, 5, 2) for b in blocks], axis=1) * lay["unit_mm"]
     for axis, sign in enumerate(lay["signs"]):  # per axis: broadcasting over 2 is slow
-        pos[..., axis] *= float(sign)
+        if sign != 1:  # times 1.0 changes no value
+            pos[..., axis] *= float(sign)
 
     extra = {}
     t1, t2 = files.get("tilt_1_5"), files.get("tilt_6_10")
-    tilt_paths = [p for p in (t1, t2)[:len(blocks)] if p is not None and as_path(p).is_file()]
+    tilt_paths = [p for p in (t1, t2)[:len(blocks)]
+                  if p is not None and is_file(as_path(p), stats)]
     if tilt_paths and len(tilt_paths) != len(blocks):  # tilt is optional, half of it is odd
         have = {Path(p).name for p in tilt_paths}
         lost = [Path(p).name for p in (t1, t2)[:len(blocks)] if p is not None
@@ -269,7 +323,7 @@ def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None
     if len(tilt_paths) == len(blocks):
         tilts = []
         for p in tilt_paths:
-            tb = _read_block(Path(p), 5, lay)
+            tb = _read_block(Path(p), 5, lay, known)
             if len(tb) != n:
                 raise InputError(p, "sample count", f"{n} samples (as in {c1.name})",
                                  f"{len(tb)} samples")
@@ -309,7 +363,7 @@ def read_ag100_sweep(files: dict, channel_map: dict | None, options: dict | None
     roles = roles_for(names, numbers, channel_map, where, aliases=False)
     return Sweep(pos_mm=pos, coil_names=names, roles=roles, fs_hz=fs_hz, t0_s=t0_s, name=name,
                  speaker=speaker, extra=extra, attrs=attrs,
-                 provenance=provenance(READER, used, opts, root=root,
+                 provenance=provenance(READER, used, opts, root=root, known=known,
                                        layout={"dtype": lay["dtype"].str,
                                                "interleave": lay["interleave"],
                                                "sentinel": lay["sentinel"],
