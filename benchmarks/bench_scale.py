@@ -620,8 +620,8 @@ def main() -> int:
     xrt = b["ema"]["rec_s"] / b["ema"]["cpu_s"]
     xrt_usual = xrt / at_usual_pace(1.0, b["speed_ema"])
     print(f"  EMA stages at {nb} sweeps: {xrt:.0f}x real time per core with the speed loop at "
-          f"{b['speed_ema']:.2f} s of CPU, {xrt_usual:.0f}x at the usual pace, goal 1000x, ratio "
-          f"{xrt_usual / 1000:.2f}")
+          f"{b['speed_ema']:.2f} s of CPU ({xrt_usual:.0f}x at the usual pace), goal 1000x: "
+          f"{'met' if xrt >= 1000 else 'NOT met'}, ratio {xrt / 1000:.2f}")
     print(f"speed loop at the start / end: {speed0:.2f} s / {machine_speed_s():.2f} s; load "
           f"{os.getloadavg()[0]:.1f}")
     if not args.keep:
