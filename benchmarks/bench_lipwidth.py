@@ -170,7 +170,7 @@ def best_rate(fn, n_frames, repeats):
 PROFILE_PARTS = (
     ("track_frames", "whole tracker"),
     ("run_mesh", "mesh (crop, input blob, forward pass, points)"),
-    ("refine_corners", "corner refinement"),
+    ("_refine_frames", "corner refinement"),
     ("_refine_passes", "  dark-line searches"),
     ("_lip_colour_end", "  lip-colour end"),
     ("_onto_lip_line", "  lip-line height"),

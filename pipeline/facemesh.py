@@ -222,16 +222,54 @@ def refine_corners(image: np.ndarray, left_px, right_px, iterations: int = 3,
     ``detail`` flags (bool per corner): ``rejected``, ``colour_bound`` (the lip colour ended
     before the dark line and set the corner), ``colour_contrast`` (a* lip minus skin).
     """
+    rough = np.array([np.asarray(left_px, float), np.asarray(right_px, float)])
+    out, conf, info = _refine_frames([image], [rough], iterations)[0]
+    return (out, conf, info) if detail else (out, conf)
+
+
+#: dark-line searches per batched pass: fewer leave numpy's per-call cost, more make the
+#: padded arrays larger than the work
+_PASS_BATCH = 100
+#: images refined together (their searches' passes batched)
+_FRAME_BATCH = 50
+
+
+def _refine_frames(images, roughs, iterations: int = 3) -> list:
+    """:func:`refine_corners` (with ``detail``) of many (image, rough (2, 2) px) pairs: a list
+    of (corners, confidence, flags), each the same as from that image and its corners alone
+    (the dark-line passes of all searches run together, each search's arithmetic its own)."""
+    out = []
+    # a chunk of images at a time: their patches are held until their passes are done
+    for c0 in range(0, len(images), _FRAME_BATCH):
+        ims, rs = images[c0:c0 + _FRAME_BATCH], roughs[c0:c0 + _FRAME_BATCH]
+        setups = [_refine_setup(img, r) for img, r in zip(ims, rs)]
+        searches = [(st["patch"], s) for st in setups if st is not None for s in st["starts"]]
+        results = iter(_refine_passes(searches, iterations))
+        for r, st in zip(rs, setups):
+            if st is None:
+                out.append((r, 0.0, _refine_info()))
+                continue
+            out.append(_refine_choose(st, [next(results) for _ in st["starts"]]))
+    return out
+
+
+def _refine_info():
+    """The per-corner flags of :func:`refine_corners` before any refinement."""
+    return {"rejected": np.zeros(2, bool), "colour_bound": np.zeros(2, bool),
+            "colour_contrast": np.full(2, np.nan)}
+
+
+def _refine_setup(image, rough):
+    """The smoothed patch of one image and the starts of its dark-line searches, or None
+    where the rough corners are too close (or not finite) to refine."""
     import cv2
 
     import math
 
-    rough = np.array([np.asarray(left_px, float), np.asarray(right_px, float)])
-    info = {"rejected": np.zeros(2, bool), "colour_bound": np.zeros(2, bool),
-            "colour_contrast": np.full(2, np.nan)}
+    info = _refine_info()
     w_rough = float(np.hypot(*(rough[1] - rough[0])))
     if not np.isfinite(w_rough) or w_rough < 6:
-        return (rough, 0.0, info) if detail else (rough, 0.0)
+        return None
     # one smoothed patch for all passes, large enough for any window a pass can look at;
     # sub-pixel work needs a little smoothing: noise must not decide the crossing
     reach = (0.9 + MAX_MESH_DISAGREE) * w_rough
@@ -267,7 +305,18 @@ def refine_corners(image: np.ndarray, left_px, right_px, iterations: int = 3,
                 if np.isfinite(u_start[k]):
                     s[k] = centre + sign * axis * u_start[k]
             starts.append(s)
-    results = [_refine_passes(patch, st, iterations) for st in starts]
+    return {"patch": patch, "lo": lo, "rough_p": rough_p, "starts": starts, "info": info,
+            "u_start": u_start if red is not None else None, "u_red": u_red,
+            "w_rough": w_rough}
+
+
+def _refine_choose(st, results):
+    """One image's corners from its searches' ``results`` (corners, confidence): the choice
+    between the searches, the lip-colour bound, the lip-line height and the rejection."""
+    patch, lo, rough_p, info = st["patch"], st["lo"], st["rough_p"], st["info"]
+    u_start, u_red, w_rough = st["u_start"], st["u_red"], st["w_rough"]
+    if u_start is not None:
+        centre, axis, _, _ = _mouth_frame(rough_p)
     c, conf = results[0]
     if len(results) > 1 and results[1][1] > 0.0:
         if conf <= 0.0:
@@ -293,22 +342,35 @@ def refine_corners(image: np.ndarray, left_px, right_px, iterations: int = 3,
         if info["rejected"].any():
             c = np.where(info["rejected"][:, None], rough_p, c)
             conf = REJECTED_CONFIDENCE
-    out = c + lo
-    return (out, conf, info) if detail else (out, conf)
+    return c + lo, conf, info
 
 
-def _refine_passes(patch, start, iterations: int):
-    """The dark-line refinement from ``start`` (2, 2), re-centred up to ``iterations`` times."""
-    c, conf = start.copy(), 0.0
+
+
+def _refine_passes(searches, iterations: int) -> list:
+    """The dark-line refinement of each search (patch, start (2, 2)), re-centred up to
+    ``iterations`` times: a list of (corners, confidence); each pass runs over all the
+    searches not yet settled, in batches of ``_PASS_BATCH``."""
+    res = [[st.copy(), 0.0] for _, st in searches]
+    active = list(range(len(searches)))
     for _ in range(max(1, iterations)):
-        c_new, conf = _refine_pair(patch, c)
-        if conf <= 0.0:
+        if not active:
             break
-        done = np.abs(c_new - c).max() < 0.1
-        c = c_new
-        if done:
-            break
-    return c, conf
+        got = []
+        for s0 in range(0, len(active), _PASS_BATCH):
+            part = active[s0:s0 + _PASS_BATCH]
+            got += _refine_pairs([searches[j][0] for j in part], [res[j][0] for j in part])
+        still = []
+        for j, (c_new, conf) in zip(active, got):
+            res[j][1] = conf
+            if conf <= 0.0:
+                continue
+            done = np.abs(c_new - res[j][0]).max() < 0.1
+            res[j][0] = c_new
+            if not done:
+                still.append(j)
+        active = still
+    return [(c, conf) for c, conf in res]
 
 
 def _mouth_frame(rough):
@@ -499,125 +561,189 @@ def _refine_once(patch: np.ndarray, left_px, right_px,
     (from the half of the band without hair, which then also gives the profile, where only
     one half holds hair; from just past the corner where the profile falls back farther
     out)."""
-    return _refine_pair(patch, np.stack([np.asarray(left_px, dtype=float),
-                                         np.asarray(right_px, dtype=float)]), zone)
+    return _refine_pairs([patch], [np.stack([np.asarray(left_px, dtype=float),
+                                             np.asarray(right_px, dtype=float)])], zone)[0]
 
 
-def _refine_pair(patch: np.ndarray, rough: np.ndarray,
-                 zone: float = CORNER_ZONE) -> tuple[np.ndarray, float]:
-    """:func:`_refine_once` of the corners ``rough`` (2, 2) float64, patch px."""
+def _padded_quantile(xs: np.ndarray, m: np.ndarray, q: float) -> np.ndarray:
+    """:func:`_sorted_quantile` of each row's first ``m`` values (per row, >= 1) of rows
+    sorted along the last axis and padded with +inf."""
+    pos = q * (m - 1)
+    i = pos.astype(np.int64)  # int(pos): pos >= 0
+    j = np.minimum(i + 1, m - 1)
+    lo = np.take_along_axis(xs, i[..., None], -1)[..., 0]
+    hi = np.take_along_axis(xs, j[..., None], -1)[..., 0]
+    return lo + (pos - i).astype(xs.dtype) * (hi - lo)
+
+
+def _refine_pairs(patches, roughs, zone: float = CORNER_ZONE) -> list:
+    """:func:`_refine_once` of many searches: the corners ``roughs[k]`` (2, 2) float64 on
+    ``patches[k]`` (patch px); a list of (corners, confidence). The searches' profiles are
+    rows of one array padded with +inf (each row's zones its own), so that the numpy work is
+    done once for all of them; every search's values are those it would have alone."""
     import math
 
-    left, right = rough[0], rough[1]
-    d = right - left
-    width = float(np.hypot(d[0], d[1]))
-    if not math.isfinite(width) or width < 6:
-        return rough.copy(), 0.0
-    axis = d / width
-    normal = np.array([-axis[1], axis[0]])
-    centre = (left + right) / 2.0
-    half_band = max(2.0, 0.07 * width)
-    step = 0.25
-    u_rough = width / 2.0
-    # outward coordinate: 0 at the centre, positive towards the corner; the same for both
-    u = np.arange(u_rough - 0.35 * width, u_rough + 0.3 * width, step)
-    n = u.size
-    # the zones are runs of u (it increases): slices [i_in:j_in] (inner), [i_out:] (beyond
-    # the corner), [:j_start] (where the search may start).
+    import cv2
+
+    R = np.array(roughs, dtype=float).reshape(-1, 2, 2)
+    N = R.shape[0]
+    out = R.copy()
+    confs = [0.0] * N
+    d = R[:, 1] - R[:, 0]
+    width = np.hypot(d[:, 0], d[:, 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        axis = d / width[:, None]
+    normal = np.stack([-axis[:, 1], axis[:, 0]], axis=1)
+    centre = (R[:, 0] + R[:, 1]) / 2.0
+    # outward coordinate u: 0 at the centre, positive towards the corner; the same for both
+    # corners; v across the band
+    us, vs, keep = [], [], []
+    for k in range(N):
+        w = float(width[k])
+        if not math.isfinite(w) or w < 6:
+            continue
+        u_rough = w / 2.0
+        us.append(np.arange(u_rough - 0.35 * w, u_rough + 0.3 * w, 0.25))
+        half_band = max(2.0, 0.07 * w)
+        vs.append(np.arange(-half_band, half_band + 1e-9, 0.5))
+        keep.append(k)
+    if not keep:
+        return [(o, c) for o, c in zip(out, confs)]
+    keep = np.array(keep)
+    n = np.array([u.size for u in us])
+    nv = np.array([v.size for v in vs])
+    nm, vm = int(n.max()), int(nv.max())
+    U = np.full((keep.size, nm), np.inf)
+    V = np.zeros((keep.size, vm))
+    for r in range(keep.size):
+        U[r, :n[r]] = us[r]
+        V[r, :nv[r]] = vs[r]
+    w = width[keep]
+    u_rough = w / 2.0
+    # the zones are runs of u (it increases): [i_in:j_in] (inner), [i_out:n] (beyond the
+    # corner), [:j_start] (where the search may start), [i_c:n] (from the rough corner out);
+    # counts on the +inf-padded rows are searchsorted ("right": <=, "left": <)
     # dark: the darkest part of the mouth near the corner (the line between closed lips,
     # or the shadow at the corner of an open smile whose middle is bright teeth); not the
     # middle of an open mouth, whose depth would make the corner move with the jaw
-    i_in = int(u.searchsorted(u_rough - zone * width, "right"))
-    j_in = int(u.searchsorted(u_rough + 0.05 * width, "left"))
-    i_out = int(u.searchsorted(u_rough + 0.18 * width, "right"))
-    j_start = int(u.searchsorted(u_rough + 0.1 * width, "left"))
-    if j_in - i_in < 3 or n - i_out < 3:
-        return rough.copy(), 0.0
-    # both corners' profiles in one remap, one row each (left, right); the samples are kept
-    # for each half of the band beyond the corner
-    prof, samp, v = _band_profile(patch, centre, axis, normal, np.concatenate([-u, u]),
-                                  half_band, columns=True)
-    prof = prof.reshape(2, n)
-    dark = _row_quantile(prof[:, i_in:j_in], DARK_QUANTILE)
-    outer = np.sort(prof[:, i_out:], axis=1)
-    skin = _sorted_quantile(outer, 0.9)
+    i_in = (U <= (u_rough - zone * w)[:, None]).sum(1)
+    j_in = (U < (u_rough + 0.05 * w)[:, None]).sum(1)
+    i_out = (U <= (u_rough + 0.18 * w)[:, None]).sum(1)
+    j_start = (U < (u_rough + 0.1 * w)[:, None]).sum(1)
+    i_c = (U < u_rough[:, None]).sum(1)
+    sel = np.flatnonzero((j_in - i_in >= 3) & (n - i_out >= 3))
+    if sel.size == 0:
+        return [(o, c) for o, c in zip(out, confs)]
+    keep, U, V, n, nv = keep[sel], U[sel], V[sel], n[sel], nv[sel]
+    i_in, j_in, i_out, j_start, i_c = i_in[sel], j_in[sel], i_out[sel], j_start[sel], i_c[sel]
+    M = keep.size
+    # both corners' band samples per search in one remap: columns left (-u) then right (+u);
+    # the grid in one expression of all searches (float64, then rounded, as _grid does)
+    U0 = np.where(np.isfinite(U), U, 0.0)
+    Uc = np.concatenate([-U0, U0], axis=1)
+    o, a, nr = centre[keep], axis[keep], normal[keep]
+    G = (o[:, :, None, None] + Uc[:, None, None, :] * a[:, :, None, None]
+         + V[:, None, :, None] * nr[:, :, None, None]).astype(np.float32)
+    S = np.empty((M, vm, 2 * nm), np.float32)
+    for r in range(M):
+        cv2.remap(patches[keep[r]], G[r, 0], G[r, 1], cv2.INTER_LINEAR, dst=S[r],
+                  borderMode=cv2.BORDER_REPLICATE)
+    col = np.arange(nm)
+    S = S.reshape(M, vm, 2, nm)
+    pad = (np.arange(vm)[None, :, None, None] >= nv[:, None, None, None]) | \
+        (col[None, None, None, :] >= n[:, None, None, None])
+    S[np.broadcast_to(pad, S.shape)] = np.inf
+    # per column the mean of the two darkest samples across the band (see _band_profile)
+    darkest = S.min(axis=1)
+    rest = S.copy()
+    np.put_along_axis(rest, S.argmin(axis=1)[:, None], np.inf, axis=1)
+    prof = (darkest + rest.min(axis=1)) / 2                    # (M, corner, u)
+    two = np.ones((1, 2), dtype=int)
+    inner = (col >= i_in[:, None]) & (col < j_in[:, None])
+    dark = _padded_quantile(np.sort(np.where(inner[:, None], prof, np.inf), axis=-1),
+                            (j_in - i_in)[:, None] * two, DARK_QUANTILE)
+    beyond = (col >= i_out[:, None]) & (col < n[:, None])
+    outer = np.sort(np.where(beyond[:, None], prof, np.inf), axis=-1)
+    m_out = (n - i_out)[:, None] * two
+    skin = _padded_quantile(outer, m_out, 0.9)
     # hair beside the corner (a moustache hanging down above it, a beard's edge below) is
     # as dark as the line between the lips: where one half of the band beyond the corner
     # holds such dark samples and the other does not, the skin level is the other half's
     # (the whole band is at most as bright as either half: no dark samples in it, none in
     # the halves)
     hair = dark + DEEP_LEVEL * (skin - dark)
-    if (_sorted_quantile(outer, HAIR_QUANTILE) < hair).any():
-        cols = np.concatenate([samp[:, i_out:n], samp[:, n + i_out:]], axis=1)
+    for r in np.flatnonzero((_padded_quantile(outer, m_out, HAIR_QUANTILE) < hair).any(axis=1)):
+        nk, vk, v = n[r], nv[r], V[r, :nv[r]]
+        cols = np.concatenate([S[r, :vk, 0, i_out[r]:nk], S[r, :vk, 1, i_out[r]:nk]], axis=1)
         up, low = (np.sort(h.reshape(2, -1), axis=1) for h in _band_halves(cols, v))
-        hair_up = _sorted_quantile(up, HAIR_QUANTILE) < hair
-        hair_low = _sorted_quantile(low, HAIR_QUANTILE) < hair
-        skin = np.where(hair_up & ~hair_low, _sorted_quantile(low, 0.9),
-                        np.where(hair_low & ~hair_up, _sorted_quantile(up, 0.9), skin))
+        hair_up = _sorted_quantile(up, HAIR_QUANTILE) < hair[r]
+        hair_low = _sorted_quantile(low, HAIR_QUANTILE) < hair[r]
+        skin[r] = np.where(hair_up & ~hair_low, _sorted_quantile(low, 0.9),
+                           np.where(hair_low & ~hair_up, _sorted_quantile(up, 0.9), skin[r]))
         one_side = hair_up != hair_low
         if one_side.any():
             # and the line is followed in that half and along the axis: the darkest samples
             # across the whole band run on along the hair's edge past the corner
-            prof = prof.copy()
             for k in np.flatnonzero(one_side):
-                rows = slice(int(np.searchsorted(v, -0.5, "right")), None) if hair_up[k] \
+                rows = slice(int(np.searchsorted(v, -0.5, "right")), vk) if hair_up[k] \
                     else slice(0, int(np.searchsorted(v, 0.5, "left")))
-                part = np.sort(samp[rows, k * n:(k + 1) * n], axis=0)
-                prof[k] = (part[0] + part[1]) / 2
-            dark = _row_quantile(prof[:, i_in:j_in], DARK_QUANTILE)
+                part = np.sort(S[r, rows, k, :nk], axis=0)
+                prof[r, k, :nk] = (part[0] + part[1]) / 2
+            dark[r] = _row_quantile(prof[r, :, i_in[r]:j_in[r]], DARK_QUANTILE)
     # the skin just past the corner: where the profile beyond it falls back more than half-way
     # to the line's darkness (hair or a shadow farther out, a moustache hanging down beside a
     # narrowed mouth), the zone from 18 % of the width out holds no skin and the line's end
     # would be found inside the corner; a milder fall (the face's own shading) is left alone
-    i_c = int(u.searchsorted(u_rough, "left"))
+    past = ((col >= i_c[:, None]) & (col < n[:, None]))[:, None]
     # (the 90th percentile is at most the maximum: mostly no need to sort)
-    if (skin < (prof[:, i_c:].max(axis=1) + dark) / 2).any():
-        near = _row_quantile(prof[:, i_c:], 0.9)
-        skin = np.where(skin < (near + dark) / 2, near, skin)
+    fall = (skin < (np.where(past, prof, -np.inf).max(axis=-1) + dark) / 2).any(axis=1)
+    for r in np.flatnonzero(fall):
+        near = _row_quantile(prof[r, :, i_c[r]:n[r]], 0.9)
+        skin[r] = np.where(skin[r] < (near + dark[r]) / 2, near, skin[r])
     contrast = skin - dark
     # the corner is where the lip line's darkness rises part of the way to the skin beyond
     # it: the first such crossing outwards from the last dark sample of the mouth, sub-pixel
-    level = dark + EDGE_LEVEL * contrast
-    deep_level = dark + DEEP_LEVEL * contrast
-    out = rough.copy()
-    confs = [0.0, 0.0]
-    # the scalars per corner as Python floats, the float32 values exactly (a float32 array
-    # compared with one is compared with the float32 scalar): less numpy per corner
-    level_k, deep_k = level.tolist(), deep_level.tolist()
+    level = (dark + EDGE_LEVEL * contrast)[..., None]
+    deep_level = (dark + DEEP_LEVEL * contrast)[..., None]
+    # start at the first clearly dark sample (DEEP_LEVEL of the way from dark to skin):
+    # a sample only just below the level, followed by a brighter stretch (teeth, a
+    # highlight on the lip line), must not end the search before the corner
+    # (argmax: the first true entry, or 0 when there is none)
+    head = (col < j_start[:, None])[:, None]
+    deep = (prof < deep_level) & head
+    fd_deep = deep.argmax(-1)
+    below = (prof < level) & head
+    fd_below = below.argmax(-1)
+    first_dark = np.where(np.take_along_axis(deep, fd_deep[..., None], -1)[..., 0], fd_deep,
+                          np.where(np.take_along_axis(below, fd_below[..., None], -1)[..., 0],
+                                   fd_below, 0))
+    above = (prof >= level) & (col < n[:, None, None]) & (col >= first_dark[..., None])
+    i = above.argmax(-1)
+    found = np.take_along_axis(above, i[..., None], -1)[..., 0]
+    im1 = np.maximum(i - 1, 0)
+    p0 = np.take_along_axis(prof, im1[..., None], -1)[..., 0]
+    p1 = np.take_along_axis(prof, i[..., None], -1)[..., 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frac = np.where(p1 == p0, np.float32(0.0), (level[..., 0] - p0) / (p1 - p0))
+    frac = np.clip(frac, 0.0, 1.0).astype(np.float64)
+    u_i = U[np.arange(M)[:, None], i]
+    u_im1 = U[np.arange(M)[:, None], im1]
+    uc = np.where(i == 0, u_i, u_im1 + frac * (u_i - u_im1))   # (M, corner)
+    sign = np.array([-1.0, 1.0])
+    moved = (contrast >= 6.0) & found
+    # centre + sign axis uc, per coordinate
+    new = o[:, None, :] + (sign[None, :, None] * a[:, None, :]) * uc[..., None]
+    sub = out[keep]
+    sub[moved] = new[moved]
+    out[keep] = sub
     conf_k = (contrast / 40.0).tolist()
-    cx, cy = centre.tolist()
-    ax, ay = axis.tolist()
-    for k, sign in ((0, -1.0), (1, 1.0)):
-        if contrast[k] < 6.0:
-            continue
-        row = prof[k]
-        # start at the first clearly dark sample (DEEP_LEVEL of the way from dark to skin):
-        # a sample only just below the level, followed by a brighter stretch (teeth, a
-        # highlight on the lip line), must not end the search before the corner
-        # (argmax: the first true entry, or 0 when there is none)
-        lev, deep = level_k[k], deep_k[k]
-        first_dark = 0
-        if j_start > 0:
-            head = row[:j_start]
-            first_dark = int((head < deep).argmax())
-            if not head[first_dark] < deep:
-                first_dark = int((head < lev).argmax())
-                if not head[first_dark] < lev:
-                    first_dark = 0
-        i = first_dark + int((row[first_dark:] >= lev).argmax())
-        if not row[i] >= lev:
-            confs[k] = 0.1
-            continue
-        if i == 0:
-            uc = float(u[0])
-        else:
-            p0, p1 = row[i - 1], row[i]
-            frac = 0.0 if p1 == p0 else (level[k] - p0) / (p1 - p0)
-            uc = float(u[i - 1] + min(max(frac, 0.0), 1.0) * (u[i] - u[i - 1]))
-        # centre + sign axis uc, per coordinate in the same float64 steps
-        out[k] = (cx + sign * ax * uc, cy + sign * ay * uc)
-        confs[k] = min(max(conf_k[k], 0.0), 1.0)
-    return out, float(min(confs))
+    for r in range(M):
+        cs = [0.0, 0.0]
+        for k in (0, 1):
+            if contrast[r, k] >= 6.0:
+                cs[k] = min(max(conf_k[r][k], 0.0), 1.0) if found[r, k] else 0.1
+        confs[keep[r]] = float(min(cs))
+    return [(o, c) for o, c in zip(out, confs)]
 
 
 def regularise_corners(corners_px: np.ndarray, mesh_px: np.ndarray, usable: np.ndarray,
@@ -905,14 +1031,20 @@ def track_frames(frames, net=None, face_box=None, method: str = "auto",
     colour_bound = np.zeros((n, 2), dtype=bool)
     refine_q = np.zeros(n)
     colour_box = box
+    # each frame from its own mesh: the result does not depend on earlier frames (the
+    # frames' searches only share the passes' numpy calls)
+    meshed = [i for i in range(n) if mesh_pts[i] is not None]
+    refs = dict(zip(meshed, _refine_frames(
+        [frames[i] for i in meshed],
+        [np.array([np.asarray(mesh_pts[i][CORNER_LEFT], float),
+                   np.asarray(mesh_pts[i][CORNER_RIGHT], float)]) for i in meshed])))
     for i, frame in enumerate(frames):
         pts = mesh_pts[i]
         if boxes[i] is not None:
             colour_box = boxes[i]
         if pts is not None:
             cm = pts[[CORNER_LEFT, CORNER_RIGHT]]
-            # each frame from its own mesh: the result does not depend on earlier frames
-            c, q, info = refine_corners(frame, cm[0], cm[1], detail=True)
+            c, q, info = refs[i]
             corners[i], mesh_c[i] = c, cm
             rejected[i], colour_bound[i] = info["rejected"], info["colour_bound"]
             refine_q[i] = q
